@@ -37,6 +37,12 @@ def graph_latency(rate, seconds, work):
     specs = node_specs(use_sim=True, experiment=False, overrides=overrides)
     with ProcessGroup(benv.pick_domain_id(), work / f'logs_{int(rate)}') as group:
         group.start_nodes(specs)
+        # the drivers are managed nodes (autostart false): no setpoint reaches the rig until armed
+        arm = group.start('arm', [sys.executable, '-c', 'from benchlib import rostools; '
+                                  'raise SystemExit(rostools.arm())'])
+        if arm.wait(timeout=60) != 0:
+            raise RuntimeError(f'arming the drivers failed; logs in {work}')
+        group.procs.pop('arm')
         time.sleep(seconds + WARMUP_S)
         dead = group.dead()
         if dead:
@@ -44,7 +50,10 @@ def graph_latency(rate, seconds, work):
         group.stop('rig_sim', timeout=10.0)   # writes the latency log
     if not log.exists():
         raise RuntimeError(f'rig_sim wrote no latency log ({log}); see {work}')
-    return _stats(_load_latencies(log))
+    latencies = _load_latencies(log)
+    if not latencies:
+        raise RuntimeError(f'rig_sim logged no loop latency at {rate:.0f} Hz (no setpoint came back); see {work}')
+    return _stats(latencies)
 
 
 def relay_latency(rate, seconds, work):

@@ -127,7 +127,7 @@ def engage(on=True, now=False):
     return 0 if res and res.success else 1
 
 
-def arm(on=True):
+def arm(on=True, retry_s=15.0):
     """Arm (configure + activate) or disarm (deactivate) the managed drivers."""
     from lifecycle_msgs.msg import State, Transition
     from lifecycle_msgs.srv import ChangeState, GetState
@@ -140,7 +140,10 @@ def arm(on=True):
             print(f'{name}: no lifecycle services')
             ok = False
             continue
-        for _ in range(3):
+        # the bridge refuses to activate until controller commands flow, which needs the force
+        # sensor active first: retry refused transitions for a while, as the sequencer does
+        deadline = time.monotonic() + retry_s
+        while True:
             f = get.call_async(GetState.Request())
             rclpy.spin_until_future_complete(node, f, timeout_sec=5.0)
             state = f.result().current_state.id if f.result() else None
@@ -155,9 +158,11 @@ def arm(on=True):
             f = change.call_async(ChangeState.Request(transition=Transition(id=transition)))
             rclpy.spin_until_future_complete(node, f, timeout_sec=5.0)
             if not (f.result() and f.result().success):
-                print(f'{name}: transition {transition} refused')
-                ok = False
-                break
+                if time.monotonic() > deadline:
+                    print(f'{name}: transition {transition} refused (see its log for why)')
+                    ok = False
+                    break
+                rclpy.spin_once(node, timeout_sec=0.5)
         print(f'{name}: {"armed" if on else "disarmed"} (lifecycle state {state})')
     node.destroy_node()
     rclpy.try_shutdown()
