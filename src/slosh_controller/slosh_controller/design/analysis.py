@@ -21,7 +21,7 @@ import numpy as np
 from . import mu as mu_mod
 from .lft_model import DesignModel, PERF_INPUTS
 
-__all__ = ['closed_loop', 'engage_response', 'EngageMetrics', 'random_values', 'robustness',
+__all__ = ['closed_loop', 'engage_response', 'worst_case_gain', 'EngageMetrics', 'random_values', 'robustness',
            'Robustness', 'disturbance_responses', 'noise_to_command', 'impulse', 'figures',
            'batch_linear']
 
@@ -152,6 +152,19 @@ def robustness(dm: DesignModel, K, omega=None, lower_at: int = 3) -> Robustness:
     rp = mu_mod.mu_sweep(R, dm.structure_rp, omega, lower_at=lower_at)
     nomp = np.array([np.linalg.norm(R[n:, n:, i], 2) for i in range(len(omega))])
     return Robustness(omega, rs, rp, nomp)
+
+
+def worst_case_gain(dm: DesignModel, K, starts: int = 6, seed: int = 0) -> dict:
+    """Worst case over the real parameters (k, m_r, delay; searched: corners, random points,
+    local refinement) of the weighted requirement of ``worstcase.requirement`` (performance
+    block and each complex block's own loop), with the exact norm (ab13dd) at the worst point."""
+    from . import worstcase as wc
+    omega = dm.omega_grid()
+    val, vals = wc.worst_case_search(dm, K, omega, starts=starts, seed=seed)
+    sp = wc.sample_plant(dm, vals, omega)
+    exact = wc.exact_requirement(sp, K) if val < 1e5 else float('inf')
+    return {'gain': exact, 'grid_gain': val,
+            'values': {k: float(f'{v:.5g}') for k, v in vals.items()}}
 
 
 def disturbance_responses(dm: DesignModel, K, values_list, omega):

@@ -9,11 +9,15 @@ over ``(V, z1, z2, wn, w1, w2)``, after the paper's use of Apkarian's robust sys
   set, search the worst parameters for the tuned controller, add them, re-tune, until the worst
   found is not significantly (2 %) above the set's value;
 - soft goals (penalties): open-loop shape (the last 0 dB crossing of ``L = -C G`` in a band
-  around the reference controller's, slope at it near -20 dB/decade), controller poles in a
+  around the reference controller's, slope at it within 10 dB/decade of the reference's -- the
+  crossing sits on the flank of the slosh resonance, steeper than the textbook -20 dB/decade;
+  without a reference -20 dB/decade), controller poles in a
   region (real part <= -0.05 omega0, modulus <= 100 omega0, damping >= 0.1), roll-off (above
   omega_c |C| under twice the reference's, or under a 20 dB/decade line), and a soft match of
   the mu controller's impulse response;
-- several starts (the first from a least-squares fit of the structure to the reference);
+- several starts: the best of a coarse grid of shapes and of a least-squares fit of the
+  structure to the reference (the mu controller may be non-minimum phase, which the structure
+  cannot follow);
 - exact norms (slycot ab13dd) on the final model set and the worst point.
 """
 from __future__ import annotations
@@ -23,6 +27,7 @@ from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
+import scipy.linalg
 import scipy.optimize
 
 from . import mu as mu_mod
@@ -48,15 +53,48 @@ def structure_response(p, omega):
         * w1 / (s + w1) * w2 / (s + w2)
 
 
+def structure_matrices(p):
+    """State space of the structure (cascade: notch/lead section, then the two low-passes)."""
+    V, z1, z2, wn, w1, w2 = p
+    # section 1: V (s^2 + 2 z1 wn s + wn^2)/(s^2 + 2 z2 wn s + wn^2), states (x1, x1')
+    a1 = np.array([[0.0, 1.0], [-wn ** 2, -2 * z2 * wn]])
+    b1 = np.array([[0.0], [1.0]])
+    c1 = V * np.array([[0.0, 2 * (z1 - z2) * wn]])      # numerator minus denominator
+    d1 = V
+    A = np.zeros((4, 4))
+    A[:2, :2] = a1
+    A[2, :2] = w1 * c1[0]
+    A[2, 2] = -w1
+    A[3, 2] = w2
+    A[3, 3] = -w2
+    B = np.zeros((4, 1))
+    B[:2] = b1
+    B[2, 0] = w1 * d1
+    C = np.array([[0.0, 0.0, 0.0, 1.0]])
+    return A, B, C, np.zeros((1, 1))
+
+
 def structure_ss(p) -> ct.StateSpace:
-    return ct.ss(structure_tf(*p))
+    return ct.ss(*structure_matrices(p))
+
+
+def structure_impulse(p, t):
+    """Impulse response on a uniform time grid (the structure is strictly proper)."""
+    A, B, C, _ = structure_matrices(p)
+    Phi = scipy.linalg.expm(A * (t[1] - t[0]))
+    x = B[:, 0].copy()
+    h = np.empty(len(t))
+    for i in range(len(t)):
+        h[i] = C[0] @ x
+        x = Phi @ x
+    return h
 
 
 @dataclass(frozen=True)
 class Goals:
     shape_weight: float = 0.3        # open-loop shape penalty weight
     rolloff_weight: float = 0.3
-    impulse_weight: float = 0.3      # soft match of the reference impulse response
+    impulse_weight: float = 0.1      # soft match of the reference impulse response
     pole_weight: float = 1.0
     crossover_band: float = 2.0      # last crossover within [w_ref / band, w_ref * band]
     min_decay: float = 0.05          # controller poles: Re <= -min_decay omega0
@@ -69,7 +107,7 @@ class Goals:
 # ---- parameter transform: x (unbounded) <-> p ---------------------------------------------
 def _to_p(x, w0):
     V = x[0] * 1e-3
-    z1 = float(np.clip(x[1], -1.0, 10.0))
+    z1 = float(np.clip(x[1], -1.0, 50.0))
     z2 = float(np.clip(abs(x[2]), 0.1, 10.0))
     wn, w1, w2 = (w0 * np.exp(np.clip(v, np.log(0.05), np.log(100.0))) for v in x[3:6])
     return np.array([V, z1, z2, wn, w1, w2])
@@ -93,13 +131,19 @@ class _Soft:
         self.ref = reference
         if reference is not None:
             self.Kref = mu_mod.freqresp(reference, omega)[0, 0]
-            self.x_ref = self._crossover(self.Kref)
+            self.x_ref = self._crossover(self.Kref) or 2.0 * self.w0
+            self.slope_ref = self._slope(np.abs(self.Kref * self.G), self.x_ref)
             self.t = np.linspace(0.0, 2.0 * 2 * np.pi / self.w0, 300)
             r = ct.impulse_response(ct.ss(reference), self.t)
             self.h_ref = np.asarray(r.outputs).ravel()
             self.h_norm = float(np.sqrt(np.trapezoid(self.h_ref ** 2, self.t)))
         else:
-            self.Kref, self.x_ref = None, 2.0 * self.w0
+            self.Kref, self.x_ref, self.slope_ref = None, 2.0 * self.w0, -1.0
+
+    def _slope(self, L, wx):
+        j = int(np.clip(np.searchsorted(self.omega, wx), 2, len(self.omega) - 3))
+        return float((np.log(L[j + 2]) - np.log(L[j - 2])) /
+                     (np.log(self.omega[j + 2]) - np.log(self.omega[j - 2])))
 
     def _crossover(self, C):
         L = np.abs(C * self.G)
@@ -124,11 +168,8 @@ class _Soft:
         else:
             lo, hi = self.x_ref / g.crossover_band, self.x_ref * g.crossover_band
             miss = max(0.0, np.log(lo / wx), np.log(wx / hi))
-            j = np.searchsorted(self.omega, wx)
-            j = int(np.clip(j, 2, len(self.omega) - 3))
-            slope = (np.log(L[j + 2]) - np.log(L[j - 2])) / \
-                (np.log(self.omega[j + 2]) - np.log(self.omega[j - 2]))
-            out['shape'] = miss ** 2 + max(0.0, abs(slope + 1.0) - 0.5) ** 2
+            slope = self._slope(L, wx)
+            out['shape'] = miss ** 2 + max(0.0, abs(slope - self.slope_ref) - 0.5) ** 2
         # roll-off above omega_c
         hf = self.omega >= self.wc
         mag = np.abs(C[hf])
@@ -149,8 +190,7 @@ class _Soft:
         out['poles'] = pen ** 2
         # impulse response match
         if self.ref is not None:
-            r = ct.impulse_response(structure_ss(p), self.t)
-            h = np.asarray(r.outputs).ravel()
+            h = structure_impulse(p, self.t)
             out['impulse'] = float(np.trapezoid((h - self.h_ref) ** 2, self.t)) / self.h_norm ** 2
         else:
             out['impulse'] = 0.0
@@ -228,7 +268,6 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     w0 = dm.omega0
     omega = dm.omega_grid(60, 15)
     soft = _Soft(dm, reference, goals, omega)
-    rng = np.random.default_rng(seed)
     names = wc.real_block_names(dm)
     nominal_vals = {n: dm.blocks[n].nominal for n in names}
     model_set = [wc.sample_plant(dm, nominal_vals, omega)]
@@ -236,7 +275,7 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     def objective(x):
         p = _to_p(x, w0)
         C = structure_response(p, omega)
-        Kss = structure_ss(p)
+        Kss = structure_matrices(p)
         hard = 0.0
         for sp in model_set:
             a = wc.closed_loop_stable(sp, Kss)
@@ -245,25 +284,34 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
             hard = max(hard, wc.requirement(sp, C))
         return hard + soft.total(soft.penalties(p, C))
 
+    # starting points: a coarse grid of shapes (gain set to the reference's |K(j omega0)|, both
+    # signs) and the least-squares fit to the reference; the best few by the objective
+    gain0 = (abs(mu_mod.freqresp(reference, [w0])[0, 0, 0]) if reference is not None
+             else 1.5e-3)
+    cands = []
+    for wn_r in (1.0, 2.0, 4.0):
+        for z1 in (0.5, 2.0, 5.0):
+            for z2 in (0.2, 0.7):
+                for wl in (5.0, 15.0):
+                    p = np.array([1.0, z1, z2, wn_r * w0, wl * w0, wl * w0])
+                    g1 = abs(structure_response(p, np.array([w0]))[0])
+                    for sgn in (1.0, -1.0):
+                        q = p.copy()
+                        q[0] = sgn * gain0 / g1
+                        cands.append(_to_x(q, w0))
     if reference is not None:
         p_fit = _fit_structure(reference, w0, omega)
-        say(f'fixed {case.name}: structure fitted to the reference: '
-            f'{dict(zip(PARAM_NAMES, np.round(p_fit, 5)))}')
-        x_starts = [_to_x(p_fit, w0)]
-    else:
-        x_starts = [_to_x([1.5e-3, 0.5, 0.5, w0, 3 * w0, 6 * w0], w0)]
-    for _ in range(starts - 1):
-        x = x_starts[0].copy()
-        x[0] *= np.exp(rng.normal(0, 0.5))
-        x[1:3] = np.clip(x[1:3] * np.exp(rng.normal(0, 0.5, 2)), 0.1, 5)
-        x[3:] += rng.normal(0, 0.5, 3)
-        x_starts.append(x)
+        cands.append(_to_x(p_fit, w0))
+    scored = sorted(((objective(x), i) for i, x in enumerate(cands)))
+    x_starts = [cands[i] for _, i in scored[:starts]]
+    say(f'fixed {case.name}: {len(cands)} candidate shapes, best start objective '
+        f'{scored[0][0]:.4f}')
 
     rounds = []
     best_x = None
     for rnd in range(goals.max_rounds):
         results = []
-        pool = x_starts if rnd == 0 else [best_x] + x_starts[1:3]
+        pool = x_starts if rnd == 0 else [best_x]
         for x0 in pool:
             r = scipy.optimize.minimize(objective, x0, method='Nelder-Mead',
                                         options={'maxfev': 1500, 'xatol': 1e-4,

@@ -111,11 +111,12 @@ class DesignModel:
         return self.generalized.M
 
     def omega_grid(self, n: int = 60, dense: int = 15) -> np.ndarray:
-        """Frequency grid (rad/s): 0.02 .. 200 omega0 log-spaced, denser around omega0."""
+        """Frequency grid (rad/s): 0.02 .. 200 omega0 log-spaced, denser around omega0, plus
+        two points near DC (1e-4, 1e-3 omega0: the weights' low-frequency end)."""
         w0 = self.omega0
         base = np.logspace(np.log10(0.02 * w0), np.log10(200 * w0), n)
         dense = w0 * np.linspace(0.7, 1.4, dense)
-        return np.unique(np.concatenate([base, dense]))
+        return np.unique(np.concatenate([[1e-4 * w0, 1e-3 * w0], base, dense]))
 
     def plant_sample(self, values=None) -> ct.StateSpace:
         """Physical plant at given uncertain values (missing: nominal)."""

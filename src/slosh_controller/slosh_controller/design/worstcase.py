@@ -64,12 +64,24 @@ def requirement(sp: SampledPlant, C) -> float:
     return val
 
 
-def closed_loop_stable(sp: SampledPlant, K: ct.StateSpace) -> float:
+def closed_loop_matrix(P: ct.StateSpace, K) -> np.ndarray:
+    """A of the loop ``u = K y`` around the last input/output of P (SISO K, positive feedback
+    as in ``StateSpace.lft``); ``K`` a StateSpace or a tuple (A, B, C, D)."""
+    Ak, Bk, Ck, Dk = (K.A, K.B, K.C, K.D) if isinstance(K, ct.StateSpace) else K
+    A, B2, C2, d = P.A, P.B[:, -1:], P.C[-1:, :], float(P.D[-1, -1])
+    dk = float(np.asarray(Dk).ravel()[0])
+    r = 1.0 / (1.0 - d * dk)
+    top = np.hstack([A + B2 @ C2 * (dk * r), B2 @ Ck * r])
+    bot = np.hstack([Bk @ C2 * r, Ak + Bk @ Ck * (r * d)])
+    return np.vstack([top, bot])
+
+
+def closed_loop_stable(sp: SampledPlant, K) -> float:
     """Spectral abscissa of the closed loop (negative: stable)."""
-    cl = sp.P.lft(ct.ss(K), nu=1, ny=1)
-    if cl.nstates == 0:
+    Acl = closed_loop_matrix(sp.P, K)
+    if Acl.size == 0:
         return -np.inf
-    return float(np.max(np.linalg.eigvals(cl.A).real))
+    return float(np.max(np.linalg.eigvals(Acl).real))
 
 
 def hinf_norm(sys) -> float:
@@ -114,7 +126,7 @@ def worst_case_search(dm: DesignModel, K, omega, starts: int = 6, seed: int = 0,
     for v0, d0 in scored[:3]:
         res = scipy.optimize.minimize(lambda d: -value(d)[0], np.array(d0), method='Powell',
                                       bounds=[(-1, 1)] * len(blocks),
-                                      options={'maxfev': 60, 'xtol': 1e-2, 'ftol': 1e-3})
+                                      options={'maxfev': 40, 'xtol': 1e-2, 'ftol': 1e-3})
         if -res.fun > best_v:
             best_v, best_d = -res.fun, np.clip(res.x, -1, 1)
     return best_v, value(best_d)[1]
