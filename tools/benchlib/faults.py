@@ -22,7 +22,7 @@ from the fault until the platform is at rest for good, slosh amplitude at the fa
 
     ./bench faults [--only NAME,...] [--list] [--fault-at S] [--observe S] [--free-motion S]
                    [--cycles N] [--case C] [--controller NAME] [--seed N] [--retries N]
-                   [--transport default|udp]
+                   [--transport graph|shm]
                    [--json PATH] [--out DIR]
 Last line: RESULT faults_passed=<n>/<m> limit_violations=<k>.
 """
@@ -206,7 +206,7 @@ def run_fault(fault, run_dir, opts, say):
     logs = run_dir / 'logs'
     mcap = run_dir / 'recording.mcap'
     started = time.monotonic()
-    extra_env = {'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4'} if opts.transport == 'udp' else None
+    extra_env = {'FASTDDS_BUILTIN_TRANSPORTS': 'DEFAULT'} if opts.transport == 'shm' else None
     with ProcessGroup(domain, logs, extra_env) as group:
         group.start('recorder', [sys.executable, '-m', 'benchlib.recorder', str(mcap)])
         rest = [s for s in specs if s.name != 'sequencer']
@@ -545,10 +545,10 @@ def main(argv=None):
                    help='s of free motion before engage (default 5; standard: 10)')
     p.add_argument('--cycles', type=int, default=None,
                    help='excitation cycles (default: the standard scenario\'s)')
-    p.add_argument('--transport', choices=('default', 'udp'), default='default',
-                   help="DDS transport: Fast DDS's default (shared memory + UDP) or UDPv4 only "
-                        '(FASTDDS_BUILTIN_TRANSPORTS; a SIGKILLed peer can stall the others '
-                        'through shared memory)')
+    p.add_argument('--transport', choices=('graph', 'shm'), default='graph',
+                   help="DDS transport: the graph's (graph.yaml environment: UDPv4 only) or "
+                        "Fast DDS's default with shared memory, to reproduce the stall a "
+                        'SIGKILLed peer causes through it')
     p.add_argument('--retries', type=int, default=1,
                    help='runs again a run that never got to its fault (default 1)')
     p.add_argument('--json', default=None, help='also write the rows to this file')

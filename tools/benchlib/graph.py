@@ -24,6 +24,12 @@ def load_graph():
     return yaml.safe_load(config_path('slosh_controller', 'graph.yaml').read_text())
 
 
+def graph_environment():
+    """The graph's process environment (graph.yaml ``environment``: the DDS transport); a value
+    set in this process's environment wins, as in the launch file."""
+    return {k: os.environ.get(k, str(v)) for k, v in (load_graph().get('environment') or {}).items()}
+
+
 @dataclass
 class NodeSpec:
     name: str
@@ -117,7 +123,7 @@ class ProcessGroup:
         self.domain_id = domain_id
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
-        self.env = ros_env(domain_id, extra_env)
+        self.env = ros_env(domain_id, {**graph_environment(), **(extra_env or {})})
         self.procs = {}
 
     def start(self, name, cmd):

@@ -39,13 +39,11 @@ import socket
 import threading
 import time
 
-import rclpy
 from lifecycle_msgs.msg import State as LifecycleStateMsg
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from slosh_msgs.msg import HexapodFeedback, HexapodSetpoint, HexapodState
 
-from hexapod_driver import ros_qos, topics, wire
+from hexapod_driver import ros_qos, ros_util, topics, wire
 from hexapod_driver.bridge_core import (STATE_ARMED, STATE_EMERGENCY_STOP, STATE_HOLDING, STATE_NAMES,
                                         STATE_WAITING_FOR_RIG, BridgeCore, SafetyParameters)
 from hexapod_driver.command_shaper import ShaperParameters
@@ -585,23 +583,9 @@ class CommandBridgeNode(LifecycleNode):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = CommandBridgeNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if node.autostart:
-            node.start_autostart()
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    ros_util.run_node(CommandBridgeNode, args,
+                      start=lambda n: n.start_autostart() if n.autostart else None,
+                      close=lambda n: n.close())
 
 
 if __name__ == '__main__':

@@ -20,13 +20,11 @@ them from then on. /diagnostics once per ``diagnostics_period``, with the lifecy
 """
 import threading
 
-import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from geometry_msgs.msg import WrenchStamped
 from slosh_msgs.msg import LoadCellSample
 
-from hexapod_driver import ros_qos, topics
+from hexapod_driver import ros_qos, ros_util, topics
 from hexapod_driver.load_cell_pipeline import LoadCellPipeline, block_size_for, tare_wrench_text
 from hexapod_driver.load_cells import LoadCellGeometry
 from hexapod_driver.ros_util import Diagnostics, declare, declare_shared, to_time, udp_socket
@@ -255,23 +253,9 @@ class ForceSensorNode(LifecycleNode):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = ForceSensorNode()
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
-        if node.autostart:
-            node.start_autostart()
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+    ros_util.run_node(ForceSensorNode, args,
+                      start=lambda n: n.start_autostart() if n.autostart else None,
+                      close=lambda n: n.close())
 
 
 if __name__ == '__main__':

@@ -1,5 +1,6 @@
-"""Small rclpy helpers shared by the two driver nodes: parameter declaration with descriptors and
-ranges, time conversion, diagnostics, UDP sockets. Shell code: the logic lives in the core modules."""
+"""Small rclpy helpers shared by the nodes: the process main (executor choice), parameter
+declaration with descriptors and ranges, time conversion, diagnostics, UDP sockets. Shell code:
+the logic lives in the core modules."""
 import math
 import socket
 
@@ -10,6 +11,37 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from hexapod_driver import ros_qos, topics
 
 MAX_STAMP = 2.0 ** 31     # builtin_interfaces/Time.sec is int32
+def run_node(factory, args=None, start=None, close=None):
+    """A node process's main: init, build the node, spin until Ctrl-C or shutdown, clean up.
+    ``start(node)`` runs once the node is in the executor (lifecycle autostart), ``close(node)``
+    before the node is destroyed (sockets, threads); both optional.
+
+    The stock SingleThreadedExecutor: rclpy's experimental EventsExecutor (cheaper per
+    callback) was tried here and in this Jazzy build serves no lifecycle services, has no guard
+    conditions, and its spin never let the main thread run again in a bare publisher /
+    subscriber test."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    rclpy.init(args=args)
+    node = None
+    executor = None
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        if start is not None:
+            start(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            if close is not None:
+                close(node)
+            if executor is not None:
+                executor.remove_node(node)
+            node.destroy_node()
+        rclpy.try_shutdown()
 
 
 def declare(node, name, default, description, low=None, high=None, read_only=False):

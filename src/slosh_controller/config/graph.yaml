@@ -6,6 +6,13 @@
 # and then its own file <package>/config/<name>.yaml. `sim_only` nodes are left out on the rig;
 # going to hardware means not starting them and loading the drivers' hardware addresses
 # (hexapod_driver/config/rig_hardware.yaml) - nothing else changes.
+# Process environment of every node (launch file and runner; a value already set in the caller's
+# environment wins). UDPv4 only: with Fast DDS's default shared-memory transport (Jazzy, Fast DDS
+# 2.14) a SIGKILLed node stalled its peers' delivery for seconds - in the fault campaign the
+# bridge got no controller command for 3 s after the stroke loop was killed, and the hexapod
+# reached the stroke limit (eProsima/Fast-DDS#5469 describes kill -9 of one subscriber
+# affecting the others). Loopback UDP costs ~0.1 ms a hop here (./bench latency).
+environment: {FASTDDS_BUILTIN_TRANSPORTS: UDPv4}
 shared_params: {package: slosh_controller, file: bench.yaml}
 hardware_params: {package: hexapod_driver, file: rig_hardware.yaml}
 nodes:

@@ -2,13 +2,14 @@
 
 Starts the graph described in config/graph.yaml, one process per node. With use_sim:=false the
 rig simulator is left out and the drivers load hexapod_driver/config/rig_hardware.yaml (the
-rig's addresses). slosh_sim is only needed with use_sim:=true.
+rig's addresses). slosh_sim is only needed with use_sim:=true. The graph's ``environment``
+(DDS transport) is set for every node unless the caller's environment sets it already.
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 import yaml
@@ -27,7 +28,8 @@ def _nodes(context):
         graph = yaml.safe_load(f)
     shared = _config(**graph['shared_params'])
     hardware = _config(**graph['hardware_params'])
-    actions = []
+    actions = [SetEnvironmentVariable(k, os.environ.get(k, str(v)))
+               for k, v in (graph.get('environment') or {}).items()]
     for spec in graph['nodes']:
         if spec.get('sim_only') and not use_sim:
             continue

@@ -25,13 +25,11 @@ input, so the controller's discrete dynamics stay in time.
 import math
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from slosh_msgs.msg import AccelerationCommand, ControllerStatus
 from slosh_msgs.srv import Engage
 
-from hexapod_driver import ros_qos, topics
+from hexapod_driver import ros_qos, ros_util, topics
 from hexapod_driver.ros_util import Diagnostics, declare, to_seconds
 from slosh_controller import controller_file
 from slosh_controller.controller_file import ControllerFileError
@@ -414,14 +412,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = ControllerNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    node.destroy_node()
-    rclpy.try_shutdown()
+    ros_util.run_node(ControllerNode, args)
 
 
 if __name__ == '__main__':

@@ -23,13 +23,11 @@ sample). max_age_s, setpoint_timeout_s, force_limit and frozen_samples can be ch
 import math
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rcl_interfaces.msg import SetParametersResult
 from slosh_msgs.msg import SloshEstimate
 
-from hexapod_driver import ros_qos, topics
+from hexapod_driver import ros_qos, ros_util, topics
 from hexapod_driver.ros_util import Diagnostics, declare, to_seconds
 from slosh_controller.estimator import SloshEstimator
 from slosh_controller.loop_monitor import LoopMonitor
@@ -237,14 +235,7 @@ class EstimatorNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = EstimatorNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    node.destroy_node()
-    rclpy.try_shutdown()
+    ros_util.run_node(EstimatorNode, args)
 
 
 if __name__ == '__main__':

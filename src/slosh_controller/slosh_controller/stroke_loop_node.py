@@ -10,12 +10,10 @@ can be switched at run time.
 import math
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from slosh_msgs.msg import AccelerationCommand
 
-from hexapod_driver import ros_qos, topics
+from hexapod_driver import ros_qos, ros_util, topics
 from hexapod_driver.ros_util import Diagnostics, declare, to_seconds
 from slosh_controller.loop_monitor import LoopMonitor
 from slosh_controller.plant_case import load_case
@@ -130,14 +128,7 @@ class StrokeLoopNode(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = StrokeLoopNode()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    node.destroy_node()
-    rclpy.try_shutdown()
+    ros_util.run_node(StrokeLoopNode, args)
 
 
 if __name__ == '__main__':

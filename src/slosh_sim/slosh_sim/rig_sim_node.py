@@ -12,15 +12,13 @@ import gc
 import threading
 import time
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from slosh_msgs.msg import SimTruth
 
-from hexapod_driver import ros_qos, topics
+from hexapod_driver import ros_qos, ros_util, topics
 from slosh_controller.plant_case import load_case
 from slosh_sim.drive import DriveLimits
 from slosh_sim.fluid import FLUID_MODELS
@@ -248,16 +246,7 @@ class RigSim(Node):
 
 
 def main(args=None):
-    rclpy.init(args=args)
-    node = RigSim()
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.shutdown()
-        node.destroy_node()
-        rclpy.try_shutdown()
+    ros_util.run_node(RigSim, args, close=lambda n: n.shutdown())
 
 
 if __name__ == '__main__':
