@@ -39,6 +39,23 @@ def cmd_demo(args):
              fluid_model=args.fluid or 'default', run_dir=str(run_dir))
     evaluate.plot(s, run_dir / 'test_figure.png',
                   f'{args.case}, {args.scenario}, controller {args.controller}')
+    figures = ['test_figure.png']
+    if (args.fluid or '').startswith('multimodal'):
+        # the rig's free surface: the multimodal model is deterministic, replayed on the
+        # recorded tank acceleration (issue 5's picture: snapshots, wall wave beside the force)
+        from slosh_controller.plant_case import load_case
+        from slosh_sim.fluid_multimodal import replay_surface_report
+        import numpy as np
+        t, first = np.unique(s['truth_t'], return_index=True)   # a repeated stamp now and then
+        try:
+            replay_surface_report(load_case(args.case).truth(), t - t[0],
+                                  s['truth_hexapod_acceleration'][first],
+                                  run_dir / 'free_surface.png',
+                                  title=f'{args.case}, {args.scenario}, controller '
+                                        f'{args.controller}: multimodal free surface')
+            figures.append('free_surface.png')
+        except Exception as err:  # noqa: BLE001 - the picture must not cost the run's metrics
+            print(f'free-surface picture not drawn: {err}')
     (run_dir / 'metrics.json').write_text(json.dumps(evaluate.json_safe(m), indent=2) + '\n')
     if args.json:
         Path(args.json).write_text(json.dumps(evaluate.json_safe(m), indent=2) + '\n')
@@ -46,7 +63,7 @@ def cmd_demo(args):
     print()
     for k, v in m.items():
         print(f'  {k:<{width}}  {v:.4g}' if isinstance(v, float) else f'  {k:<{width}}  {v}')
-    print(f'\nrun directory: {run_dir} (metrics.json, test_figure.png, recording.mcap)')
+    print(f'\nrun directory: {run_dir} (metrics.json, {", ".join(figures)}, recording.mcap)')
     print(f'RESULT cycles_to_10pct={m["cycles_to_10pct"]:.3f} max_stroke_m={m["max_stroke_m"]:.4f} '
           f'peak_accel_mps2={m["peak_accel_mps2"]:.3f} open_loop_period_s={m["open_loop_period_s"]:.4f}')
     return 0
