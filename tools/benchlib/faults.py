@@ -79,7 +79,7 @@ def fault_list():
                                ('rig_sim', r'drive braked')),
             'slosh_estimator': (('slosh_controller', r'no estimate'),),
             'slosh_controller': (('command_bridge', r'no controller command'),),
-            'stroke_loop': (),
+            'stroke_loop': (('command_bridge', r'no stroke-loop command'),),
             'sequencer': (),
         }[node]
         outcome = 'damping' if node in ('stroke_loop', 'sequencer') else 'rest'

@@ -58,7 +58,8 @@ from dataclasses import dataclass, fields
 
 from hexapod_driver import wire
 from hexapod_driver.command_shaper import (MODE_RETURNING, MODE_RUN, MODE_STOPPED, MODE_STOPPING,
-                                           SOURCE_CONTROLLER, SOURCES, CommandShaper)
+                                           SOURCE_CONTROLLER, SOURCE_STROKE_LOOP, SOURCES,
+                                           CommandShaper)
 from hexapod_driver.step_clock import StepClock
 
 MAX_STAMP = 2.0 ** 31     # s; stamps must fit builtin_interfaces/Time
@@ -160,6 +161,8 @@ class BridgeCore:
         self.changes = []              # Change records not yet taken by the node
         self._disarm_request = None    # reason: the node should take its lifecycle to INACTIVE
         self.last_controller_rx = None
+        self.last_source_rx = {}           # source -> arrival time of its latest accepted command
+        self._armed_at = None
         self.max_command_gap = 0.0     # s, longest gap between controller commands while armed
         self.last_feedback = None
         self.last_feedback_rx = None
@@ -304,6 +307,7 @@ class BridgeCore:
         self.shaper.resume()
         self.armed = True
         self.last_controller_rx = now            # the command watchdog starts now
+        self._armed_at = now
         self._disarm_request = None
         self._update(now, 'armed')
         return True, f'armed at x = {self.shaper.x:.4f} m'
@@ -375,6 +379,18 @@ class BridgeCore:
         self.last_problem = message
         return []
 
+    def stroke_loop_silent(self, now):
+        """Seconds since the stroke loop's last command while armed and following the sources
+        for longer than the shaper's source timeout (its command counts as zero then: only the
+        stroke-safe envelope keeps the travel), else None."""
+        if not self.armed:
+            return None
+        last = self.last_source_rx.get(SOURCE_STROKE_LOOP)
+        since = self._armed_at if last is None or last < self._armed_at else last
+        if now - since <= self.shaper.params.source_timeout:
+            return None
+        return now - since
+
     def command(self, source, acceleration, now, stamp=None, frame_id=None):
         """A command received at ``now``; returns the Setpoints to send (maybe none)."""
         s = self.safety
@@ -405,6 +421,7 @@ class BridgeCore:
             return []                                   # counted by the shaper
         if stamp is not None:
             self._last_stamp[source] = stamp
+        self.last_source_rx[source] = now
         if not self.armed:
             self.ignored_commands += 1
         if source != SOURCE_CONTROLLER:

@@ -517,6 +517,8 @@ class CommandBridgeNode(LifecycleNode):
                           last_feedback_problem=self.fb_last_error or 'none')
             if core.last_controller_rx is not None:
                 values['command_age_s'] = now - core.last_controller_rx
+            stroke_silent = core.stroke_loop_silent(now)
+            values['stroke_loop_silent_s'] = stroke_silent if stroke_silent is not None else 0.0
             fb = core.last_feedback
             if fb is not None:
                 values.update(feedback_age_s=now - core.last_feedback_rx, feedback_position=fb.position,
@@ -538,6 +540,10 @@ class CommandBridgeNode(LifecycleNode):
             level, message = Diagnostics.WARN, f'{name}; rig feedback stale'
         elif fb.status != wire.STATUS_OK:
             level, message = Diagnostics.WARN, f'{name}; rig status {fb.status}'
+        elif stroke_silent is not None:
+            level, message = Diagnostics.WARN, (f'{name}; no stroke-loop command for '
+                                                f'{stroke_silent:.1f} s: only the stroke envelope '
+                                                'keeps the travel')
         elif drops > last_drops:
             level, message = Diagnostics.WARN, (f'{name}; {drops - last_drops} inputs dropped: '
                                                 f'{core.last_problem or self.fb_last_error}')

@@ -399,6 +399,27 @@ def test_command_watchdog_stops_when_the_controller_goes_silent():
     assert b.core.state == bc.STATE_HOLDING and b.core.shaper.at_rest
 
 
+def test_a_silent_stroke_loop_is_noticed_after_the_source_timeout_and_forgotten_when_it_returns():
+    b = Bench().arm()
+    timeout = b.core.shaper.params.source_timeout
+    # the stroke loop answers every step for a while: not silent
+    for _ in range(20):
+        b.tick(0.0)
+        b.core.command(cs.SOURCE_STROKE_LOOP, 0.01, b.t, stamp=b.t - 0.002, frame_id='hexapod_base')
+    assert b.core.stroke_loop_silent(b.t) is None
+    t_last = b.t
+    n = int(round(timeout / DT))
+    b.tick(0.0, n=n - 1)                   # controller only, up to the timeout: not yet
+    assert b.core.stroke_loop_silent(b.t) is None
+    b.tick(0.0, n=3)
+    assert b.core.stroke_loop_silent(b.t) == pytest.approx(b.t - t_last)
+    b.core.command(cs.SOURCE_STROKE_LOOP, 0.0, b.t, stamp=b.t - 0.002, frame_id='hexapod_base')
+    assert b.core.stroke_loop_silent(b.t) is None
+    b.core.disarm(b.t)
+    b.tick(0.0, n=3 * n)
+    assert b.core.stroke_loop_silent(b.t) is None          # disarmed: nothing to warn about
+
+
 def test_feedback_watchdogs_loss_inconsistency_and_rig_fault():
     # loss
     b = Bench(safety=SafetyParameters(feedback_timeout=0.05)).arm()
