@@ -1,7 +1,8 @@
 """The simulated rig at the wire: UDP in (HXSP setpoints), UDP out (LCEL load cells, HXFB
 feedback), a real-time 1 kHz loop around the pure ``rig.Rig`` core. No rclpy here: the node
 (``rig_sim_node``) declares parameters, runs ``RigServer.run`` in a thread and publishes what
-``snapshot()`` and ``counters()`` give.
+``take_snapshot()`` (each tick's sample at most once: truth stamps strictly increase) and
+``counters()`` give.
 
 The loop keeps an absolute schedule on the monotonic clock (tick k at T_k = t0 + k dt). Between
 ticks it waits in ``select`` on the setpoint socket with the time left to the next tick as
@@ -109,6 +110,7 @@ class RigServer:
         self._limited_since_feedback = False
         self._rig_limit_since_feedback = False
         self.snapshot_value = None           # (wall time, RigSample) of the newest step
+        self._taken_stamp = None             # wall time of the newest snapshot taken
         self.thread_cpu_s = 0.0
         self.sock_in = None
         self.sock_out = None
@@ -342,6 +344,18 @@ class RigServer:
     # --- what the node publishes ----------------------------------------------------------------
     def snapshot(self):
         return self.snapshot_value
+
+    def take_snapshot(self):
+        """The newest tick's (wall time, RigSample) once: None if no tick ran since the last one
+        taken (or its stamp is not newer). The truth publisher calls it from its own timer; a
+        timer that fires again before the loop ticked (the loop late, a late timer firing back to
+        back) would otherwise publish the same sample twice, with the same stamp."""
+        snap = self.snapshot_value
+        if snap is None or (self._taken_stamp is not None and snap[0] <= self._taken_stamp):
+            return None
+        self._taken_stamp = snap[0]
+        return snap
+
 
     def counters(self):
         return {

@@ -172,7 +172,7 @@ class RigSim(Node):
         return SetParametersResult(successful=True)
 
     def _publish_truth(self):
-        snap = self.server.snapshot()
+        snap = self.server.take_snapshot()     # None: no tick since the last one published
         if snap is None:
             return
         stamp, s = snap

@@ -130,6 +130,23 @@ def test_setpoint_valid_at_its_send_time(setup):
     assert server.counters()['drive_stamp_stale'] == 1
 
 
+def test_each_tick_is_taken_once(setup):
+    """The truth publisher's timer may fire twice before the loop ticks again (both late): the
+    second call gets nothing, so no truth sample is published twice with the same stamp."""
+    server, _, _ = setup
+    assert server.take_snapshot() is None                  # no tick yet
+    t0 = time.monotonic()
+    server.tick(t0)
+    first = server.take_snapshot()
+    assert first is not None and server.take_snapshot() is None
+    assert server.snapshot() is first                      # the plain view is unchanged
+    server.tick(t0 + server.dt)
+    server.tick(t0 + 2 * server.dt)
+    newest = server.take_snapshot()
+    assert newest[0] > first[0] and newest[1].time == pytest.approx(3 * server.dt)
+    assert server.take_snapshot() is None
+
+
 def test_latency_counted_only_for_a_new_source_sample_time(setup):
     """The bridge's watchdog steps repeat the last controller stamp: such a setpoint's age since
     that stamp is not a loop latency. Only setpoints whose source time changed are timed."""
