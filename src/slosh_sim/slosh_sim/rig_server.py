@@ -10,12 +10,15 @@ timeout, so it sleeps, wakes on a datagram, and never spins. Arrival times are t
 receive timestamps (``SO_TIMESTAMPNS``, CLOCK_REALTIME = ``time.time()``, the wire's clock) where
 Linux offers them, else ``time.time()`` when read; so a thread the OS did not schedule for a
 while still measures true arrival times and latencies. A tick applies the setpoints that
-arrived up to T_k (each at its own arrival time within the step, valid at its own send time
-``time``: the drive runs the stamped trajectory, so arrival jitter does not shift it), steps the rig, sends one LCEL datagram
-(sample time = ``time.time()`` of T_k, i.e. the wall clock at the scheduled sample instant, and
-its own sequence counter) and, every ``feedback_every`` ticks, one HXFB datagram. A late wake-up
-runs the missed ticks back to back, so the sample stream stays gap free; more than ``max_lag_s``
-behind, the schedule restarts from now (counted in ``overruns``; the stream then has a gap).
+arrived up to T_k (each at its own arrival time, valid at its own send time ``time``: the drive
+runs the stamped trajectory, so arrival jitter does not shift it), steps the rig, sends one LCEL
+datagram (sample time = ``time.time()`` of T_k, i.e. the wall clock at the scheduled sample
+instant, and its own sequence counter) and, every ``feedback_every`` ticks, one HXFB datagram.
+A late wake-up reads the clock, then drains the socket (so every setpoint that arrived by then
+is queued) and runs the missed ticks back to back, each applying the setpoints that arrived by
+its own T_k: the drive gets the stream as if the loop had been on time, and the sample stream
+stays gap free. More than ``max_lag_s`` behind, the schedule restarts from now (counted in
+``overruns``; the stream then has a gap).
 
 Every accepted setpoint (right peer, valid datagram, new sequence number) is checked against the
 command bridge's limits the simulator is told (``setpoint_limits``) and counted in
@@ -221,16 +224,18 @@ class RigServer:
         return {n: until - now for n, until in self.fault_until.items() if now < until}
 
     def _apply_inbox(self, scheduled_mono):
-        """Setpoints that arrived up to the end of this step (T_k), each at its arrival within
-        the step (rig time at the step's start is T_k - dt) and valid at its send time ``time``
+        """Setpoints that arrived up to the end of this step (T_k), each at its arrival (rig time
+        at the step's start is T_k - dt; a setpoint applied later than the step it arrived in
+        keeps its true arrival, in the past of the drive) and valid at its send time ``time``
         (same clock as the arrival: the rig time of the stamp is arrival - (arrival wall time -
-        ``time``)); the drive checks the stamp's plausibility and the sequence."""
+        ``time``)); the drive checks the stamp's plausibility and the sequence. The arrival is
+        not clamped into the step: the stamp is derived from it, so a clamped arrival moved the
+        stamp too, and the drive played the setpoint that much later, off its trajectory."""
         rig, dt = self.rig, self.dt
         inbox = self._inbox
         while inbox and (inbox[0][1] is None or inbox[0][1] <= scheduled_mono):
             arrival_wall, arrival_mono, sp = inbox.popleft()
             offset = 0.0 if arrival_mono is None else arrival_mono - (scheduled_mono - dt)
-            offset = min(max(offset, -dt), dt)
             at = rig.time + offset
             rig.setpoint(sp.position, sp.velocity, sp.acceleration, at=at,
                          stamp=at - (arrival_wall - sp.time), sequence=sp.sequence)
@@ -326,8 +331,12 @@ class RigServer:
                 if ready:
                     self._drain()
                 continue
-            self._drain()
+            # now first, then drain: every setpoint that arrived by now is in the inbox before
+            # the ticks up to now run (draining first, a thread that lost the CPU between the
+            # drain and reading the clock ran the ticks of that pause without the setpoints
+            # that arrived in it, and applied them a burst late)
             now = time.monotonic()
+            self._drain()
             late = now - next_tick
             if late > self.config.max_lag_s:
                 self.overruns += 1
@@ -355,7 +364,6 @@ class RigServer:
             return None
         self._taken_stamp = snap[0]
         return snap
-
 
     def counters(self):
         return {
