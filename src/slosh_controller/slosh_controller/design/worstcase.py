@@ -20,8 +20,9 @@ import scipy.optimize
 from .lft_model import DesignModel
 from . import mu as mu_mod
 
-__all__ = ['SampledPlant', 'sample_plant', 'requirement', 'worst_case_search', 'hinf_norm',
-           'exact_requirement', 'real_block_names']
+__all__ = ['SampledPlant', 'sample_plant', 'requirement', 'requirement_channels',
+           'worst_case_search', 'hinf_norm', 'exact_requirement', 'real_block_names',
+           'closed_loop_matrix', 'closed_loop_stable']
 
 
 def real_block_names(dm: DesignModel) -> list:
@@ -52,16 +53,29 @@ def _lft_response(R, C):
     return R11 + np.einsum('ikf,f,kjf->ijf', R12, g, R21)
 
 
-def requirement(sp: SampledPlant, C) -> float:
-    """Max over frequency of: sigma_max of the 2x2 performance block, |w_i -> z_i| of each
-    complex block. ``C``: controller frequency response on the plant's grid."""
-    N = _lft_response(sp.R, np.asarray(C))
+def requirement_channels(sp: SampledPlant, C) -> np.ndarray:
+    """Per channel and frequency, shape ``(1 + ncomplex, nf)``: sigma_max of the weighted
+    performance block, then ``|w_i -> z_i|`` of each complex block. ``C``: controller frequency
+    response on the plant's grid."""
+    C = np.asarray(C)
+    if C.shape != sp.R.shape[-1:]:
+        raise ValueError(f'controller response has {C.shape} points, the plant grid '
+                         f'{sp.R.shape[-1]}')
+    N = _lft_response(sp.R, C)
     nc = sp.ncomplex
     perf = np.moveaxis(N[nc:, nc:, :], -1, 0)
-    val = float(np.max(np.linalg.svd(perf, compute_uv=False)[:, 0]))
+    out = np.empty((1 + nc, N.shape[-1]))
+    out[0] = np.linalg.svd(perf, compute_uv=False)[:, 0]
     for i in range(nc):
-        val = max(val, float(np.max(np.abs(N[i, i, :]))))
-    return val
+        out[1 + i] = np.abs(N[i, i, :])
+    return out
+
+
+def requirement(sp: SampledPlant, C) -> float:
+    """Max over frequency of: sigma_max of the 2x2 performance block, |w_i -> z_i| of each
+    complex block (:func:`requirement_channels`). ``C``: controller frequency response on the
+    plant's grid."""
+    return float(np.max(requirement_channels(sp, C)))
 
 
 def closed_loop_matrix(P: ct.StateSpace, K) -> np.ndarray:
@@ -84,22 +98,28 @@ def closed_loop_stable(sp: SampledPlant, K) -> float:
     return float(np.max(np.linalg.eigvals(Acl).real))
 
 
-def hinf_norm(sys) -> float:
-    """Exact H-infinity norm (slycot ab13dd through control.linfnorm)."""
-    g, _ = ct.linfnorm(ct.ss(sys))
-    return float(g)
+def hinf_norm(sys, return_frequency: bool = False):
+    """Exact H-infinity norm (slycot ab13dd through control.linfnorm); ``inf`` for an unstable
+    system. With ``return_frequency``: ``(norm, peak frequency in rad/s)``."""
+    sys = ct.ss(sys)
+    if sys.nstates and np.max(np.linalg.eigvals(sys.A).real) >= 0:
+        return (np.inf, np.nan) if return_frequency else np.inf
+    g, w = ct.linfnorm(sys)
+    return (float(g), float(w)) if return_frequency else float(g)
 
 
-def exact_requirement(sp: SampledPlant, K) -> float:
-    """:func:`requirement` with exact norms of the closed loop (ab13dd)."""
+def exact_requirement(sp: SampledPlant, K, return_frequency: bool = False):
+    """:func:`requirement` with exact norms of the closed loop (ab13dd); with
+    ``return_frequency`` also the frequency of the largest channel's peak."""
     cl = sp.P.lft(ct.ss(K), nu=1, ny=1)
     nc = sp.ncomplex
-    n_out = cl.noutputs
-    perf = cl[list(range(nc, n_out)), list(range(nc, cl.ninputs))]
-    val = hinf_norm(perf)
+    perf = cl[list(range(nc, cl.noutputs)), list(range(nc, cl.ninputs))]
+    best = hinf_norm(perf, return_frequency=True)
     for i in range(nc):
-        val = max(val, hinf_norm(cl[i, i]))
-    return val
+        v = hinf_norm(cl[i, i], return_frequency=True)
+        if v[0] > best[0]:
+            best = v
+    return best if return_frequency else best[0]
 
 
 def worst_case_search(dm: DesignModel, K, omega, starts: int = 6, seed: int = 0,
