@@ -84,17 +84,33 @@ def cmd_fixed(args):
     return 0
 
 
+def _run_case_name(run: Path):
+    """The case a bench run was made with (its metrics.json), or None."""
+    d = run.parent if run.is_file() else run
+    try:
+        return json.loads((d / 'metrics.json').read_text()).get('case')
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def cmd_identify(args):
     from . import identify
     run = Path(args.run)
     data = identify.load_record(run)
-    case = _case(args.case) if args.case else None
-    fit = identify.identify_pulse(data.t, data.acceleration, data.force, case=case)
+    case_name = args.case or _run_case_name(run)
+    if not case_name:
+        raise ValueError(f'{run}: no --case given and no metrics.json naming one; the case file '
+                         'needs the tank, liquid and rig of a base case (--case 600L)')
+    case = _case(case_name)
+    fit = identify.identify_pulse(data.t, data.acceleration, data.force, case=case,
+                                  source=data.source)
     print(fit.report())
     out = Path(args.output) if args.output else (run.parent if run.is_file() else run) / \
         'identified_case.yaml'
     identify.write_case(fit, out, base=case)
-    print(f'wrote {out}')
+    print(f'wrote {out} (base case {case.name})')
+    print(f'RESULT m_r={fit.value("m_r"):.2f} k={fit.value("k"):.1f} m_s={fit.value("m_s"):.2f} '
+          f'c={fit.value("c"):.3f} omega0={fit.omega0:.4f} residual_rms={fit.residual_rms:.4g}')
     return 0
 
 
@@ -161,7 +177,8 @@ def build_parser():
     q = sub.add_parser('identify', help='identify m_r, k, m_s, c from a pulse record')
     q.add_argument('run', help='run directory (with an MCAP file), .mcap or .csv')
     q.add_argument('-o', '--output', help='case file to write')
-    q.add_argument('--case', help='case to start from and to complete the written file')
+    q.add_argument('--case', help='base case (tank, liquid, rig, uncertainty) of the written '
+                   'file; default: the case in the run\'s metrics.json')
     q.set_defaults(func=cmd_identify)
     q = sub.add_parser('analyze', help='analyse a controller file')
     q.add_argument('file')

@@ -23,7 +23,6 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
-import control as ct
 import numpy as np
 import scipy.optimize
 import scipy.signal
@@ -92,13 +91,20 @@ def load_mcap(path) -> PulseRecord:
     with open(path, 'rb') as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         for _s, channel, _m, msg in reader.iter_decoded_messages(topics=want):
-            st = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+            st = (msg.header.stamp.sec, msg.header.stamp.nanosec)
             if channel.topic == topics.WRENCH.name:
                 data[channel.topic].append((st, msg.wrench.force.x))
             else:
                 data[channel.topic].append((st, msg.acceleration))
-    force = np.array(data[topics.WRENCH.name])
-    acc = np.array(data[topics.HEXAPOD_FEEDBACK.name] or data[topics.HEXAPOD_SETPOINT.name])
+    # stamps relative to the first one, in integer nanoseconds first (float seconds since the
+    # epoch resolve only ~0.2 us)
+    first = min((rows[0][0] for rows in data.values() if rows), default=(0, 0))
+
+    def arr(rows):
+        return np.array([((s - first[0]) + (ns - first[1]) * 1e-9, v) for (s, ns), v in rows],
+                        dtype=float).reshape(-1, 2)
+    force = arr(data[topics.WRENCH.name])
+    acc = arr(data[topics.HEXAPOD_FEEDBACK.name] or data[topics.HEXAPOD_SETPOINT.name])
     if len(force) < 20 or len(acc) < 20:
         raise ValueError(f'{path}: too few force ({len(force)}) or acceleration ({len(acc)}) '
                          'messages for an identification')
@@ -129,13 +135,19 @@ def load_record(path) -> PulseRecord:
 
 # ---------------------------------------------------------------------------------------------
 def simulate_pulse(t, acceleration, m_r, k, m_s, c, offset=0.0):
-    """Measured force of the design model for an acceleration record (linear interpolation
-    between samples): ``F_s = m_r a - F_slosh + offset``."""
+    """Measured force of the design model for an acceleration record on a uniform time grid,
+    the acceleration linear between samples: ``F_s = m_r a - F_slosh + offset`` with
+    ``F_slosh / a = -m_s (c s + k) / (m_s s^2 + c s + k)``, discretised exactly for that input
+    (first-order hold, scipy ``cont2discrete``) and run as a filter."""
     t = np.asarray(t, dtype=float)
     a = np.asarray(acceleration, dtype=float)
-    slosh = ct.tf([-m_s * c, -m_s * k], [m_s, c, k])   # F_slosh / a = -m_s (c s + k) / (m_s s^2 + c s + k)
-    r = ct.forced_response(slosh, t, a)
-    return m_r * a - np.asarray(r.outputs).ravel() + offset
+    d = np.diff(t)
+    dt = float(d.mean())
+    if not np.all(np.abs(d - dt) <= 1e-6 * dt):
+        raise ValueError('simulate_pulse needs uniformly spaced sample times')
+    num, den, _ = scipy.signal.cont2discrete(([-m_s * c, -m_s * k], [m_s, c, k]), dt,
+                                             method='foh')
+    return m_r * a - scipy.signal.lfilter(np.ravel(num), den, a) + offset
 
 
 @dataclass
@@ -174,6 +186,24 @@ class PulseFit:
         lines.append(f'  residual rms {self.residual_rms:.4g} N ({100 * self.residual_relative:.2f} '
                      '% of the force rms)')
         return '\n'.join(lines)
+
+
+def _uniform(rec: PulseRecord, max_gap: float = 10.0) -> PulseRecord:
+    """The record on a uniform time grid (the simulation of the fit needs one): as is if the
+    sample times are uniform to 1e-6 of the step, else linearly interpolated at the median step
+    (a recording's stamps jitter). A gap of more than ``max_gap`` steps is refused."""
+    d = np.diff(rec.t)
+    dt = float(np.median(d))
+    if np.all(np.abs(d - dt) <= 1e-6 * dt):
+        return rec
+    i = int(np.argmax(d))
+    if d[i] > max_gap * dt:
+        raise ValueError(f'{rec.source}: gap of {d[i]:.4g} s in the record at t = '
+                         f'{rec.t[i]:.4g} s ({d[i] / dt:.0f} sample steps)')
+    tu = np.arange(0.0, rec.t[-1] + 0.5 * dt, dt)
+    tu = tu[tu <= rec.t[-1]]
+    return PulseRecord(tu, np.interp(tu, rec.t, rec.acceleration), np.interp(tu, rec.t, rec.force),
+                       rec.source + ' (resampled to a uniform grid)')
 
 
 def _first_estimates(t, a, f):
@@ -239,8 +269,9 @@ def _first_estimates(t, a, f):
 
 
 def identify_pulse(t, acceleration, force, case=None, source='') -> PulseFit:
-    """Fit ``(m_r, k, m_s, c, offset)`` to a pulse record (see module docstring)."""
-    rec = record_from_arrays(t, acceleration, force, source or 'record')
+    """Fit ``(m_r, k, m_s, c, offset)`` to a pulse record (see module docstring). ``case``
+    (optional) is not needed by the fit; it is accepted for the caller's convenience."""
+    rec = _uniform(record_from_arrays(t, acceleration, force, source or 'record'))
     t, a, f = rec.t, rec.acceleration, rec.force
     init = _first_estimates(t, a, f)
     # parameters x = (m_r, log m_s, log omega, log zeta, offset): well scaled
@@ -282,20 +313,23 @@ def identify_pulse(t, acceleration, force, case=None, source='') -> PulseFit:
                     rec.source)
 
 
-def write_case(fit: PulseFit, path, base=None):
-    """A case file: the base case's description (tank, liquid, rig, uncertainty) if given, and
-    the identified first-mode parameters in an ``identified`` section (with their standard
-    deviations and the residual). The slosh model of ``plant_case`` follows from the tank and
-    the liquid (Dodge); the ``identified`` section carries the measured values next to it."""
+def write_case(fit: PulseFit, path, base):
+    """A case file: the base case's file (tank, liquid, rig, uncertainty), renamed
+    ``<name>_identified``, with the structural mass that makes the model's rigid mass the
+    identified one, and the identified first-mode parameters in an ``identified`` section (with
+    their standard deviations and the residual). ``plant_case`` computes the slosh mode from
+    the tank and the liquid (Dodge); the ``identified`` section carries the measured k, m_s, c
+    next to it."""
     import yaml
-    doc = {}
-    if base is not None and getattr(base, 'source', ''):
-        try:
-            doc = yaml.safe_load(Path(base.source).read_text()) or {}
-        except OSError:
-            doc = {}
+    if base is None or not getattr(base, 'source', ''):
+        raise ValueError('write_case needs a base case loaded from a case file (its tank, '
+                         'liquid and rig complete the identified parameters)')
+    try:
+        doc = yaml.safe_load(Path(base.source).read_text()) or {}
+    except (OSError, yaml.YAMLError) as err:
+        raise ValueError(f'base case file {base.source}: {err}') from None
     doc = dict(doc)
-    doc['name'] = (doc.get('name') or 'identified') + '_identified'
+    doc['name'] = f'{doc.get("name") or base.name}_identified'
     doc['identified'] = {
         'source': fit.source,
         'samples': int(fit.samples),
@@ -304,10 +338,17 @@ def write_case(fit: PulseFit, path, base=None):
         'zeta': float(fit.zeta),
         'residual_rms_N': float(fit.residual_rms),
         'residual_relative': float(fit.residual_relative),
+        'dodge_nominal': {'m_r': float(base.m_r), 'k': float(base.k), 'm_s': float(base.m_s),
+                          'c': float(base.c)},
     }
-    if base is not None:
-        # the structural mass that makes the rigid mass of the model equal the identified one
-        doc['m_structure'] = float(fit.value('m_r') - (base.m_liquid - fit.value('m_s')))
+    # plant_case computes m_r = m_structure + m_liquid - m_s (Dodge's m_s): the structural mass
+    # that makes the loaded case's rigid mass the identified one
+    m_structure = float(fit.value('m_r') - (base.m_liquid - base.m_s))
+    if not m_structure > 0:
+        raise ValueError(f'identified m_r {fit.value("m_r"):.4g} kg leaves no positive '
+                         f'structural mass next to the base case\'s rigid liquid mass '
+                         f'{base.m_liquid - base.m_s:.4g} kg')
+    doc['m_structure'] = m_structure
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text('# written by ./bench design identify\n' + yaml.safe_dump(doc, sort_keys=False))
