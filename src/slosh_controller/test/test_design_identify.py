@@ -126,6 +126,22 @@ def test_undamped_dodge_case_from_the_linear_fluid_model():
     assert fit.residual_rms == pytest.approx(0.5, rel=0.1)
 
 
+def test_jittered_stamps_and_a_start_up_gap():
+    """A recording's sample times jitter (here +-10 % of the step) and its first samples may
+    come before a gap: the closed form sampled at those times is fitted as well as a clean one,
+    from the longest stretch without a gap."""
+    rng = np.random.default_rng(7)
+    t = np.arange(0.0, 9.0, DT) + rng.uniform(-0.1, 0.1, int(round(9.0 / DT))) * DT
+    t = np.concatenate([np.arange(-2.0, -1.9, DT), t])     # 20 samples, then a 1.9 s gap
+    a, f = closed_form_pulse(t, **TRUE, offset=OFFSET)
+    f = f + rng.normal(0.0, NOISE, len(t))
+    fit = identify.identify_pulse(t, a, f, source='jittered')
+    for name in ('m_r', 'k', 'm_s'):
+        assert fit.value(name) == pytest.approx(TRUE[name], rel=3e-3), name
+    assert 'gap' in fit.source and 'resampled' in fit.source
+    assert fit.samples == pytest.approx(9.0 / DT, abs=2)
+
+
 # --- loaders and the command line ------------------------------------------------------------
 def _write_csv(path, t, a, f, header='time,acceleration,force'):
     np.savetxt(path, np.column_stack([t, a, f]), delimiter=',', header=header, comments='')
@@ -212,6 +228,11 @@ def test_bad_records_are_refused(tmp_path):
     tt, aa, ff = noisy_record(0, T=2.1)
     with pytest.raises(ValueError, match='free oscillation'):
         identify.identify_pulse(tt, aa, ff)
+    # the force is not a pulse response: the fit is refused, not written
+    tt, aa, _ = noisy_record(0)
+    noise = np.random.default_rng(1).normal(0.0, 100.0, len(tt))
+    with pytest.raises(ValueError, match='pulse|does not fit'):
+        identify.identify_pulse(tt, aa, noise + 470.0 * aa)
     bad = tmp_path / 'bad.csv'
     _write_csv(bad, t, a, a, header='time,accel_x,force')
     with pytest.raises(ValueError, match='no acceleration column'):

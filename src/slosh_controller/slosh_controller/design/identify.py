@@ -191,19 +191,28 @@ class PulseFit:
 def _uniform(rec: PulseRecord, max_gap: float = 10.0) -> PulseRecord:
     """The record on a uniform time grid (the simulation of the fit needs one): as is if the
     sample times are uniform to 1e-6 of the step, else linearly interpolated at the median step
-    (a recording's stamps jitter). A gap of more than ``max_gap`` steps is refused."""
+    (a recording's stamps jitter). Where samples are missing for more than ``max_gap`` steps
+    (a recording's start-up), the longest stretch without such a gap is used."""
     d = np.diff(rec.t)
     dt = float(np.median(d))
     if np.all(np.abs(d - dt) <= 1e-6 * dt):
         return rec
-    i = int(np.argmax(d))
-    if d[i] > max_gap * dt:
-        raise ValueError(f'{rec.source}: gap of {d[i]:.4g} s in the record at t = '
-                         f'{rec.t[i]:.4g} s ({d[i] / dt:.0f} sample steps)')
-    tu = np.arange(0.0, rec.t[-1] + 0.5 * dt, dt)
-    tu = tu[tu <= rec.t[-1]]
-    return PulseRecord(tu, np.interp(tu, rec.t, rec.acceleration), np.interp(tu, rec.t, rec.force),
-                       rec.source + ' (resampled to a uniform grid)')
+    t, a, f, source = rec.t, rec.acceleration, rec.force, rec.source
+    gaps = np.nonzero(d > max_gap * dt)[0]
+    if len(gaps):
+        edges = np.concatenate([[0], gaps + 1, [len(t)]])
+        j = int(np.argmax(np.diff(edges)))
+        i0, i1 = edges[j], edges[j + 1]
+        if i1 - i0 < 20:
+            raise ValueError(f'{source}: no stretch of 20 samples without a gap of more than '
+                             f'{max_gap:g} sample steps')
+        source += (f' (samples {i0}..{i1 - 1} of {len(t)}, between gaps of more than '
+                   f'{max_gap:g} steps)')
+        t, a, f = t[i0:i1] - t[i0], a[i0:i1], f[i0:i1]
+    tu = np.arange(0.0, t[-1] + 0.5 * dt, dt)
+    tu = tu[tu <= t[-1]]
+    return PulseRecord(tu, np.interp(tu, t, a), np.interp(tu, t, f),
+                       source + ' (resampled to a uniform grid)')
 
 
 def _first_estimates(t, a, f):
@@ -264,13 +273,18 @@ def _first_estimates(t, a, f):
         m_s = max((f[j] - offset) / a0 - m_r, 1e-3) / 2.0
     else:
         m_s = 0.5 * m_r
+    if not (np.isfinite(m_r) and m_r > 0):
+        raise ValueError(f'the record does not look like an acceleration pulse: the force jump '
+                         f'at its start gives a rigid mass of {m_r:.4g} kg')
     return {'m_r': float(m_r), 'm_s': float(m_s), 'k': float(m_s * omega ** 2),
             'c': float(2 * zeta * omega * m_s), 'offset': offset, 'omega': omega, 'zeta': zeta}
 
 
-def identify_pulse(t, acceleration, force, case=None, source='') -> PulseFit:
+def identify_pulse(t, acceleration, force, case=None, source='',
+                   max_residual: float = 0.25) -> PulseFit:
     """Fit ``(m_r, k, m_s, c, offset)`` to a pulse record (see module docstring). ``case``
-    (optional) is not needed by the fit; it is accepted for the caller's convenience."""
+    (optional) is not needed by the fit; it is accepted for the caller's convenience. A fit
+    whose rms residual exceeds ``max_residual`` of the force's rms is refused (ValueError)."""
     rec = _uniform(record_from_arrays(t, acceleration, force, source or 'record'))
     t, a, f = rec.t, rec.acceleration, rec.force
     init = _first_estimates(t, a, f)
@@ -305,12 +319,20 @@ def identify_pulse(t, acceleration, force, case=None, source='') -> PulseFit:
         dx = np.zeros(len(x0))
         dx[j] = eps * max(1.0, abs(sol.x[j]))
         T[:, j] = (np.array(unpack(sol.x + dx)) - np.array(unpack(sol.x - dx))) / (2 * dx[j])
-    cov = T @ cov_x @ T.T
+    with np.errstate(invalid='ignore', over='ignore'):
+        cov = T @ cov_x @ T.T
     std = np.sqrt(np.maximum(np.diag(cov), 0.0))
     rms = float(np.sqrt(np.mean(r ** 2)))
-    return PulseFit(names, vals, std, {k: init[k] for k in names}, rms,
-                    rms / max(float(np.sqrt(np.mean((f - np.mean(f)) ** 2))), 1e-12), len(f),
-                    rec.source)
+    fit = PulseFit(names, vals, std, {k: init[k] for k in names}, rms,
+                   rms / max(float(np.sqrt(np.mean((f - np.mean(f)) ** 2))), 1e-12), len(f),
+                   rec.source)
+    if not (fit.residual_relative <= max_residual and np.all(np.isfinite(std))):
+        raise ValueError(f'{rec.source}: the design model does not fit the record (residual '
+                         f'{100 * fit.residual_relative:.1f} % of the force rms, limit '
+                         f'{100 * max_residual:.0f} %; fitted m_r {vals[0]:.4g} kg, k '
+                         f'{vals[1]:.4g} N/m, m_s {vals[2]:.4g} kg): not an acceleration-pulse '
+                         'response of one slosh mode?')
+    return fit
 
 
 def write_case(fit: PulseFit, path, base):
