@@ -1,6 +1,18 @@
-"""Fixed-structure tuning pieces: exact H-infinity norm against a closed form, the structure's
-realisation against its transfer function, the fast closed-loop matrix against python-control,
-and the gridded requirement against the exact one."""
+"""Fixed-structure tuning (fixed_order.py) and the worst-case machinery (worstcase.py):
+
+- exact H-infinity norms against closed forms (first-order low-pass: the DC gain; second-order
+  resonance: 1 / (2 zeta sqrt(1 - zeta^2)) at omega sqrt(1 - 2 zeta^2); a diagonal MIMO system;
+  an unstable one: infinite);
+- the structure's realisation against its transfer function, python-control's impulse response
+  and its closed-form values at DC and at wn;
+- the fast closed-loop matrix against python-control's LFT, the gridded requirement against the
+  exact one;
+- a small tuning problem: the controller's poles in the asked region, the loop stable on the
+  corners of the uncertainty box (python-control's feedback, not the tuner's own matrix), and
+  the reported worst case not exceeded by a brute-force grid of the box with exact norms.
+"""
+import itertools
+
 import control as ct
 import numpy as np
 import pytest
@@ -11,15 +23,36 @@ from slosh_controller.design.lft_model import build_design_model
 from slosh_controller.plant_case import load_case
 
 
+# --- exact norms against closed forms ------------------------------------------------------------
+@pytest.mark.parametrize('gain, w', [(1.0, 2.0), (3.5, 40.0), (0.02, 0.1)])
+def test_hinf_norm_of_first_order_low_pass_is_its_dc_gain(gain, w):
+    norm, peak = wc.hinf_norm(ct.tf([gain * w], [1.0, w]), return_frequency=True)
+    assert norm == pytest.approx(gain, rel=1e-8)
+    assert peak == pytest.approx(0.0, abs=1e-6 * w)
+
+
 @pytest.mark.parametrize('zeta', [0.05, 0.2, 0.5])
-def test_hinf_norm_of_second_order_system(zeta):
+def test_hinf_norm_of_second_order_resonance(zeta):
     w = 3.0
     g = ct.tf([w * w], [1.0, 2 * zeta * w, w * w])
-    assert wc.hinf_norm(g) == pytest.approx(1.0 / (2 * zeta * np.sqrt(1 - zeta ** 2)), rel=1e-6)
+    norm, peak = wc.hinf_norm(g, return_frequency=True)
+    assert norm == pytest.approx(1.0 / (2 * zeta * np.sqrt(1 - zeta ** 2)), rel=1e-6)
+    assert peak == pytest.approx(w * np.sqrt(1 - 2 * zeta ** 2), rel=1e-3)
+
+
+def test_hinf_norm_mimo_and_unstable():
+    diag = ct.ss(np.diag([-1.0, -2.0]), np.eye(2), np.eye(2), np.zeros((2, 2)))
+    diag = ct.ss(diag.A, diag.B, np.diag([1.0, 3.0]), diag.D)    # 1/(s+1), 3/(s+2)
+    assert wc.hinf_norm(diag) == pytest.approx(1.5, rel=1e-8)
+    assert wc.hinf_norm(ct.tf([1.0], [1.0, -0.5])) == np.inf
+
+
+# --- the structure ---------------------------------------------------------------------------------
+P_TEST = np.array([-1.3e-3, 2.5, 0.4, 9.0, 30.0, 55.0])
 
 
 def test_structure_realisation():
-    p = np.array([-1.3e-3, 2.5, 0.4, 9.0, 30.0, 55.0])
+    p = P_TEST
     V, z1, z2, wn, w1, w2 = p
     s = ct.tf('s')
     ref = V * (s ** 2 + 2 * z1 * wn * s + wn ** 2) / (s ** 2 + 2 * z2 * wn * s + wn ** 2) \
@@ -34,6 +67,35 @@ def test_structure_realisation():
     assert fo.structure_impulse(p, t) == pytest.approx(h, abs=1e-9 * np.max(np.abs(h)))
 
 
+def test_structure_closed_form_values():
+    V, z1, z2, wn, w1, w2 = P_TEST
+    K = fo.structure_ss(P_TEST)
+    assert ct.dcgain(K) == pytest.approx(V, rel=1e-9)              # every factor is 1 at DC
+    # at s = j wn the second-order section is z1 / z2
+    lp = w1 / (1j * wn + w1) * w2 / (1j * wn + w2)
+    assert fo.structure_response(P_TEST, np.array([wn]))[0] == pytest.approx(V * z1 / z2 * lp)
+    poles = np.sort_complex(ct.poles(K))
+    expected = np.sort_complex(np.concatenate([np.roots([1, 2 * z2 * wn, wn ** 2]), [-w1, -w2]]))
+    assert poles == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize('p, what', [([1e-3, 1, 0.5, 2, 3], '6 parameters'),
+                                     ([1e-3, 1, 0.5, np.nan, 3, 4], 'wn'),
+                                     ([1e-3, 1, -0.5, 2, 3, 4], 'z2 must be positive'),
+                                     ([1e-3, 1, 0.5, 2, 0.0, 4], 'w1 must be positive')])
+def test_bad_structure_parameters_are_refused(p, what):
+    with pytest.raises(ValueError, match=what):
+        fo.structure_ss(p)
+
+
+def test_bad_goals_are_refused():
+    with pytest.raises(ValueError, match='crossover_band'):
+        fo.Goals(crossover_band=0.5)
+    with pytest.raises(ValueError, match='zeta_cl'):
+        fo.Goals(zeta_cl=-0.1)
+
+
+# --- the loop on a sampled plant -----------------------------------------------------------------
 @pytest.fixture(scope='module')
 def sampled():
     case = load_case('600L')
@@ -57,9 +119,58 @@ def test_gridded_requirement_below_and_close_to_exact(sampled):
     K = fo.structure_ss(p)
     assert wc.closed_loop_stable(sp, K) < 0
     grid = wc.requirement(sp, fo.structure_response(p, om))
-    exact = wc.exact_requirement(sp, K)
+    exact, w_peak = wc.exact_requirement(sp, K, return_frequency=True)
     assert grid <= exact * (1 + 1e-9)
     # a fine grid closes in on the exact norm (peaks are sharp: the design grid is coarse)
     fine = np.concatenate([[0.0], np.logspace(np.log10(om[0]), np.log10(om[-1]), 6000)])
     spf = wc.sample_plant(dm, sp.values, fine)
     assert wc.requirement(spf, fo.structure_response(p, fine)) == pytest.approx(exact, rel=0.01)
+    # and the grid point at the exact peak frequency gives the exact value
+    spp = wc.sample_plant(dm, sp.values, np.array([w_peak]))
+    assert wc.requirement(spp, fo.structure_response(p, [w_peak])) == pytest.approx(exact,
+                                                                                   rel=1e-6)
+    with pytest.raises(ValueError, match='points'):
+        wc.requirement(sp, fo.structure_response(p, om[:-1]))
+
+
+# --- a small tuning problem ------------------------------------------------------------------------
+@pytest.fixture(scope='module')
+def tuned():
+    case = load_case('600L')
+    goals = fo.Goals(max_rounds=4)
+    d = fo.design_fixed(case, reference=None, goals=goals, starts=1, grid=(40, 20),
+                        worst_starts=2, mu_check=False, progress=None, initial_set='nominal')
+    return case, goals, d
+
+
+def test_tuned_controller_poles_in_region(tuned):
+    case, goals, d = tuned
+    poles = ct.poles(d.K)
+    w0 = case.omega0
+    assert np.all(poles.real <= -goals.min_decay * w0 * (1 - 1e-6))
+    assert np.all(np.abs(poles) <= goals.max_modulus * w0 * (1 + 1e-6))
+    cplx = poles[np.abs(poles.imag) > 1e-9]
+    assert np.all(-cplx.real / np.abs(cplx) >= goals.min_damping * (1 - 1e-6))
+
+
+def test_tuned_worst_case_holds_on_a_grid_of_the_box(tuned):
+    """Brute force: exact norms (ab13dd) on 3 x 3 x 3 points of (delay, k, m_r) and stability
+    by python-control's feedback; none may exceed the reported worst case by more than the
+    tuner's significance (its stopping tolerance)."""
+    case, goals, d = tuned
+    dm = build_design_model(case)
+    names = wc.real_block_names(dm)
+    blocks = [dm.blocks[n] for n in names]
+    worst = 0.0
+    for deltas in itertools.product((-1.0, 0.0, 1.0), repeat=len(blocks)):
+        vals = {b.name: b.value(x) for b, x in zip(blocks, deltas)}
+        G = dm.plant_sample(vals)
+        Guy = G[G.output_labels.index('y'), G.input_labels.index('u')]
+        cl = ct.feedback(Guy, d.K, sign=+1)          # u = K y, the estimate's sign
+        assert np.all(ct.poles(cl).real < 0), vals
+        sp = wc.sample_plant(dm, vals, np.array([1.0]))
+        worst = max(worst, wc.exact_requirement(sp, d.K))
+    assert worst <= d.worst_case * (1 + goals.significant)
+    # the tuner's set value is what it minimised: the worst point is not far above it
+    assert d.worst_case <= max(d.set_norms) * (1 + goals.significant) + 1e-9
+    assert d.rounds[-1]['worst_found'] <= d.rounds[-1]['set_requirement'] * (1 + goals.significant)

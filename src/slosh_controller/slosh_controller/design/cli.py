@@ -58,15 +58,19 @@ def cmd_mu(args):
 
 
 def cmd_fixed(args):
-    from .fixed_order import design_fixed
+    from .fixed_order import Goals, design_fixed
     from slosh_controller import controller_file
     case = _case(args.case)
     ref = None
     if args.reference:
         ref = controller_file.load(controller_file.find(args.reference))
+        if ref.case_name != case.name:
+            raise ValueError(f'reference {ref.name} was designed for case {ref.case_name}, not '
+                             f'{case.name}')
+    goals = Goals(**({'zeta_cl': args.zeta_cl} if args.zeta_cl is not None else {}))
     t0 = time.perf_counter()
-    res = design_fixed(case, reference=ref.sys_c() if ref else None,
-                       starts=args.starts, seed=args.seed)
+    res = design_fixed(case, reference=ref.sys_c() if ref else None, goals=goals,
+                       starts=args.starts, seed=args.seed, initial_set=args.initial_set)
     seconds = time.perf_counter() - t0
     name = args.name or f'fixed_{case.name}'
     out = Path(args.output or f'{name}.json')
@@ -74,10 +78,11 @@ def cmd_fixed(args):
     design['seconds'] = seconds
     if ref is not None:
         design['reference'] = ref.name
-    _write_controller(name, 'fixed', case, res.K, design, out,
-                      provenance={'command': f'design fixed --case {args.case}'
-                                             + (f' --reference {args.reference}'
-                                                if args.reference else '')})
+    command = f'design fixed --case {args.case}' + \
+        (f' --reference {args.reference}' if args.reference else '') + \
+        (f' --zeta-cl {args.zeta_cl}' if args.zeta_cl is not None else '') + \
+        f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}'
+    _write_controller(name, 'fixed', case, res.K, design, out, provenance={'command': command})
     print(f'wrote {out}')
     print(f'RESULT worst_case_hinf={res.worst_case:.4f} mu_peak={res.mu_peak:.4f} '
           f'params={json.dumps(res.params_dict())} seconds={seconds:.1f}')
@@ -171,8 +176,12 @@ def build_parser():
     q.add_argument('--reference', help='mu controller file (impulse-response goal)')
     q.add_argument('-o', '--output')
     q.add_argument('--name')
-    q.add_argument('--starts', type=int, default=6)
+    q.add_argument('--starts', type=int, default=4, help='tuned starting shapes (default 4)')
     q.add_argument('--seed', type=int, default=0)
+    q.add_argument('--zeta-cl', type=float, default=None,
+                   help='closed-loop damping goal near omega0 (default: Goals.zeta_cl)')
+    q.add_argument('--initial-set', choices=('corners', 'nominal'), default='corners',
+                   help='model set of the first round (default: nominal and box corners)')
     q.set_defaults(func=cmd_fixed)
     q = sub.add_parser('identify', help='identify m_r, k, m_s, c from a pulse record')
     q.add_argument('run', help='run directory (with an MCAP file), .mcap or .csv')

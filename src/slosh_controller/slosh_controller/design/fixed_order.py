@@ -5,23 +5,40 @@
 over ``(V, z1, z2, wn, w1, w2)``, after the paper's use of Apkarian's robust systune:
 
 - hard goal: the worst-case weighted H-infinity requirement over the real uncertain parameters
-  (k, m_r, delay; ``worstcase.requirement``), minimised over a growing model set: tune on the
-  set, search the worst parameters for the tuned controller, add them, re-tune, until the worst
-  found is not significantly (2 %) above the set's value;
-- soft goals (penalties): open-loop shape (the last 0 dB crossing of ``L = -C G`` in a band
-  around the reference controller's, slope at it within 10 dB/decade of the reference's -- the
-  crossing sits on the flank of the slosh resonance, steeper than the textbook -20 dB/decade;
-  without a reference -20 dB/decade), controller poles in a
-  region (real part <= -0.05 omega0, modulus <= 100 omega0, damping >= 0.1), roll-off (above
-  omega_c |C| under twice the reference's, or under a 20 dB/decade line), and a soft match of
-  the mu controller's impulse response;
-- several starts: the best of a coarse grid of shapes and of a least-squares fit of the
-  structure to the reference (the mu controller may be non-minimum phase, which the structure
-  cannot follow);
-- exact norms (slycot ab13dd) on the final model set and the worst point.
+  (k, m_r, delay; ``worstcase.requirement``: the weighted performance channels and the small-gain
+  loop of each complex block), minimised over a growing model set: tune on the set (first: the
+  nominal plant and the corners of the (k, m_r, delay) box), search the worst parameters for the
+  tuned controller, add them, re-tune, until the worst found is not significantly
+  (``Goals.significant``, 2 %) above the set's value. The max over plants and
+  frequencies is minimised in epigraph form (``min t + soft  s.t.  t >= g_i``, one constraint per
+  plant, frequency and channel, SLSQP), closed-loop stability of every member and the controller
+  pole region as constraints;
+- controller poles in a region (hard, constraints and bounds): real part <= -min_decay omega0,
+  modulus <= max_modulus omega0, damping of the complex pair >= min_damping;
+- soft goals (penalties added to the objective): open-loop shape (the last 0 dB crossing of
+  ``L = -C G`` in a band around the reference controller's, slope at it within 10 dB/decade of the
+  reference's -- the crossing sits on the flank of the slosh resonance, steeper than the textbook
+  -20 dB/decade), roll-off (above omega_c |C| under twice the reference's, or under a 20
+  dB/decade line from omega_c without a reference), a soft match of the mu controller's impulse
+  response, and a closed-loop damping goal on the model set (every closed-loop pole between
+  omega0/2 and 2 omega0 damped at least ``zeta_cl``: the slosh must fall to 10 % within about
+  2.5 periods on every member. The weighted H-infinity requirement alone does not force that:
+  tuned without this goal, the 600 l controller met it at 0.995 but damped in 4 cycles (p95 of
+  the linear engage response on 20 random plants), with it 0.76 and 3.0);
+- several starts: the best of a coarse grid of shapes (both signs of V) and of a least-squares fit
+  of the structure to the reference (z1 < 0 gives the structure right-half-plane zeros like the
+  mu controller's, but only as a pair);
+- the frequency grid follows the exact norms: after each round the exact norm (slycot ab13dd) of
+  the worst member is computed; if it is above the gridded value, its peak frequency joins the grid;
+- exact norms (ab13dd) on the final model set and the worst point.
+
+``design_fixed(case, reference=K_mu)`` returns a :class:`FixedDesign`; without a reference the
+shape band is centred at 1.3 omega0 with no slope goal, the roll-off is the 20 dB/decade line
+and there is no impulse goal.
 """
 from __future__ import annotations
 
+import itertools
 import time
 from dataclasses import dataclass, field
 
@@ -29,18 +46,38 @@ import control as ct
 import numpy as np
 import scipy.linalg
 import scipy.optimize
+import scipy.signal
 
 from . import mu as mu_mod
 from . import worstcase as wc
 from .lft_model import build_design_model
 from .weights import PAPER_LIKE
 
-__all__ = ['structure_tf', 'FixedDesign', 'design_fixed', 'PARAM_NAMES', 'Goals']
+__all__ = ['structure_tf', 'structure_response', 'structure_matrices', 'structure_ss',
+           'structure_impulse', 'check_params', 'FixedDesign', 'design_fixed', 'PARAM_NAMES',
+           'Goals']
 
 PARAM_NAMES = ('V', 'z1', 'z2', 'wn', 'w1', 'w2')
 
 
+def check_params(p) -> np.ndarray:
+    """The parameter vector as floats; ValueError naming the problem if it is not a structure
+    (wrong length, non-finite, non-positive frequency or denominator damping)."""
+    p = np.asarray(p, dtype=float).ravel()
+    if p.shape != (6,):
+        raise ValueError(f'fixed structure: need 6 parameters {PARAM_NAMES}, got {p.shape[0]}')
+    bad = [n for n, v in zip(PARAM_NAMES, p) if not np.isfinite(v)]
+    if bad:
+        raise ValueError(f'fixed structure: parameter(s) {", ".join(bad)} not finite')
+    for n in ('z2', 'wn', 'w1', 'w2'):
+        v = p[PARAM_NAMES.index(n)]
+        if v <= 0:
+            raise ValueError(f'fixed structure: {n} must be positive (stable controller), got {v}')
+    return p
+
+
 def structure_tf(V, z1, z2, wn, w1, w2) -> ct.TransferFunction:
+    V, z1, z2, wn, w1, w2 = check_params([V, z1, z2, wn, w1, w2])
     num = np.polymul([V, 2 * V * z1 * wn, V * wn ** 2], [w1 * w2])
     den = np.polymul(np.polymul([1.0, 2 * z2 * wn, wn ** 2], [1.0, w1]), [1.0, w2])
     return ct.tf(num, den)
@@ -75,19 +112,21 @@ def structure_matrices(p):
 
 
 def structure_ss(p) -> ct.StateSpace:
-    return ct.ss(*structure_matrices(p))
+    return ct.ss(*structure_matrices(check_params(p)))
 
 
 def structure_impulse(p, t):
-    """Impulse response on a uniform time grid (the structure is strictly proper)."""
+    """Impulse response at the points of a uniform time grid starting at 0 (the structure is
+    strictly proper): ``h(t_k) = C Phi^k B`` with ``Phi = expm(A dt)``, run as the discrete
+    filter ``C (zI - Phi)^-1 B`` (scipy) on a unit pulse."""
+    t = np.asarray(t, dtype=float)
+    dt = t[1] - t[0]
     A, B, C, _ = structure_matrices(p)
-    Phi = scipy.linalg.expm(A * (t[1] - t[0]))
-    x = B[:, 0].copy()
-    h = np.empty(len(t))
-    for i in range(len(t)):
-        h[i] = C[0] @ x
-        x = Phi @ x
-    return h
+    Phi = scipy.linalg.expm(A * dt)
+    b, a = scipy.signal.ss2tf(Phi, B, C, np.zeros((1, 1)))
+    pulse = np.zeros(len(t) + 1)
+    pulse[0] = 1.0
+    return scipy.signal.lfilter(b[0], a, pulse)[1:]
 
 
 @dataclass(frozen=True)
@@ -95,27 +134,60 @@ class Goals:
     shape_weight: float = 0.3        # open-loop shape penalty weight
     rolloff_weight: float = 0.3
     impulse_weight: float = 0.1      # soft match of the reference impulse response
-    pole_weight: float = 1.0
+    damping_weight: float = 10.0     # closed-loop damping on the model set
+    zeta_cl: float = 0.15            # wanted damping of the closed-loop poles near omega0
     crossover_band: float = 2.0      # last crossover within [w_ref / band, w_ref * band]
     min_decay: float = 0.05          # controller poles: Re <= -min_decay omega0
     max_modulus: float = 100.0       # |p| <= max_modulus omega0
-    min_damping: float = 0.1
+    min_damping: float = 0.1         # damping of the controller's complex pair
     significant: float = 0.02        # a worst point 2 % above the set's value joins the set
     max_rounds: int = 6
 
+    def __post_init__(self):
+        for k in ('shape_weight', 'rolloff_weight', 'impulse_weight', 'damping_weight',
+                  'zeta_cl', 'significant'):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f'goal {k} must be >= 0 and finite, got {v!r}')
+        for k in ('crossover_band', 'min_decay', 'max_modulus', 'min_damping'):
+            v = getattr(self, k)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f'goal {k} must be positive and finite, got {v!r}')
+        if self.crossover_band <= 1.0:
+            raise ValueError(f'goal crossover_band must be > 1, got {self.crossover_band}')
+        if self.max_rounds < 1:
+            raise ValueError(f'goal max_rounds must be >= 1, got {self.max_rounds}')
 
-# ---- parameter transform: x (unbounded) <-> p ---------------------------------------------
-def _to_p(x, w0):
-    V = x[0] * 1e-3
-    z1 = float(np.clip(x[1], -1.0, 50.0))
-    z2 = float(np.clip(abs(x[2]), 0.1, 10.0))
-    wn, w1, w2 = (w0 * np.exp(np.clip(v, np.log(0.05), np.log(100.0))) for v in x[3:6])
-    return np.array([V, z1, z2, wn, w1, w2])
+
+# ---- parameter transform: x (optimiser) <-> p, the sign of V fixed per start -----------------
+# x = (log |V|, z1, log z2, log wn/w0, log w1/w0, log w2/w0)
+def _bounds(goals: Goals):
+    return [(np.log(1e-9), np.log(1.0)), (-3.0, 50.0),
+            (np.log(goals.min_damping), np.log(10.0)),
+            (np.log(0.05), np.log(50.0)),
+            (np.log(goals.min_decay), np.log(goals.max_modulus)),
+            (np.log(goals.min_decay), np.log(goals.max_modulus))]
+
+
+def _to_p(x, w0, sign):
+    return np.array([sign * np.exp(x[0]), x[1], np.exp(x[2]), w0 * np.exp(x[3]),
+                     w0 * np.exp(x[4]), w0 * np.exp(x[5])])
 
 
 def _to_x(p, w0):
     V, z1, z2, wn, w1, w2 = p
-    return np.array([V * 1e3, z1, z2, np.log(wn / w0), np.log(w1 / w0), np.log(w2 / w0)])
+    return np.array([np.log(abs(V)), z1, np.log(z2), np.log(wn / w0), np.log(w1 / w0),
+                     np.log(w2 / w0)])
+
+
+def _clip_x(x, bounds):
+    lo, hi = np.array(bounds).T
+    return np.clip(x, lo, hi)
+
+
+def _notch_poles(p):
+    _V, _z1, z2, wn, _w1, _w2 = p
+    return np.roots([1.0, 2 * z2 * wn, wn ** 2])
 
 
 # ---- soft goals -------------------------------------------------------------------------------
@@ -124,6 +196,7 @@ class _Soft:
         self.goals = goals
         self.w0 = dm.omega0
         self.omega = omega
+        self.logw = np.log(omega)
         nom = dm.physical.nominal()
         iy, iu = nom.output_labels.index('y'), nom.input_labels.index('u')
         self.G = mu_mod.freqresp(nom[iy, iu], omega)[0, 0]        # u -> y nominal
@@ -131,19 +204,19 @@ class _Soft:
         self.ref = reference
         if reference is not None:
             self.Kref = mu_mod.freqresp(reference, omega)[0, 0]
-            self.x_ref = self._crossover(self.Kref) or 2.0 * self.w0
+            self.x_ref = self._crossover(self.Kref) or 1.3 * self.w0
             self.slope_ref = self._slope(np.abs(self.Kref * self.G), self.x_ref)
             self.t = np.linspace(0.0, 2.0 * 2 * np.pi / self.w0, 300)
             r = ct.impulse_response(ct.ss(reference), self.t)
             self.h_ref = np.asarray(r.outputs).ravel()
             self.h_norm = float(np.sqrt(np.trapezoid(self.h_ref ** 2, self.t)))
         else:
-            self.Kref, self.x_ref, self.slope_ref = None, 2.0 * self.w0, -1.0
+            self.Kref, self.x_ref, self.slope_ref = None, 1.3 * self.w0, None
 
     def _slope(self, L, wx):
-        j = int(np.clip(np.searchsorted(self.omega, wx), 2, len(self.omega) - 3))
-        return float((np.log(L[j + 2]) - np.log(L[j - 2])) /
-                     (np.log(self.omega[j + 2]) - np.log(self.omega[j - 2])))
+        """d log|L| / d log omega at wx, interpolated (continuous in the parameters)."""
+        s = np.gradient(np.log(L), self.logw)
+        return float(np.interp(np.log(wx), self.logw, s))
 
     def _crossover(self, C):
         L = np.abs(C * self.G)
@@ -151,16 +224,14 @@ class _Soft:
         if len(above) == 0 or above[-1] == len(L) - 1:
             return None
         i = above[-1]
-        # log-interpolated crossing between i and i + 1, and the slope there
         l0, l1 = np.log(L[i]), np.log(L[i + 1])
         f = l0 / (l0 - l1)
-        return float(np.exp(np.log(self.omega[i]) + f * np.log(self.omega[i + 1] /
-                                                                   self.omega[i])))
+        return float(np.exp(self.logw[i] + f * (self.logw[i + 1] - self.logw[i])))
 
     def penalties(self, p, C):
         g = self.goals
         out = {}
-        # open-loop shape: last crossover in the band, slope about -1 (20 dB/decade)
+        # open-loop shape: last crossover in the band, slope like the reference's
         L = np.abs(C * self.G)
         wx = self._crossover(C)
         if wx is None:
@@ -168,26 +239,18 @@ class _Soft:
         else:
             lo, hi = self.x_ref / g.crossover_band, self.x_ref * g.crossover_band
             miss = max(0.0, np.log(lo / wx), np.log(wx / hi))
-            slope = self._slope(L, wx)
-            out['shape'] = miss ** 2 + max(0.0, abs(slope - self.slope_ref) - 0.5) ** 2
+            slope = 0.0 if self.slope_ref is None else \
+                max(0.0, abs(self._slope(L, wx) - self.slope_ref) - 0.5)
+            out['shape'] = miss ** 2 + slope ** 2
         # roll-off above omega_c
         hf = self.omega >= self.wc
         mag = np.abs(C[hf])
         if self.Kref is not None:
             bound = 2.0 * np.abs(self.Kref[hf])
         else:
-            i0 = np.argmin(np.abs(self.omega - self.wc))
-            bound = np.abs(C[i0]) * self.wc / self.omega[hf]
+            c_wc = np.abs(structure_response(p, np.array([self.wc])))[0]
+            bound = c_wc * self.wc / self.omega[hf]
         out['rolloff'] = float(np.mean(np.maximum(0.0, np.log(mag / bound)) ** 2))
-        # controller poles in the region
-        V, z1, z2, wn, w1, w2 = p
-        poles = np.concatenate([np.roots([1.0, 2 * z2 * wn, wn ** 2]), [-w1, -w2]])
-        pen = 0.0
-        for q in poles:
-            pen += max(0.0, q.real + g.min_decay * self.w0) / self.w0
-            pen += max(0.0, abs(q) / (g.max_modulus * self.w0) - 1.0)
-        pen += max(0.0, g.min_damping - z2)
-        out['poles'] = pen ** 2
         # impulse response match
         if self.ref is not None:
             h = structure_impulse(p, self.t)
@@ -199,7 +262,99 @@ class _Soft:
     def total(self, pen):
         g = self.goals
         return (g.shape_weight * pen['shape'] + g.rolloff_weight * pen['rolloff'] +
-                g.pole_weight * pen['poles'] + g.impulse_weight * pen['impulse'])
+                g.impulse_weight * pen['impulse'] + g.damping_weight * pen.get('damping', 0.0))
+
+
+def _closed_loop_poles(sp, Kss):
+    return np.linalg.eigvals(wc.closed_loop_matrix(sp.P, Kss))
+
+
+def _damping_shortfall(poles, w0, zeta_cl):
+    """Largest shortfall of the damping ratio below zeta_cl among the closed-loop poles with
+    modulus in [w0/2, 2 w0] (the slosh mode and whatever the loop puts next to it)."""
+    m = np.abs(poles)
+    sel = poles[(m >= 0.5 * w0) & (m <= 2.0 * w0)]
+    if len(sel) == 0:
+        return 0.0
+    zeta = -sel.real / np.abs(sel)
+    return float(max(0.0, zeta_cl - zeta.min()))
+
+
+# ---- the tuning problem on a model set --------------------------------------------------------
+class _Problem:
+    """Hard requirement, constraints and soft goals for one sign of V, with a cache (SLSQP asks
+    objective and constraints at the same points)."""
+
+    def __init__(self, dm, soft: _Soft, goals: Goals, model_set, sign):
+        self.dm, self.soft, self.goals, self.set, self.sign = dm, soft, goals, model_set, sign
+        self.w0 = dm.omega0
+        self.bounds = _bounds(goals)
+        self._key, self._val = None, None
+        self.evaluations = 0
+
+    def eval(self, x):
+        key = (x.tobytes(), len(self.set), len(self.soft.omega))
+        if key == self._key:
+            return self._val
+        self.evaluations += 1
+        p = _to_p(x, self.w0, self.sign)
+        C = structure_response(p, self.soft.omega)
+        Kss = structure_matrices(p)
+        g, absc, damp = [], [], 0.0
+        for sp in self.set:
+            ev = _closed_loop_poles(sp, Kss)
+            absc.append(float(np.max(ev.real)) if len(ev) else -np.inf)
+            g.append(wc.requirement_channels(sp, C))
+            damp = max(damp, _damping_shortfall(ev, self.w0, self.goals.zeta_cl))
+        pen = self.soft.penalties(p, C)
+        pen['damping'] = damp ** 2 / max(self.goals.zeta_cl, 1e-9) ** 2
+        g = np.concatenate([q.ravel() for q in g])
+        val = {'p': p, 'C': C, 'g': g, 'hard': float(np.max(g)), 'abscissa': np.array(absc),
+               'pen': pen, 'soft': self.soft.total(pen)}
+        self._key, self._val = key, val
+        return val
+
+    def stable(self, x):
+        return bool(np.all(self.eval(x)['abscissa'] < 0))
+
+    def total(self, x):
+        """Hard requirement on the set plus the soft goals; inf if a member is unstable."""
+        v = self.eval(x)
+        if not np.all(v['abscissa'] < 0):
+            return np.inf
+        return v['hard'] + v['soft']
+
+    def pole_margin(self, x):
+        """>= 0 inside the controller pole region: Re <= -min_decay w0, |p| <= max_mod w0."""
+        q = _notch_poles(_to_p(x, self.w0, self.sign))
+        return np.array([-np.max(q.real) / (self.goals.min_decay * self.w0) - 1.0,
+                         1.0 - np.max(np.abs(q)) / (self.goals.max_modulus * self.w0)])
+
+    def tune(self, x0, maxiter=120):
+        """SLSQP on the epigraph ``min t + soft(x) s.t. t >= g(x), stable, poles in region``."""
+        x0 = _clip_x(np.asarray(x0, dtype=float), self.bounds)
+        t0 = self.eval(x0)['hard'] * 1.001
+        n = len(x0)
+        margin = 1e-4 * self.w0
+
+        def fun(z):
+            return z[-1] + self.eval(z[:n])['soft']
+
+        def cons(z):
+            v = self.eval(z[:n])
+            return np.concatenate([z[-1] - v['g'], -v['abscissa'] / margin - 1.0,
+                                   self.pole_margin(z[:n])])
+
+        res = scipy.optimize.minimize(
+            fun, np.append(x0, t0), method='SLSQP',
+            bounds=self.bounds + [(0.0, None)],
+            constraints=[{'type': 'ineq', 'fun': cons}],
+            options={'maxiter': maxiter, 'ftol': 1e-7})
+        x = _clip_x(res.x[:n], self.bounds)
+        # SLSQP may end on an infeasible point: keep the start if it is better
+        if not (self.total(x) <= self.total(x0)):
+            x = x0
+        return x, self.total(x)
 
 
 @dataclass
@@ -215,20 +370,27 @@ class FixedDesign:
     mu_rs_peak: float
     rounds: list = field(default_factory=list)
     seconds: float = 0.0
+    goals: Goals = field(default_factory=Goals)
+    reference: bool = False
 
     def params_dict(self) -> dict:
         return {k: float(v) for k, v in zip(PARAM_NAMES, self.params)}
 
     def design_data(self) -> dict:
+        g = self.goals
         return {
             'method': 'fixed-structure robust tuning over a growing worst-case model set '
-                      '(paper: robust systune, Apkarian 2015), Nelder-Mead from several starts',
+                      '(paper: robust systune, Apkarian 2015): epigraph SLSQP on the gridded '
+                      'requirement from several starts, exact norms (slycot ab13dd)',
             'structure': 'V (s^2 + 2 z1 wn s + wn^2)/(s^2 + 2 z2 wn s + wn^2) w1/(s+w1) '
                          'w2/(s+w2)',
             'parameters': self.params_dict(),
+            'goals': {k: getattr(g, k) for k in g.__dataclass_fields__},
+            'impulse_reference': self.reference,
             'worst_case_requirement_exact': self.worst_case,
-            'worst_values': self.worst_values,
-            'model_set': [{'values': v, 'requirement_exact': n}
+            'worst_values': {k: float(v) for k, v in self.worst_values.items()},
+            'model_set': [{'values': {k: float(x) for k, x in v.items()},
+                           'requirement_exact': float(n)}
                           for v, n in zip(self.set_values, self.set_norms)],
             'soft_goal_penalties': self.penalties,
             'mu_peak': self.mu_peak,
@@ -239,123 +401,165 @@ class FixedDesign:
         }
 
 
-def _fit_structure(reference, w0, omega):
+def _fit_structure(reference, w0, omega, goals):
     """Least-squares fit of the structure to the reference frequency response (log magnitude
-    and phase) between omega0/3 and 5 omega0: the first start."""
+    and phase) between omega0/3 and 5 omega0: the first start. Returns (x, sign)."""
     band = (omega >= w0 / 3) & (omega <= 5 * w0)
     Kr = mu_mod.freqresp(reference, omega[band])[0, 0]
-
-    def res(x):
-        C = structure_response(_to_p(x, w0), omega[band])
-        e = np.log(C / Kr)
-        return np.concatenate([e.real, np.angle(C / Kr)])
-    x0 = _to_x([np.abs(Kr).mean() * np.sign(np.real(Kr[0]) or 1.0), 0.5, 0.5, w0, 5 * w0,
-                10 * w0], w0)
+    lo, hi = np.array(_bounds(goals)).T
     best = None
-    for V0 in (1.0, -1.0):
-        x0[0] = abs(x0[0]) * V0
-        r = scipy.optimize.least_squares(res, x0, method='lm', max_nfev=400)
-        if best is None or r.cost < best.cost:
-            best = r
-    return _to_p(best.x, w0)
+    for sign in (1.0, -1.0):
+        def res(x):
+            e = structure_response(_to_p(x, w0, sign), omega[band]) / Kr
+            return np.concatenate([np.log(np.abs(e)), np.angle(e)])
+        x0 = _to_x([np.abs(Kr).mean(), 0.5, 0.5, w0, 5 * w0, 10 * w0], w0)
+        r = scipy.optimize.least_squares(res, x0, bounds=(lo, hi), max_nfev=300)
+        if best is None or r.cost < best[0]:
+            best = (r.cost, r.x, sign)
+    return best[1], best[2]
 
 
 def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(),
-                 starts: int = 6, seed: int = 0, progress=print) -> FixedDesign:
+                 starts: int = 4, seed: int = 0, progress=print, grid=(80, 40),
+                 worst_starts: int = 6, mu_check: bool = True,
+                 initial_set: str = 'corners') -> FixedDesign:
+    """Tune the structure for ``case`` (see the module docstring). ``reference``: the mu
+    controller (an LTI system) for the shape, roll-off and impulse goals. ``grid``: (points,
+    dense points near omega0) of the design frequency grid. ``mu_check``: compute the mixed mu
+    of the result (robust performance and stability) for the report. ``initial_set``:
+    ``'corners'`` (nominal and the corners of the real parameter box, the default) or
+    ``'nominal'`` (the nominal plant alone: on 600 l the tuning on it ends in a brittle local
+    optimum, worst case 1.26, that the re-tunes on the growing set only bring to 1.08; from the
+    corners the same goals give 0.76)."""
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
+    if starts < 1:
+        raise ValueError(f'fixed design: starts must be >= 1, got {starts}')
     dm = build_design_model(case, weights)
     w0 = dm.omega0
-    omega = dm.omega_grid(60, 15)
+    omega = dm.omega_grid(*grid)
     soft = _Soft(dm, reference, goals, omega)
     names = wc.real_block_names(dm)
-    nominal_vals = {n: dm.blocks[n].nominal for n in names}
-    model_set = [wc.sample_plant(dm, nominal_vals, omega)]
-
-    def objective(x):
-        p = _to_p(x, w0)
-        C = structure_response(p, omega)
-        Kss = structure_matrices(p)
-        hard = 0.0
-        for sp in model_set:
-            a = wc.closed_loop_stable(sp, Kss)
-            if a >= 0:
-                return 1e3 + 1e3 * a
-            hard = max(hard, wc.requirement(sp, C))
-        return hard + soft.total(soft.penalties(p, C))
+    model_set = [wc.sample_plant(dm, {n: dm.blocks[n].nominal for n in names}, omega)]
+    if initial_set == 'corners':
+        blocks = [dm.blocks[n] for n in names]
+        for corner in itertools.product((-1.0, 1.0), repeat=len(blocks)):
+            model_set.append(wc.sample_plant(
+                dm, {b.name: b.value(d) for b, d in zip(blocks, corner)}, omega))
+    elif initial_set != 'nominal':
+        raise ValueError(f"fixed design: initial_set must be 'nominal' or 'corners', got "
+                         f"{initial_set!r}")
+    problems = {s: _Problem(dm, soft, goals, model_set, s) for s in (1.0, -1.0)}
 
     # starting points: a coarse grid of shapes (gain set to the reference's |K(j omega0)|, both
-    # signs) and the least-squares fit to the reference; the best few by the objective
+    # signs) and the least-squares fit to the reference; the best few stable ones
     gain0 = (abs(mu_mod.freqresp(reference, [w0])[0, 0, 0]) if reference is not None
-             else 1.5e-3)
+             else 0.8 * 2 * goals.zeta_cl * w0 ** 2 / case.k)   # a_h ~ 2 zeta w0 Delta'
     cands = []
-    for wn_r in (1.0, 2.0, 4.0):
-        for z1 in (0.5, 2.0, 5.0):
-            for z2 in (0.2, 0.7):
+    for wn_r in (0.5, 1.0, 2.0, 4.0):
+        for z1 in (0.5, 2.0, 8.0):
+            for z2 in (0.3, 0.8):
                 for wl in (5.0, 15.0):
-                    p = np.array([1.0, z1, z2, wn_r * w0, wl * w0, wl * w0])
-                    g1 = abs(structure_response(p, np.array([w0]))[0])
+                    p = np.array([1.0, z1, z2, wn_r * w0, wl * w0, 2 * wl * w0])
+                    p[0] = gain0 / abs(structure_response(p, np.array([w0]))[0])
                     for sgn in (1.0, -1.0):
-                        q = p.copy()
-                        q[0] = sgn * gain0 / g1
-                        cands.append(_to_x(q, w0))
+                        cands.append((_to_x(p, w0), sgn))
     if reference is not None:
-        p_fit = _fit_structure(reference, w0, omega)
-        cands.append(_to_x(p_fit, w0))
-    scored = sorted(((objective(x), i) for i, x in enumerate(cands)))
-    x_starts = [cands[i] for _, i in scored[:starts]]
-    say(f'fixed {case.name}: {len(cands)} candidate shapes, best start objective '
-        f'{scored[0][0]:.4f}')
+        cands.append(_fit_structure(reference, w0, omega, goals))
+    scored = sorted(((problems[s].total(x), i) for i, (x, s) in enumerate(cands)),
+                    key=lambda t: t[0])
+    picked = [cands[i] for v, i in scored if np.isfinite(v)][:starts]
+    if not picked:
+        raise RuntimeError(f'fixed design {case.name}: none of {len(cands)} start shapes '
+                           'stabilises the nominal loop')
+    say(f'fixed {case.name}: omega0 {w0:.3f} rad/s, {len(omega)} frequencies, {len(cands)} '
+        f'start shapes, {len(picked)} stable ones tuned (best start {scored[0][0]:.4f}), '
+        f'{time.perf_counter() - t0:.1f} s')
 
     rounds = []
-    best_x = None
+    results = []
+    for j, (x0, s) in enumerate(picked):
+        x, f = problems[s].tune(x0)
+        results.append((f, j, x, s))
+        say(f'  start {j}: V {"+" if s > 0 else "-"}, objective {problems[s].total(x0):.4f} -> '
+            f'{f:.4f}, {time.perf_counter() - t0:.1f} s')
+    results.sort(key=lambda r: r[0])
+    best_f, _, best_x, best_s = results[0]
+    # keep the runner-up of another shape as a second start for the later rounds
+    second = next(((x, s) for f, _, x, s in results[1:] if np.isfinite(f) and
+                   np.linalg.norm(x - best_x) > 0.3), None)
+    worst_vals = {}
     for rnd in range(goals.max_rounds):
-        results = []
-        pool = x_starts if rnd == 0 else [best_x]
-        for x0 in pool:
-            r = scipy.optimize.minimize(objective, x0, method='Nelder-Mead',
-                                        options={'maxfev': 1500, 'xatol': 1e-4,
-                                                 'fatol': 1e-5, 'adaptive': True})
-            results.append((r.fun, r.x))
-        results.sort(key=lambda t: t[0])
-        best_f, best_x = results[0]
-        p = _to_p(best_x, w0)
+        if rnd > 0:
+            pool = [(best_x, best_s)] + ([second] if second is not None else [])
+            tuned = [(problems[s].tune(x) + (s,)) for x, s in pool]
+            tuned.sort(key=lambda r: r[1])
+            if second is not None:
+                second = (tuned[1][0], tuned[1][2]) if len(tuned) > 1 else None
+            best_x, best_f, best_s = tuned[0]
+        prob = problems[best_s]
+        p = _to_p(best_x, w0, best_s)
         K = structure_ss(p)
         C = structure_response(p, omega)
-        set_value = max(wc.requirement(sp, C) for sp in model_set)
-        worst, worst_vals = wc.worst_case_search(dm, K, omega, seed=seed + rnd, Cresp=C)
+        set_value = prob.eval(best_x)['hard']
+        worst, worst_vals = wc.worst_case_search(dm, K, omega, starts=worst_starts,
+                                                 seed=seed + rnd, Cresp=C)
+        # the grid follows the exact norm of the worst point
+        wsp = wc.sample_plant(dm, worst_vals, omega)
+        exact, w_peak = wc.exact_requirement(wsp, K, return_frequency=True)
+        grid_note = ''
+        if exact > worst * (1 + 0.5 * goals.significant) and w_peak > 0 and \
+                np.min(np.abs(omega - w_peak)) > 1e-6 * w_peak:
+            omega = np.unique(np.append(omega, w_peak))
+            _regrid(dm, soft, model_set, omega, reference)
+            wsp = wc.sample_plant(dm, worst_vals, omega)
+            set_value = prob.eval(best_x)['hard']
+            grid_note = f', grid + {w_peak:.3g} rad/s'
+        worst = max(worst, exact)
+        pen = prob.eval(best_x)['pen']
         rounds.append({'round': rnd, 'set_size': len(model_set), 'objective': float(best_f),
                        'set_requirement': float(set_value), 'worst_found': float(worst),
-                       'worst_values': worst_vals, 'params': dict(zip(PARAM_NAMES,
-                                                                      map(float, p)))})
+                       'worst_values': {k: float(v) for k, v in worst_vals.items()},
+                       'params': dict(zip(PARAM_NAMES, map(float, p))),
+                       'penalties': {k: float(v) for k, v in pen.items()}})
         say(f'  round {rnd}: {len(model_set)} plants, requirement on the set {set_value:.4f}, '
-            f'worst found {worst:.4f} at {_fmt(worst_vals)}, objective {best_f:.4f}, '
-            f'{time.perf_counter() - t0:.1f} s')
+            f'worst found {worst:.4f} (exact) at {_fmt(worst_vals)}, objective {best_f:.4f} '
+            f'(soft {_fmt(pen)}){grid_note}, {time.perf_counter() - t0:.1f} s')
         if worst <= set_value * (1 + goals.significant):
             break
-        model_set.append(wc.sample_plant(dm, worst_vals, omega))
+        model_set.append(wsp)
+    else:
+        say(f'  stopped after {goals.max_rounds} rounds: the worst point is still '
+            f'{100 * (worst / set_value - 1):.1f} % above the set')
 
-    p = _to_p(best_x, w0)
+    p = _to_p(best_x, w0, best_s)
     K = structure_ss(p)
-    C = structure_response(p, omega)
     norms = [wc.exact_requirement(sp, K) for sp in model_set]
-    worst_sp = wc.sample_plant(dm, worst_vals, omega)
-    worst_exact = max(norms + [wc.exact_requirement(worst_sp, K)])
-    pen = soft.penalties(p, C)
-    # mixed mu of the result, for comparison with the mu design
-    N = mu_mod.closed_loop(dm.P(), K, 1, 1)
-    om_mu = dm.omega_grid()
-    R = mu_mod.freqresp(N, om_mu)
-    n = dm.structure.n
-    rp = mu_mod.mu_sweep(R, dm.structure_rp, om_mu).peak
-    rs = mu_mod.mu_sweep(R[:n, :n], dm.structure, om_mu).peak
+    worst_exact = max(norms + [wc.exact_requirement(wc.sample_plant(dm, worst_vals, omega), K)])
+    pen = {k: float(v) for k, v in problems[best_s].eval(best_x)['pen'].items()}
+    rp = rs = float('nan')
+    if mu_check:
+        # mixed mu of the result, for comparison with the mu design
+        N = mu_mod.closed_loop(dm.P(), K, 1, 1)
+        om_mu = dm.omega_grid()
+        R = mu_mod.freqresp(N, om_mu)
+        n = dm.structure.n
+        rp = mu_mod.mu_sweep(R, dm.structure_rp, om_mu).peak
+        rs = mu_mod.mu_sweep(R[:n, :n], dm.structure, om_mu).peak
     d = FixedDesign(p, K, worst_exact, [sp.values for sp in model_set], norms, worst_vals,
-                    {k: float(v) for k, v in pen.items()}, rp, rs, rounds,
-                    time.perf_counter() - t0)
-    say(f'fixed {case.name}: {d.params_dict()}; worst-case requirement (exact, ab13dd) '
+                    pen, rp, rs, rounds, time.perf_counter() - t0, goals, reference is not None)
+    say(f'fixed {case.name}: {_fmt(d.params_dict())}; worst-case requirement (exact, ab13dd) '
         f'{worst_exact:.4f}; mixed mu {rp:.4f}, robust stability mu {rs:.4f}; '
         f'{d.seconds:.1f} s')
     return d
+
+
+def _regrid(dm, soft, model_set, omega, reference):
+    """Recompute the frequency responses of the set and the soft goals on a new grid."""
+    for i, sp in enumerate(model_set):
+        model_set[i] = wc.sample_plant(dm, sp.values, omega)
+    fresh = _Soft(dm, reference, soft.goals, omega)
+    soft.__dict__.update(fresh.__dict__)
 
 
 def _fmt(vals):
