@@ -58,15 +58,19 @@ def cmd_mu(args):
 
 
 def cmd_fixed(args):
-    from .fixed_order import design_fixed
+    from .fixed_order import Goals, design_fixed
     from slosh_controller import controller_file
     case = _case(args.case)
     ref = None
     if args.reference:
         ref = controller_file.load(controller_file.find(args.reference))
+        if ref.case_name != case.name:
+            raise ValueError(f'reference {ref.name} was designed for case {ref.case_name}, not '
+                             f'{case.name}')
+    goals = Goals(**({'zeta_cl': args.zeta_cl} if args.zeta_cl is not None else {}))
     t0 = time.perf_counter()
-    res = design_fixed(case, reference=ref.sys_c() if ref else None,
-                       starts=args.starts, seed=args.seed)
+    res = design_fixed(case, reference=ref.sys_c() if ref else None, goals=goals,
+                       starts=args.starts, seed=args.seed, initial_set=args.initial_set)
     seconds = time.perf_counter() - t0
     name = args.name or f'fixed_{case.name}'
     out = Path(args.output or f'{name}.json')
@@ -74,27 +78,44 @@ def cmd_fixed(args):
     design['seconds'] = seconds
     if ref is not None:
         design['reference'] = ref.name
-    _write_controller(name, 'fixed', case, res.K, design, out,
-                      provenance={'command': f'design fixed --case {args.case}'
-                                             + (f' --reference {args.reference}'
-                                                if args.reference else '')})
+    command = f'design fixed --case {args.case}' + \
+        (f' --reference {args.reference}' if args.reference else '') + \
+        (f' --zeta-cl {args.zeta_cl}' if args.zeta_cl is not None else '') + \
+        f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}'
+    _write_controller(name, 'fixed', case, res.K, design, out, provenance={'command': command})
     print(f'wrote {out}')
     print(f'RESULT worst_case_hinf={res.worst_case:.4f} mu_peak={res.mu_peak:.4f} '
           f'params={json.dumps(res.params_dict())} seconds={seconds:.1f}')
     return 0
 
 
+def _run_case_name(run: Path):
+    """The case a bench run was made with (its metrics.json), or None."""
+    d = run.parent if run.is_file() else run
+    try:
+        return json.loads((d / 'metrics.json').read_text()).get('case')
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def cmd_identify(args):
     from . import identify
     run = Path(args.run)
     data = identify.load_record(run)
-    case = _case(args.case) if args.case else None
-    fit = identify.identify_pulse(data.t, data.acceleration, data.force, case=case)
+    case_name = args.case or _run_case_name(run)
+    if not case_name:
+        raise ValueError(f'{run}: no --case given and no metrics.json naming one; the case file '
+                         'needs the tank, liquid and rig of a base case (--case 600L)')
+    case = _case(case_name)
+    fit = identify.identify_pulse(data.t, data.acceleration, data.force, case=case,
+                                  source=data.source)
     print(fit.report())
     out = Path(args.output) if args.output else (run.parent if run.is_file() else run) / \
         'identified_case.yaml'
     identify.write_case(fit, out, base=case)
-    print(f'wrote {out}')
+    print(f'wrote {out} (base case {case.name})')
+    print(f'RESULT m_r={fit.value("m_r"):.2f} k={fit.value("k"):.1f} m_s={fit.value("m_s"):.2f} '
+          f'c={fit.value("c"):.3f} omega0={fit.omega0:.4f} residual_rms={fit.residual_rms:.4g}')
     return 0
 
 
@@ -155,13 +176,18 @@ def build_parser():
     q.add_argument('--reference', help='mu controller file (impulse-response goal)')
     q.add_argument('-o', '--output')
     q.add_argument('--name')
-    q.add_argument('--starts', type=int, default=6)
+    q.add_argument('--starts', type=int, default=4, help='tuned starting shapes (default 4)')
     q.add_argument('--seed', type=int, default=0)
+    q.add_argument('--zeta-cl', type=float, default=None,
+                   help='closed-loop damping goal near omega0 (default: Goals.zeta_cl)')
+    q.add_argument('--initial-set', choices=('corners', 'nominal'), default='corners',
+                   help='model set of the first round (default: nominal and box corners)')
     q.set_defaults(func=cmd_fixed)
     q = sub.add_parser('identify', help='identify m_r, k, m_s, c from a pulse record')
     q.add_argument('run', help='run directory (with an MCAP file), .mcap or .csv')
     q.add_argument('-o', '--output', help='case file to write')
-    q.add_argument('--case', help='case to start from and to complete the written file')
+    q.add_argument('--case', help='base case (tank, liquid, rig, uncertainty) of the written '
+                   'file; default: the case in the run\'s metrics.json')
     q.set_defaults(func=cmd_identify)
     q = sub.add_parser('analyze', help='analyse a controller file')
     q.add_argument('file')
