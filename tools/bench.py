@@ -148,6 +148,12 @@ def cmd_faults(args):
 
 
 def cmd_design(args):
+    # one BLAS thread: the design's matrices are small (9x9 mu problems, H-infinity plants of
+    # ~50 states), where OpenBLAS threads only spin against each other and against whatever
+    # else runs on the machine (sb10ad took 1 s instead of 0.03 s per call on the loaded 2-core
+    # host). Set before numpy, scipy and slycot load their (three separate) OpenBLAS copies.
+    for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS'):
+        os.environ.setdefault(var, '1')
     try:
         from slosh_controller.design import cli
     except ImportError as err:

@@ -112,11 +112,17 @@ class DesignModel:
 
     def omega_grid(self, n: int = 60, dense: int = 15) -> np.ndarray:
         """Frequency grid (rad/s): 0.02 .. 200 omega0 log-spaced, denser around omega0, plus
-        two points near DC (1e-4, 1e-3 omega0: the weights' low-frequency end)."""
+        one point near DC (1e-4 omega0: the weights' low-frequency end, where the loop is
+        quasi-static).
+
+        Nothing between 1e-4 and 0.02 omega0: there mu is flat (the delay's real scalars sit
+        decoupled at their Moebius pole ``r``), and AB13MD needs seconds to a minute per point
+        in that band (1e-3 .. 5e-3 omega0 here), where those nearly real, nearly decoupled
+        scalars drive its G scaling towards infinity."""
         w0 = self.omega0
         base = np.logspace(np.log10(0.02 * w0), np.log10(200 * w0), n)
         dense = w0 * np.linspace(0.7, 1.4, dense)
-        return np.unique(np.concatenate([[1e-4 * w0, 1e-3 * w0], base, dense]))
+        return np.unique(np.concatenate([[1e-4 * w0], base, dense]))
 
     def plant_sample(self, values=None) -> ct.StateSpace:
         """Physical plant at given uncertain values (missing: nominal)."""

@@ -27,8 +27,9 @@ import slycot
 
 from .uncertain import MuStructure
 
-__all__ = ['mu_upper', 'mu_lower', 'mu_sweep', 'MuSweep', 'hinf_synthesis', 'fit_dscales',
-           'dk_iteration', 'DKResult', 'reduce_controller', 'freqresp']
+__all__ = ['mu_upper', 'refine_upper', 'mu_lower', 'mu_sweep', 'refine_sweep', 'MuSweep',
+           'hinf_synthesis', 'fit_dscales', 'dk_iteration', 'DKResult', 'reduce_controller',
+           'ReductionStep', 'freqresp']
 
 
 # ---------------------------------------------------------------------------------------------
@@ -61,6 +62,14 @@ def mu_upper(M, structure: MuStructure, refine: bool = True):
     through slycot 0.7.1 it can hang.)
     """
     M = _check(M, structure)
+    bound, d, g = _split_bound(M, structure)
+    if refine:
+        return refine_upper(M, structure, bound, d, g)
+    return bound, d, g
+
+
+def _split_bound(M, structure: MuStructure):
+    """AB13MD on the prebalanced matrix, repeated reals split; scalings for ``M`` itself."""
     # exact zeros instead of round-off dust (AB13MD and the descent slow down on it)
     M = np.where(np.abs(M) < 1e-14 * np.abs(M).max(), 0.0, M)
     sp = structure.split()
@@ -70,11 +79,19 @@ def mu_upper(M, structure: MuStructure, refine: bool = True):
     Mb = (d0[:, None] * M) / d0[None, :]
     bound, d, g, _ = slycot.ab13md(Mb, nb, it)
     # scalings of Mb = D0 M D0^-1 carry over to M as d * d0, g * d0^2
-    d, g = np.asarray(d) * d0, np.asarray(g) * d0 ** 2
-    if refine and structure.has_repeated_real and bound > 0:
-        b2, D, G = _refine_repeated(M, structure, d, g, bound)
-        if b2 < bound:
-            return b2, np.sqrt(np.real(np.diag(D))), np.real(np.diag(G))
+    return float(bound), np.asarray(d) * d0, np.asarray(g) * d0 ** 2
+
+
+def refine_upper(M, structure: MuStructure, bound: float, d, g):
+    """The split bound ``(bound, d, g)`` of ``M`` (from AB13MD) lowered for repeated real
+    scalars by the full-block descent of :func:`mu_upper`; unchanged without repeated reals.
+    Returns ``(bound, d, g)``; the bound is re-checked on ``M``, never above the input."""
+    M = np.asarray(M, dtype=complex)
+    if not structure.has_repeated_real or bound <= 0:
+        return float(bound), d, g
+    b2, D, G = _refine_repeated(M, structure, d, g, bound)
+    if b2 < bound:
+        return b2, np.sqrt(np.real(np.diag(D))), np.real(np.diag(G))
     return float(bound), d, g
 
 
@@ -467,12 +484,12 @@ def mu_sweep(N, structure: MuStructure, omega, lower_at: int = 0,
     grid, and a power-iteration lower bound at the ``lower_at`` highest upper-bound points.
 
     With repeated real scalars the AB13MD bound (split scalars) is refined
-    (:func:`mu_upper`): ``refine='peak'`` refines frequencies in decreasing order of the split
-    bound until none left can exceed the refined peak (the peak is that of the refined bound,
-    elsewhere the split bound, also valid, may remain); ``'all'`` refines every point;
-    ``False`` none."""
+    (:func:`refine_sweep`): ``refine='peak'`` refines frequencies in decreasing order of the
+    split bound until none left can exceed the refined peak (the peak is that of the refined
+    bound, elsewhere the split bound, also valid, may remain); ``'all'`` refines every point;
+    ``False`` none. One AB13MD call per frequency."""
     omega = np.asarray(omega, dtype=float)
-    Nw = N if isinstance(N, np.ndarray) else freqresp(N, omega)
+    Nw = _response(N, omega, structure)
     nf = len(omega)
     up = np.zeros(nf)
     d = np.zeros((structure.n, nf))
@@ -480,30 +497,55 @@ def mu_sweep(N, structure: MuStructure, omega, lower_at: int = 0,
     for i in range(nf):
         Mi = Nw[:, :, i]
         try:
-            up[i], d[:, i], g[:, i] = mu_upper(Mi, structure, refine=False)
+            up[i], d[:, i], g[:, i] = _split_bound(_check(Mi, structure), structure)
         except (slycot.exceptions.SlycotError, ArithmeticError):
             # fall back on the (valid, conservative) maximum singular value
             up[i] = np.linalg.norm(Mi, 2)
             d[:, i], g[:, i] = 1.0, 0.0
+    return refine_sweep(Nw, structure, MuSweep(omega, up, d, g), lower_at=lower_at,
+                        refine=refine)
+
+
+def _response(N, omega, structure):
+    Nw = N if isinstance(N, np.ndarray) else freqresp(N, omega)
+    if Nw.ndim != 3 or Nw.shape[:2] != (structure.n, structure.n) or \
+            Nw.shape[2] != len(omega):
+        raise ValueError(f'mu sweep: response of shape {Nw.shape} does not fit the structure '
+                         f'({structure.n} channels) and {len(omega)} frequencies')
+    return Nw
+
+
+def refine_sweep(N, structure: MuStructure, sweep: MuSweep, lower_at: int = 0,
+                 refine: str | bool = 'peak') -> MuSweep:
+    """A copy of ``sweep`` (the upper bound of ``N`` on ``sweep.omega``, e.g. from a
+    ``refine=False`` sweep) with the repeated-real refinement of :func:`mu_sweep` and lower
+    bounds at the ``lower_at`` highest local maxima, without computing the split bound again.
+    Lower bounds already in ``sweep`` are kept."""
+    omega = sweep.omega
+    Nw = _response(N, omega, structure)
+    nf = len(omega)
+    up, d, g = sweep.upper.copy(), sweep.d.copy(), sweep.g.copy()
     if refine and structure.has_repeated_real:
         best = 0.0
         for i in np.argsort(-up):
             if refine == 'peak' and up[i] <= best:
                 break
             try:
-                up[i], d[:, i], g[:, i] = mu_upper(Nw[:, :, i], structure, refine=True)
-            except (slycot.exceptions.SlycotError, ArithmeticError, np.linalg.LinAlgError):
+                up[i], d[:, i], g[:, i] = refine_upper(Nw[:, :, i], structure, up[i], d[:, i],
+                                                       g[:, i])
+            except (ArithmeticError, np.linalg.LinAlgError, ValueError):
                 pass
             best = max(best, up[i])
-    low = None
+    low = None if sweep.lower is None else sweep.lower.copy()
     if lower_at > 0:
-        low = np.full(nf, np.nan)
+        low = np.full(nf, np.nan) if low is None else low
         # local maxima of the upper bound, highest first
         idx = [i for i in range(nf) if (i == 0 or up[i] >= up[i - 1]) and
                (i == nf - 1 or up[i] >= up[i + 1])]
         idx = sorted(idx, key=lambda i: -up[i])[:lower_at]
         for i in idx:
-            low[i] = mu_lower(Nw[:, :, i], structure)[0]
+            if np.isnan(low[i]):
+                low[i] = mu_lower(Nw[:, :, i], structure)[0]
     return MuSweep(omega, up, d, g, low)
 
 
@@ -750,40 +792,82 @@ def dk_iteration(P: ct.StateSpace, structure: MuStructure, nmeas: int, ncon: int
     return DKResult(K, sweep, history, bi)
 
 
+@dataclass
+class ReductionStep:
+    """One order tried by :func:`reduce_controller`. ``complete``: the whole curve was
+    computed (``peak``, ``excess`` are its values); otherwise the order was rejected at the
+    first frequency that broke a limit and ``peak``/``excess`` are lower estimates of those
+    (inf: closed loop unstable or truncation refused)."""
+    order: int
+    peak: float
+    excess: float
+    complete: bool
+    omega: float = float('nan')      # rad/s, where a rejected order broke the limit
+
+
 def reduce_controller(P, K, structure, nmeas, ncon, omega, max_rise: float = 0.10,
                       reference: MuSweep | None = None, pointwise: bool = True,
-                      progress=print):
+                      progress=print, lower_at: int = 0):
     """Balanced truncation of ``K`` (control.balred; an unstable part is kept) to the lowest
     order whose closed loop is stable and whose peak mu is at most ``(1 + max_rise)`` times
     that of the full controller. With ``pointwise`` the whole mu curve must also stay within
     ``max_rise * peak`` above the full controller's (the peak alone lets a reduced controller
-    trade performance away at frequencies below the peak). Returns
-    ``(Kr, sweep_r, table)`` with table rows ``(order, peak mu, max excess)``."""
+    trade performance away at frequencies below the peak). Both use the split bound
+    (``refine=False``) of ``reference`` and of each reduced loop.
+
+    An order is rejected at the first frequency that breaks a limit, trying frequencies in
+    decreasing order of the reference curve (where a rise first shows); the accepted order's
+    curve is complete, refined at its peak, with lower bounds at ``lower_at`` local maxima.
+    Returns ``(Kr, sweep_r, table)``, table a list of :class:`ReductionStep`."""
     K = ct.ss(K)
+    omega = np.asarray(omega, dtype=float)
     if reference is None:
         reference = mu_sweep(closed_loop(P, K, nmeas, ncon), structure, omega, refine=False)
     full = reference.peak
+    limit = full * (1 + max_rise)
+    nf = len(omega)
+    tries = np.argsort(-reference.upper)
+    say = progress or (lambda s: None)
     table = []
     for order in range(1, K.nstates):
         try:
             Kr = ct.balred(K, order, method='truncate')
         except Exception:       # slycot refuses orders inside a Hankel-singular-value cluster
-            table.append((order, float('inf'), float('inf')))
+            table.append(ReductionStep(order, float('inf'), float('inf'), False))
+            say(f'  reduced order {order}: truncation refused (Hankel singular value cluster)')
             continue
         N = closed_loop(P, Kr, nmeas, ncon)
         if not _stable(N):
-            table.append((order, float('inf'), float('inf')))
-            if progress:
-                progress(f'  reduced order {order}: closed loop unstable')
+            table.append(ReductionStep(order, float('inf'), float('inf'), False))
+            say(f'  reduced order {order}: closed loop unstable')
             continue
-        sw = mu_sweep(N, structure, omega, refine=False)
-        excess = float(np.max(sw.upper - reference.upper))
-        table.append((order, sw.peak, excess))
-        ok = sw.peak <= full * (1 + max_rise) and (not pointwise or excess <= max_rise * full)
-        if progress:
-            progress(f'  reduced order {order}: peak mu {sw.peak:.4f} '
-                     f'({100 * (sw.peak / full - 1):+.1f} %), largest rise over the full curve '
-                     f'{excess:.4f}{"  <- accepted" if ok else ""}')
-        if ok:
-            return ct.ss(Kr), mu_sweep(N, structure, omega), table
-    return K, mu_sweep(closed_loop(P, K, nmeas, ncon), structure, omega), table
+        Nw = freqresp(N, omega)
+        up = np.full(nf, np.nan)
+        d = np.ones((structure.n, nf))
+        g = np.zeros((structure.n, nf))
+        broke = None
+        for i in tries:
+            try:
+                up[i], d[:, i], g[:, i] = _split_bound(_check(Nw[:, :, i], structure), structure)
+            except (slycot.exceptions.SlycotError, ArithmeticError):
+                up[i] = np.linalg.norm(Nw[:, :, i], 2)
+            if up[i] > limit or (pointwise and up[i] - reference.upper[i] > max_rise * full):
+                broke = i
+                break
+        seen = ~np.isnan(up)
+        peak = float(np.nanmax(up))
+        excess = float(np.max(up[seen] - reference.upper[seen]))
+        if broke is not None:
+            table.append(ReductionStep(order, peak, excess, False, float(omega[broke])))
+            say(f'  reduced order {order}: rejected at {omega[broke]:.3g} rad/s: mu '
+                f'{up[broke]:.4f} against {reference.upper[broke]:.4f} of the full controller '
+                f'(limits: peak {limit:.4f}, rise {max_rise * full:.4f})')
+            continue
+        table.append(ReductionStep(order, peak, excess, True))
+        say(f'  reduced order {order}: peak mu {peak:.4f} ({100 * (peak / full - 1):+.1f} %), '
+            f'largest rise over the full curve {excess:.4f}  <- accepted')
+        sw = refine_sweep(Nw, structure, MuSweep(omega, up, d, g), lower_at=lower_at)
+        return ct.ss(Kr), sw, table
+    say(f'  no reduced order within the limits: keeping order {K.nstates}')
+    N = freqresp(closed_loop(P, K, nmeas, ncon), omega)
+    return K, refine_sweep(N, structure, reference, lower_at=lower_at), table

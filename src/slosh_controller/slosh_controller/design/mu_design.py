@@ -60,7 +60,9 @@ class MuDesign:
             'robust_stability_margin': 1.0 / self.sweep_rs.peak,
             'order_full': self.K_full.nstates,
             'order': self.K.nstates,
-            'reduction': [[int(o), float(p), float(e)] for o, p, e in self.reduction],
+            'reduction': [{'order': int(r.order), 'peak': float(r.peak), 'excess': float(r.excess),
+                           'complete': bool(r.complete), 'omega_rad_s': float(r.omega)}
+                          for r in self.reduction],
             'iterations': [{'iteration': r.iteration, 'mu_peak': r.mu_peak, 'gamma': r.gamma,
                             'order': r.controller_order, 'dscale_orders': r.dscale_orders}
                            for r in self.history],
@@ -80,15 +82,15 @@ def design_mu(case, weights: Weights = PAPER_LIKE, max_iter: int = 6, max_rise: 
                           progress=progress)
     say(f'balanced truncation of the order-{res.K.nstates} controller '
         f'(peak mu may rise by {100 * max_rise:.0f} %)')
-    Kr, sw_r, table = mu.reduce_controller(dm.P(), res.K, dm.structure_rp, dm.nmeas, dm.ncon,
-                                           omega, max_rise=max_rise, reference=res.sweep,
-                                           progress=progress)
     P = dm.P()
     n = dm.structure.n
-    full = mu.mu_sweep(mu.closed_loop(P, res.K, 1, 1), dm.structure_rp, omega)
-    N = mu.closed_loop(P, Kr, 1, 1)
-    R = mu.freqresp(N, omega)
-    sw = mu.mu_sweep(R, dm.structure_rp, omega, lower_at=3)
+    # the D-K sweeps are split bounds: refine the full controller's peak for the report
+    full = mu.refine_sweep(mu.freqresp(mu.closed_loop(P, res.K, 1, 1), omega), dm.structure_rp,
+                           res.sweep)
+    Kr, sw, table = mu.reduce_controller(P, res.K, dm.structure_rp, dm.nmeas, dm.ncon, omega,
+                                         max_rise=max_rise, reference=res.sweep,
+                                         progress=progress, lower_at=3)
+    R = mu.freqresp(mu.closed_loop(P, Kr, 1, 1), omega)
     rs = mu.mu_sweep(R[:n, :n], dm.structure, omega, lower_at=3)
     d = MuDesign(dm, res.K, ct.ss(Kr), full, sw, rs, res.history, table,
                  time.perf_counter() - t0)
