@@ -27,7 +27,7 @@ import slycot
 
 from .uncertain import MuStructure
 
-__all__ = ['mu_upper', 'refine_upper', 'mu_lower', 'mu_sweep', 'refine_sweep', 'MuSweep',
+__all__ = ['mu_upper', 'refine_upper', 'certified_bound', 'mu_lower', 'mu_sweep', 'refine_sweep', 'MuSweep',
            'hinf_synthesis', 'fit_dscales', 'dk_iteration', 'DKResult', 'reduce_controller',
            'ReductionStep', 'freqresp']
 
@@ -78,8 +78,36 @@ def _split_bound(M, structure: MuStructure):
     d0 = _prebalance(M, sp)
     Mb = (d0[:, None] * M) / d0[None, :]
     bound, d, g, _ = slycot.ab13md(Mb, nb, it)
+    d, g = np.asarray(d, dtype=float), np.asarray(g, dtype=float)
+    bound = certified_bound(Mb, np.diag(d ** 2), np.diag(g), bound)
     # scalings of Mb = D0 M D0^-1 carry over to M as d * d0, g * d0^2
-    return float(bound), np.asarray(d) * d0, np.asarray(g) * d0 ** 2
+    return bound, d * d0, g * d0 ** 2
+
+
+def certified_bound(M, D, G, bound: float) -> float:
+    """The smallest ``b >= bound`` for which ``X - b^2 D <= 0``, ``X = M^H D M + j(G M -
+    M^H G)``, holds by an eigenvalue check with a margin for its rounding: the certificate
+    of Fan, Tits and Doyle that ``mu(M) <= b`` (``D > 0`` and ``G`` Hermitian, both
+    commuting with the structure). A solver's bound can sit slightly below what its own
+    scalings certify, and far below when ``D`` is nearly singular (a generalized eigenvalue
+    with an ill-conditioned ``D`` is inaccurate); then ``b`` grows by
+    ``lambda_max(X - bound^2 D) / lambda_min(D)``, which makes the check hold. ``inf`` if ``D``
+    is not positive definite."""
+    M = np.asarray(M, dtype=complex)
+    D = np.asarray(D, dtype=complex)
+    G = np.asarray(G, dtype=complex)
+    lam_d = float(np.linalg.eigvalsh(0.5 * (D + D.conj().T))[0])
+    if not lam_d > 0:
+        return float('inf')
+    X = M.conj().T @ D @ M + 1j * (G @ M - M.conj().T @ G)
+    X = 0.5 * (X + X.conj().T)
+    b2 = max(float(bound), 0.0) ** 2
+    lam = float(np.linalg.eigvalsh(X - b2 * D)[-1])
+    tol = 16 * M.shape[0] * np.finfo(float).eps * (np.linalg.norm(X, 2) +
+                                                   b2 * np.linalg.norm(D, 2))
+    if lam + tol > 0:
+        b2 += (lam + tol) / lam_d
+    return float(np.sqrt(b2))
 
 
 def refine_upper(M, structure: MuStructure, bound: float, d, g):
@@ -227,13 +255,17 @@ def _refine_repeated(M, structure, d, g, bound):
                                   options={'maxiter': 100, 'gtol': 1e-6 * max(abs(f0), 1e-12)})
     x = res.x if res.fun < f0 else x0
     D, G, _ = dg.build(x)
+    # the certificate, checked on the balanced matrix (better conditioned, same mu)
+    try:
+        X = Mb.conj().T @ D @ Mb + 1j * (G @ Mb - Mb.conj().T @ G)
+        b = float(np.sqrt(max(scipy.linalg.eigh(0.5 * (X + X.conj().T), D,
+                                                eigvals_only=True)[-1], 0.0)))
+    except (np.linalg.LinAlgError, ValueError):
+        return float('inf'), D, G
+    b = certified_bound(Mb, D, G, b)
     D = (d0[:, None] * D) * d0[None, :]
     G = (d0[:, None] * G) * d0[None, :]
-    # verify the certificate on the original matrix
-    X = M.conj().T @ D @ M + 1j * (G @ M - M.conj().T @ G)
-    X = 0.5 * (X + X.conj().T)
-    b2 = float(scipy.linalg.eigh(X, D, eigvals_only=True)[-1])
-    return float(np.sqrt(max(b2, 0.0))), D, G
+    return b, D, G
 
 
 def _prebalance(M, structure, sweeps: int = 6, limit: float = 1e8):
@@ -288,30 +320,31 @@ def _q_matrix(structure, sl, q, b, w):
 
 
 def _certify(M, structure, sl, Q):
-    """Largest ``beta`` with ``det(beta I - Q_theta M) = 0`` for a real ``beta``, where
-    ``Q_theta`` rotates the complex blocks by ``exp(j theta)``; then ``Delta = Q_theta / beta``
-    is structured with norm ``1/beta`` and makes ``I - M Delta`` singular."""
+    """Largest ``beta`` with ``det(beta I - s Q_theta M) = 0`` for a real ``beta``, where
+    ``Q_theta`` rotates the complex blocks by ``exp(j theta)`` and ``s = +-1`` (``-1`` only
+    without complex blocks); then ``Delta = s Q_theta / beta`` is structured and makes
+    ``I - M Delta`` singular. Returns ``(beta, theta, s)``, beta 0 if none was found."""
     n = structure.n
     cplx = np.zeros(n, dtype=bool)
-    for s, t in zip(sl, structure.itype):
+    for s_, t in zip(sl, structure.itype):
         if t == 2:
-            cplx[s] = True
+            cplx[s_] = True
 
     def eigs(theta):
         R = np.where(cplx, np.exp(1j * theta), 1.0)
         return np.linalg.eigvals((R[:, None] * Q) @ M)
 
-    best = 0.0
+    best = (0.0, 0.0, 1.0)
     lam = eigs(0.0)
     tol = 1e-9
     for l in lam:
-        if abs(l.imag) <= tol * max(abs(l), 1e-300) and l.real > 0:
-            best = max(best, l.real)
+        if abs(l.imag) <= tol * max(abs(l), 1e-300) and l.real > best[0]:
+            best = (float(l.real), 0.0, 1.0)
     if not cplx.any():
         # all real: negative real eigenvalues count too (Delta = -Q/|beta| is allowed)
         for l in lam:
-            if abs(l.imag) <= tol * max(abs(l), 1e-300):
-                best = max(best, abs(l.real))
+            if abs(l.imag) <= tol * max(abs(l), 1e-300) and -l.real > best[0]:
+                best = (float(-l.real), 0.0, -1.0)
         return best
     # follow each of the largest eigenvalues in theta until it is real and positive
     order = np.argsort(-np.abs(lam))[:3]
@@ -320,7 +353,7 @@ def _certify(M, structure, sl, Q):
         if abs(lam0) < 1e-300:
             continue
 
-        def track(theta, target=[lam0]):
+        def track(theta, target):
             e = eigs(theta)
             k = np.argmin(np.abs(e - target[0]))
             target[0] = e[k]
@@ -328,30 +361,23 @@ def _certify(M, structure, sl, Q):
 
         # phase of the eigenvalue as a function of theta; it has to reach 0 (mod 2 pi)
         thetas = np.linspace(0.0, 2 * np.pi, 73)
-        vals = []
         tgt = [lam0]
-        for th in thetas:
-            vals.append(track(th, tgt))
-        vals = np.asarray(vals)
+        vals = np.asarray([track(th, tgt) for th in thetas])
         ang = np.angle(vals)
         for i in range(len(thetas) - 1):
             a0, a1 = ang[i], ang[i + 1]
-            if a0 == 0 and vals[i].real > 0:
-                best = max(best, vals[i].real)
             if np.sign(a0) != np.sign(a1) and abs(a0 - a1) < np.pi and \
                     vals[i].real > 0 and vals[i + 1].real > 0:
                 tg = [vals[i]]
-
-                def f(th):
-                    return np.angle(track(th, tg))
                 try:
-                    th = scipy.optimize.brentq(f, thetas[i], thetas[i + 1], xtol=1e-12)
+                    th = scipy.optimize.brentq(lambda x: np.angle(track(x, tg)), thetas[i],
+                                               thetas[i + 1], xtol=1e-14)
                 except ValueError:
                     continue
                 e = eigs(th)
                 k = np.argmin(np.abs(np.angle(e)) + (e.real <= 0) * 10)
-                if abs(e[k].imag) <= 1e-7 * abs(e[k]) and e[k].real > 0:
-                    best = max(best, e[k].real)
+                if abs(e[k].imag) <= 1e-7 * abs(e[k]) and e[k].real > best[0]:
+                    best = (float(e[k].real), float(th), 1.0)
     return best
 
 
@@ -364,7 +390,7 @@ def mu_lower(M, structure: MuStructure, iterations: int = 60, restarts: int = 4,
     n = structure.n
     sl = _block_slices(structure)
     it = structure.itype
-    best, best_Q = 0.0, None
+    best, best_delta = 0.0, None
     for r in range(restarts):
         if r == 0:
             # start from the dominant singular vectors
@@ -410,36 +436,21 @@ def mu_lower(M, structure: MuStructure, iterations: int = 60, restarts: int = 4,
                 break
             a = anew / na
         Q = _q_matrix(structure, sl, q, b, w)
-        beta = _certify(M, structure, sl, Q)
-        if beta > best:
-            best, best_Q = beta, Q
+        qn = np.linalg.norm(Q, 2)
+        if qn <= 0:
+            continue
+        beta, theta, sign = _certify(M, structure, sl, Q)
+        # Delta = sign Q_theta / beta has norm ||Q|| / beta (real q may sit inside [-1, 1])
+        if beta / qn > best:
+            best, best_delta = beta / qn, (Q, theta, sign, beta)
     if best <= 0:
         return 0.0, None
-    # recover the rotated Delta that was certified: re-run certification bookkeeping cheaply
-    Delta = _certified_delta(M, structure, sl, best_Q, best)
-    return best, Delta
-
-
-def _certified_delta(M, structure, sl, Q, beta):
-    n = structure.n
-    cplx = np.zeros(n, dtype=bool)
-    for s, t in zip(sl, structure.itype):
+    Q, theta, sign, beta = best_delta
+    R = np.ones(n, dtype=complex)
+    for s_, t in zip(sl, it):
         if t == 2:
-            cplx[s] = True
-    best_th, best_err = 0.0, np.inf
-    for th in np.linspace(0, 2 * np.pi, 721):
-        R = np.where(cplx, np.exp(1j * th), 1.0)
-        Dl = (R[:, None] * Q) / beta
-        err = abs(np.linalg.det(np.eye(n) - M @ Dl))
-        if err < best_err:
-            best_th, best_err = th, err
-    R = np.where(cplx, np.exp(1j * best_th), 1.0)
-    D = (R[:, None] * Q) / beta
-    if not cplx.any():
-        D2 = -Q / beta
-        if abs(np.linalg.det(np.eye(n) - M @ D2)) < abs(np.linalg.det(np.eye(n) - M @ D)):
-            D = D2
-    return D
+            R[s_] = np.exp(1j * theta)
+    return float(best), sign * (R[:, None] * Q) / beta
 
 
 # ---------------------------------------------------------------------------------------------
@@ -807,7 +818,7 @@ class ReductionStep:
 
 def reduce_controller(P, K, structure, nmeas, ncon, omega, max_rise: float = 0.10,
                       reference: MuSweep | None = None, pointwise: bool = True,
-                      progress=print, lower_at: int = 0):
+                      progress=print, lower_at: int = 0, max_peak: float | None = None):
     """Balanced truncation of ``K`` (control.balred; an unstable part is kept) to the lowest
     order whose closed loop is stable and whose peak mu is at most ``(1 + max_rise)`` times
     that of the full controller. With ``pointwise`` the whole mu curve must also stay within
@@ -818,6 +829,7 @@ def reduce_controller(P, K, structure, nmeas, ncon, omega, max_rise: float = 0.1
     An order is rejected at the first frequency that breaks a limit, trying frequencies in
     decreasing order of the reference curve (where a rise first shows); the accepted order's
     curve is complete, refined at its peak, with lower bounds at ``lower_at`` local maxima.
+    ``max_peak``: an absolute limit on the reduced peak too (1: keep robust performance).
     Returns ``(Kr, sweep_r, table)``, table a list of :class:`ReductionStep`."""
     K = ct.ss(K)
     omega = np.asarray(omega, dtype=float)
@@ -825,6 +837,8 @@ def reduce_controller(P, K, structure, nmeas, ncon, omega, max_rise: float = 0.1
         reference = mu_sweep(closed_loop(P, K, nmeas, ncon), structure, omega, refine=False)
     full = reference.peak
     limit = full * (1 + max_rise)
+    if max_peak is not None:
+        limit = min(limit, float(max_peak))
     nf = len(omega)
     tries = np.argsort(-reference.upper)
     say = progress or (lambda s: None)
