@@ -80,8 +80,8 @@ def design_mu(case, weights: Weights = PAPER_LIKE, max_iter: int = 6, max_rise: 
         f'{dm.P().nstates}, structure {dm.structure_rp.labels}')
     res = mu.dk_iteration(dm.P(), dm.structure_rp, dm.nmeas, dm.ncon, omega, max_iter=max_iter,
                           progress=progress)
-    say(f'balanced truncation of the order-{res.K.nstates} controller '
-        f'(peak mu may rise by {100 * max_rise:.0f} %)')
+    say(f'balanced truncation of the order-{res.K.nstates} controller (peak mu may rise by '
+        f'{100 * max_rise:.0f} %{", and stay below 1" if res.sweep.peak < 1 else ""})')
     P = dm.P()
     n = dm.structure.n
     # the D-K sweeps are split bounds: refine the full controller's peak for the report
@@ -89,7 +89,8 @@ def design_mu(case, weights: Weights = PAPER_LIKE, max_iter: int = 6, max_rise: 
                            res.sweep)
     Kr, sw, table = mu.reduce_controller(P, res.K, dm.structure_rp, dm.nmeas, dm.ncon, omega,
                                          max_rise=max_rise, reference=res.sweep,
-                                         progress=progress, lower_at=3)
+                                         progress=progress, lower_at=3,
+                                         max_peak=1.0 if res.sweep.peak < 1 else None)
     R = mu.freqresp(mu.closed_loop(P, Kr, 1, 1), omega)
     rs = mu.mu_sweep(R[:n, :n], dm.structure, omega, lower_at=3)
     d = MuDesign(dm, res.K, ct.ss(Kr), full, sw, rs, res.history, table,

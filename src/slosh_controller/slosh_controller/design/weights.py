@@ -10,11 +10,22 @@ tank needs only a new case file.
   for the closed loop ``|W_d T_{F_d -> Delta'}| <= 1`` at the resonance means a damping ratio of
   at least ``zeta_t`` (``|T| = 1 / (2 zeta m_s omega0)`` at the peak of a damped oscillator).
 - ``W_c(s) = (m_s / effort_margin) (1 + s/omega_c) / (1 + s/(rolloff_ratio omega_c))
-  * (s + omega_l) / (s + omega_l / stroke_gain)`` in kg: near the resonance the hexapod has to
-  take up the disturbance, ``|u / F_d| ~ 1/m_s``; the margin leaves room for that. Above
-  ``omega_c`` the weight rises at 20 dB/decade (roll-off); below ``omega_l`` it rises too,
-  because low-frequency acceleration costs stroke (``x = a / omega^2``) and a controller gain at
-  low frequency only feeds the rigid-mass residual back (positive feedback on ``-m_s a``).
+  * ((s + omega_l) / (s + omega_l / g))^q``, ``g = stroke_gain^(1/q)``, in kg: near the
+  resonance the hexapod has to take up the disturbance, ``|u / F_d| ~ 1/m_s``; the margin
+  leaves room for that. Above ``omega_c`` the weight rises at 20 dB/decade (roll-off); below
+  ``omega_l`` it rises at ``20 q`` dB/decade up to ``stroke_gain`` times its mid-band value,
+  because low-frequency acceleration costs stroke, ``x = a / omega^2`` (``q = 2`` follows that
+  law), and a controller gain at low frequency only feeds the rigid-mass residual back
+  (positive feedback on ``-m_s a``).
+
+  The defaults ``q = 2``, ``stroke_gain = 100``, ``omega_l = 0.8 omega0`` replace a first-order
+  rise (``q = 1``, gain 30, ``omega_l = 1.3 omega0``): with it D-K landed on controllers with a
+  DC gain (3.7e-4 m/s^2 per N) and slow poles (0.3-0.9 rad/s) whose cold-start transient at
+  engage drifts the hexapod one way (0.039 m of the 0.045 m stroke in the batch simulation), or,
+  along another D-K path with the same weights, on a slower controller (2.1 cycles to 10 %).
+  With the stroke law in the weight the 600 l designs of the neighbourhood (omega_l 0.6-0.8
+  omega0, gain 60-150) all gave mu 0.90-0.97, 1.5-1.9 cycles (p95, linear model) and
+  0.024-0.035 m stroke.
 - noise ``n`` in N, scaled by ``noise`` (load-cell noise after the sensor low-pass).
 """
 from __future__ import annotations
@@ -34,14 +45,19 @@ class Weights:
     rolloff_distance: float = 4.5     # (omega_c - omega_d) / omega0 (paper: d = 20 rad/s at 4.4)
     effort_margin: float = 5.0        # W_c(mid band) = m_s / effort_margin
     rolloff_ratio: float = 100.0      # W_c(inf) / W_c(mid band)
-    stroke_corner: float = 1.3        # omega_l / omega0: below it W_c rises (stroke ~ a / w^2)
-    stroke_gain: float = 30.0         # W_c(0) / W_c(mid band)
+    stroke_corner: float = 0.8        # omega_l / omega0: below it W_c rises (stroke ~ a / w^2)
+    stroke_gain: float = 100.0        # W_c(0) / W_c(mid band)
+    stroke_order: int = 2             # rise below omega_l: 20 dB/decade per order
     noise: float = 0.3                # N, measurement noise scale (load cells after averaging)
 
     def __post_init__(self):
         for k, v in asdict(self).items():
-            if not (np.isfinite(v) and v > 0):
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
+                    or not (np.isfinite(v) and v > 0):
                 raise ValueError(f'weight parameter {k} must be positive and finite, got {v!r}')
+        if self.stroke_order not in (1, 2):
+            raise ValueError(f'weight parameter stroke_order must be 1 or 2, got '
+                             f'{self.stroke_order!r}')
 
     def omega_d(self, omega0: float) -> float:
         return self.disturbance_corner * omega0
@@ -59,7 +75,9 @@ class Weights:
         wl = self.stroke_corner * omega0
         K = m_s / self.effort_margin
         rolloff = ct.tf([K / wc, K], [1.0 / (self.rolloff_ratio * wc), 1.0])
-        stroke = ct.tf([1.0, wl], [1.0, wl / self.stroke_gain])
+        q = self.stroke_order
+        per = self.stroke_gain ** (1.0 / q)       # W_c(0) / W_c(mid band) = stroke_gain
+        stroke = ct.tf([1.0, wl], [1.0, wl / per]) ** q
         return rolloff * stroke
 
     def as_dict(self) -> dict:
