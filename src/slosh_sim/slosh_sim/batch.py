@@ -227,7 +227,11 @@ def percentile(values, q):
     arr = np.asarray([v for v in values], dtype=float)
     if arr.size == 0:
         return math.nan
-    return float(np.percentile(arr, q))     # inf propagates: an unsettled run shows as inf
+    # an unsettled run (inf) shows as inf wherever the percentile reaches it (np.percentile
+    # itself gives nan there: it interpolates with inf - inf)
+    big = np.finfo(float).max
+    v = float(np.percentile(np.where(np.isposinf(arr), big, arr), q))
+    return math.inf if v > 1e300 else v
 
 
 def summarise(results):
@@ -251,17 +255,41 @@ def summarise(results):
     return summary
 
 
+def statistics(results):
+    """Pooled statistics of runs (any mix of fluids): median / p95 / max of cycles_to_10pct
+    and of max_stroke, counts of engaged / settled runs and limit violations."""
+    cyc = [r.cycles_to_10pct for r in results]
+    stroke = [r.max_stroke for r in results]
+    if not results:
+        raise ValueError('statistics of no runs')
+    return {'runs': len(results), 'engaged': sum(r.engaged for r in results),
+            'settled': sum(math.isfinite(c) for c in cyc),
+            'cycles_p50': percentile(cyc, 50), 'cycles_p95': percentile(cyc, 95),
+            'cycles_max': max(cyc),
+            'stroke_p50': percentile(stroke, 50), 'stroke_p95': percentile(stroke, 95),
+            'stroke_max': max(stroke),
+            'peak_accel_max': max(r.peak_accel for r in results),
+            'limit_violations': sum(r.limit_violations for r in results)}
+
+
 def run_batch(case_name='600L', controller='', n=10, fluids=('linear', 'pendulum'), seed=0,
-              loop=LoopConfig(), rig_config=None, progress=None):
+              loop=LoopConfig(), rig_config=None, progress=None, record=False):
+    """``n`` random plants of the case (drawn from ``seed``: the same plants and run seeds for
+    every controller), each simulated with every fluid model. Returns
+    ``(controller_file, results, summary by fluid)``; ``record`` keeps each run's trace."""
     case = load_case(case_name)
     cf = load_controller(controller or f'first_{case.name}', 1.0 / loop.control_rate_hz)
+    if n < 1:
+        raise ValueError(f'batch: need at least one plant, got n={n}')
+    if not fluids:
+        raise ValueError('batch: no fluid model given')
     rng = np.random.default_rng(seed)
     plants = random_plants(case, n, rng)
     results = []
     for i, (factors, plant) in enumerate(plants):
         run_seed = int(rng.integers(0, 2 ** 31 - 1))
         for fluid in fluids:
-            r = simulate(case, plant, cf, fluid, run_seed, loop, rig_config)
+            r = simulate(case, plant, cf, fluid, run_seed, loop, rig_config, record=record)
             r.plant = dict(factors, k=plant.k, m_r=plant.m_r, omega0=plant.omega0)
             results.append(r)
             if progress:
@@ -307,6 +335,11 @@ def main(argv=None):
               f'{_fmt(s["cycles_to_10pct_p95"])} max {_fmt(s["cycles_to_10pct_max"])} | max_stroke '
               f'p50 {s["max_stroke_p50"]:.4f} p95 {s["max_stroke_p95"]:.4f} m | settled '
               f'{s["settled"]}/{s["runs"]} | violations {s["limit_violations"]}')
+    st = statistics(results)
+    print(f'RESULT controller={cf.name} runs={st["runs"]} cycles_p50={_fmt(st["cycles_p50"])} '
+          f'cycles_p95={_fmt(st["cycles_p95"])} cycles_max={_fmt(st["cycles_max"])} '
+          f'stroke_p50={st["stroke_p50"]:.4f} stroke_p95={st["stroke_p95"]:.4f} '
+          f'stroke_max={st["stroke_max"]:.4f} violations={st["limit_violations"]}')
     if args.json:
         def clean(v):
             return None if isinstance(v, float) and not math.isfinite(v) else v

@@ -1,12 +1,22 @@
 """Command line of the design toolchain: ``./bench design <command> ...`` calls ``main(argv)``.
 
-    mu --case 600L -o FILE            mixed-mu D-K design, reduced; prints RESULT mu_peak=...
+    mu --case 600L -o FILE [--figures DIR]
+                                      mixed-mu D-K design, reduced; prints RESULT mu_peak=...
     fixed --case 600L --reference MU_FILE -o FILE
                                       fixed-structure robust tuning (paper's structure)
     identify RUN [-o CASE_FILE] [--case 600L]
                                       m_r, k, m_s, c from an acceleration-pulse record
-    analyze FILE [--figures DIR]      margins, worst-case gain, linear engage statistics, PNGs
+    analyze FILE [FILE ...] [--figures DIR]
+                                      robust stability margin, robust performance mu, worst-case
+                                      gain, time simulations on random plants, PNG figures
+    batch FILE [FILE ...] [--plants 50] [--fluids linear,pendulum]
+                                      closed-loop batch simulation (slosh_sim.batch, no ROS) on
+                                      random uncertain plants; RESULT cycles_p95=... stroke_p95=...
     compare-dkpy [--case 600L]        dkpy's D-K (complex blocks only) next to ours, same problem
+
+FILE is a controller file path or the name of a shipped one (mu_600L, first_600L, ...).
+``batch`` and ``analyze --sim`` use the batch simulation of the slosh_sim package, which sits
+above slosh_controller: it is imported when those commands run.
 """
 from __future__ import annotations
 
@@ -36,18 +46,48 @@ def _write_controller(name, structure, case, K, design, path, provenance=None):
     return doc
 
 
+def _weights(items):
+    """Weights from ``NAME=VALUE`` overrides of the defaults (weights.PAPER_LIKE)."""
+    from dataclasses import fields, replace
+    from .weights import PAPER_LIKE
+    known = {f.name: f.type for f in fields(PAPER_LIKE)}
+    kw = {}
+    for item in items or ():
+        name, sep, value = item.partition('=')
+        if not sep or name not in known:
+            raise ValueError(f'--weight {item!r}: expected NAME=VALUE with NAME one of '
+                             f'{sorted(known)}')
+        try:
+            kw[name] = int(value) if name == 'stroke_order' else float(value)
+        except ValueError:
+            raise ValueError(f'--weight {item!r}: {value!r} is not a number') from None
+    return replace(PAPER_LIKE, **kw)
+
+
+def _ss_dict(K):
+    import control as ct
+    K = ct.ss(K)
+    return {'A': K.A.tolist(), 'B': K.B.tolist(), 'C': K.C.tolist(), 'D': K.D.tolist()}
+
+
 def cmd_mu(args):
     from .mu_design import design_mu
     case = _case(args.case)
+    weights = _weights(args.weight)
     t0 = time.perf_counter()
-    d = design_mu(case, max_iter=args.max_iter)
+    d = design_mu(case, weights=weights, max_iter=args.max_iter)
     seconds = time.perf_counter() - t0
     name = args.name or f'mu_{case.name}'
     out = Path(args.output or f'{name}.json')
     design = d.design_data()
     design['seconds'] = seconds
-    _write_controller(name, 'mu', case, d.K, design, out,
-                      provenance={'command': 'design mu --case ' + args.case})
+    # the full-order controller and the mu curve, for analyze (full vs reduced figures)
+    design['full_controller'] = _ss_dict(d.K_full)
+    sw = d.sweep
+    design['mu_curve'] = {'omega_rad_s': sw.omega, 'upper': sw.upper,
+                          'lower': sw.lower if sw.lower is not None else []}
+    cmd = f'design mu --case {args.case}' + ''.join(f' --weight {w}' for w in args.weight or ())
+    _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd})
     print(f'wrote {out}')
     if args.figures:
         from . import analysis
@@ -98,44 +138,179 @@ def cmd_identify(args):
     return 0
 
 
-def cmd_analyze(args):
+def _load_files(files, case_name=None):
+    """Controller files (paths or shipped names), all for one case; returns (case, [cf])."""
     from slosh_controller import controller_file
+    cfs = [controller_file.load(controller_file.find(f)) for f in files]
+    names = {cf.case_name for cf in cfs}
+    if case_name is None and len(names) > 1:
+        raise ValueError(f'the controller files are for different cases {sorted(names)}; '
+                         'give --case')
+    case = _case(case_name or cfs[0].case_name)
+    return case, cfs
+
+
+def _batch():
+    try:
+        from slosh_sim import batch
+    except ImportError as err:
+        raise RuntimeError(f'the batch simulation needs the slosh_sim package ({err})') from None
+    return batch
+
+
+def _fluids(text):
+    fluids = tuple(f.strip() for f in text.split(',') if f.strip())
+    if not fluids:
+        raise ValueError(f'--fluids {text!r}: no fluid model named')
+    from slosh_sim.fluid import FLUID_MODELS
+    unknown = [f for f in fluids if f not in FLUID_MODELS]
+    if unknown:
+        raise ValueError(f'--fluids: unknown fluid models {unknown}; have {sorted(FLUID_MODELS)}')
+    return fluids
+
+
+def _fmt(x, digits=3):
+    return 'inf' if x == float('inf') else f'{x:.{digits}f}'
+
+
+def run_batches(case, files, plants, fluids, seed, amplitude, say=print, record=False):
+    """The batch simulation of each controller file on the same ``plants`` random plants
+    (same seed) and fluids; prints a table per controller and a RESULT line each. Returns
+    name -> (controller file, results, pooled statistics)."""
+    batch = _batch()
+    fluids = _fluids(fluids) if isinstance(fluids, str) else tuple(fluids)
+    loop = batch.LoopConfig(initial_amplitude=amplitude)
+    out = {}
+    for f in files:
+        t0 = time.perf_counter()
+        cf, results, summary = batch.run_batch(case.name, str(f), plants, fluids, seed, loop,
+                                               record=record)
+        st = batch.statistics(results)
+        say(f'{cf.name} ({cf.structure}, order {cf.order}) on {case.name}: {plants} random '
+            f'plants x {",".join(fluids)}, initial amplitude {amplitude} m, seed {seed}, '
+            f'{time.perf_counter() - t0:.0f} s')
+        rows = [(m, batch.statistics([r for r in results if r.fluid_model == m]))
+                for m in fluids] + [('all', st)]
+        for m, s in rows:
+            say(f'  {m:9s} cycles to 10 % p50 {_fmt(s["cycles_p50"], 2)} p95 '
+                f'{_fmt(s["cycles_p95"], 2)} max {_fmt(s["cycles_max"], 2)} | stroke p50 '
+                f'{s["stroke_p50"]:.4f} p95 {s["stroke_p95"]:.4f} max {s["stroke_max"]:.4f} m | '
+                f'settled {s["settled"]}/{s["runs"]}, engaged {s["engaged"]}, limit violations '
+                f'{s["limit_violations"]}')
+        say(f'RESULT controller={cf.name} runs={st["runs"]} cycles_p50={_fmt(st["cycles_p50"])} '
+            f'cycles_p95={_fmt(st["cycles_p95"])} cycles_max={_fmt(st["cycles_max"])} '
+            f'stroke_p50={st["stroke_p50"]:.4f} stroke_p95={st["stroke_p95"]:.4f} '
+            f'stroke_max={st["stroke_max"]:.4f} violations={st["limit_violations"]}')
+        out[cf.name] = (cf, results, st)
+    return out
+
+
+def _figure_runs(results):
+    """Batch results with traces as analysis.figure_time runs."""
+    runs = []
+    for r in results:
+        if not r.engaged:
+            continue
+        tr = np.asarray(r.trace)
+        runs.append({'t': tr[:, 0] - r.engage_time, 'amp': tr[:, 5] / r.amplitude_at_engage,
+                     'x': tr[:, 6], 'fluid': r.fluid_model, 'period': r.period,
+                     'cycles': r.cycles_to_10pct, 'stroke': r.max_stroke})
+    return runs
+
+
+def cmd_batch(args):
+    case, cfs = _load_files(args.files, args.case)
+    if args.plants < 1:
+        raise ValueError(f'--plants must be >= 1, got {args.plants}')
+    res = run_batches(case, [cf.path for cf in cfs], args.plants, args.fluids, args.seed,
+                      args.amplitude)
+    if args.json:
+        import dataclasses
+        import math
+
+        def clean(v):
+            return None if isinstance(v, float) and not math.isfinite(v) else v
+        doc = {'case': case.name, 'plants': args.plants, 'fluids': args.fluids, 'seed': args.seed,
+               'initial_amplitude': args.amplitude,
+               'controllers': {n: {'statistics': {k: clean(v) for k, v in st.items()},
+                                   'runs': [{k: clean(v) for k, v in dataclasses.asdict(r).items()
+                                             if k != 'trace'} for r in results]}
+                               for n, (cf, results, st) in res.items()}}
+        Path(args.json).write_text(json.dumps(doc, indent=1))
+        print(f'wrote {args.json}')
+    return 0
+
+
+def cmd_analyze(args):
     from . import analysis
     from .lft_model import build_design_model
-    cf = controller_file.load(controller_file.find(args.file))
-    case = _case(args.case or cf.case_name)
-    K = cf.sys_c()
+    case, cfs = _load_files(args.files, args.case)
     dm = build_design_model(case)
-    rb = analysis.robustness(dm, K)
-    s = rb.summary()
-    print(f'{cf.name} ({cf.structure}, order {K.nstates}) on case {case.name}:')
-    print(f'  robust stability mu {s["mu_rs_peak"]:.4f} (lower {s["mu_rs_lower"]:.4f}) at '
-          f'{s["mu_rs_peak_omega"]:.3g} rad/s: stability margin {s["stability_margin"]:.3f}')
-    print(f'  robust performance mu {s["mu_rp_peak"]:.4f} (lower {s["mu_rp_lower"]:.4f}) at '
-          f'{s["mu_rp_peak_omega"]:.3g} rad/s; nominal weighted gain '
-          f'{s["nominal_performance_peak"]:.4f}')
-    wc = analysis.worst_case_gain(dm, K)
-    print(f'  worst-case weighted H-infinity norm over the real parameters (searched): '
-          f'{wc["gain"]:.4f} at {wc["values"]}')
-    vals = analysis.random_values(dm, args.plants, seed=args.seed)
-    ms = analysis.batch_linear(dm, K, vals, amplitude=args.amplitude)
-    cyc = np.array([m.cycles_to_10pct for m in ms])
-    st = np.array([m.stroke for m in ms])
-    print(f'  linear engage response on {len(ms)} random plants (A0 {args.amplitude} m, with '
-          f'the stroke loop): cycles to 10 % median {np.median(cyc):.2f} p95 '
-          f'{np.percentile(cyc, 95):.2f} max {cyc.max():.2f}; stroke median {np.median(st):.4f} '
-          f'p95 {np.percentile(st, 95):.4f} max {st.max():.4f} m')
+    controllers = {cf.name: cf.sys_c() for cf in cfs}
+    if len(controllers) != len(cfs):
+        raise ValueError('analyze: two controller files with the same name')
+    full = None
+    robust = {}
+    results = {}
+    for cf in cfs:
+        K = controllers[cf.name]
+        rb = analysis.robustness(dm, K, lower_at=3, lower_every=4 if args.figures else 0)
+        robust[cf.name] = rb
+        s = rb.summary()
+        print(f'{cf.name} ({cf.structure}, order {K.nstates}) on case {case.name}:')
+        print(f'  robust stability mu {s["mu_rs_peak"]:.4f} (lower bound {s["mu_rs_lower"]:.4f}) '
+              f'at {s["mu_rs_peak_omega"]:.3g} rad/s: stability margin '
+              f'{s["stability_margin"]:.3f} (the uncertainty set may grow by that factor)')
+        print(f'  robust performance mu {s["mu_rp_peak"]:.4f} (lower bound '
+              f'{s["mu_rp_lower"]:.4f}) at {s["mu_rp_peak_omega"]:.3g} rad/s; nominal weighted '
+              f'gain {s["nominal_performance_peak"]:.4f}')
+        wc = {'gain': float('nan')}
+        if not args.no_worst_case:
+            wc = analysis.worst_case_gain(dm, K)
+            print(f'  worst-case weighted H-infinity norm over the real parameters (searched, '
+                  f'exact norm at the worst point): {wc["gain"]:.4f} at {wc["values"]}')
+        results[cf.name] = (s, wc)
+        fc = (cf.design or {}).get('full_controller')
+        if fc and full is None:
+            import control as ct
+            full = ct.ss(np.array(fc['A'], dtype=float), np.array(fc['B'], dtype=float),
+                         np.array(fc['C'], dtype=float), np.array(fc['D'], dtype=float))
+    runs, source = None, ''
+    stats = {}
+    if args.sim > 0:
+        res = run_batches(case, [cf.path for cf in cfs], args.sim, args.fluids, args.seed,
+                          args.amplitude, record=bool(args.figures))
+        for name, (cf, rr, st) in res.items():
+            stats[name] = st
+        if args.figures:
+            runs = {name: _figure_runs(rr) for name, (cf, rr, st) in res.items()}
+            source = f'batch simulation, {args.sim} plants x {args.fluids}'
+    else:
+        for name, K in controllers.items():
+            ms = analysis.batch_linear(dm, K, analysis.random_values(dm, 20, seed=args.seed),
+                                       amplitude=args.amplitude)
+            st = analysis.run_statistics([m.cycles_to_10pct for m in ms], [m.stroke for m in ms])
+            print(f'  {name}: linear design model, 20 random plants (A0 {args.amplitude} m): '
+                  f'cycles to 10 % p50 {st["cycles_p50"]:.2f} p95 {st["cycles_p95"]:.2f} max '
+                  f'{st["cycles_max"]:.2f}; stroke p95 {st["stroke_p95"]:.4f} max '
+                  f'{st["stroke_max"]:.4f} m')
+            stats[name] = st
     if args.figures:
-        for p in analysis.figures(dm, {cf.name: K}, args.figures):
-            print(f'  figure {p}')
-    print(f'RESULT mu_rs={s["mu_rs_peak"]:.4f} mu_rp={s["mu_rp_peak"]:.4f} '
-          f'cycles_p95={np.percentile(cyc, 95):.2f} stroke_p95={np.percentile(st, 95):.4f}')
+        for p in analysis.figures(dm, controllers, args.figures, full=full, runs=runs,
+                                  seed=args.seed, robust=robust, source=source):
+            print(f'figure {p}')
+    for name, (s, wc) in results.items():
+        st = stats[name]
+        print(f'RESULT controller={name} mu_rs={s["mu_rs_peak"]:.4f} '
+              f'stability_margin={s["stability_margin"]:.3f} mu_rp={s["mu_rp_peak"]:.4f} '
+              f'worst_case_gain={wc["gain"]:.4f} cycles_p95={_fmt(st["cycles_p95"], 2)} '
+              f'stroke_p95={st["stroke_p95"]:.4f}')
     return 0
 
 
 def cmd_compare_dkpy(args):
     from .compare import compare_dkpy
-    compare_dkpy(_case(args.case), print)
+    compare_dkpy(_case(args.case), print, iterations=args.iterations, fit_order=args.fit_order)
     return 0
 
 
@@ -149,6 +324,8 @@ def build_parser():
     q.add_argument('--name')
     q.add_argument('--max-iter', type=int, default=6)
     q.add_argument('--figures', help='directory for PNG figures')
+    q.add_argument('--weight', action='append', metavar='NAME=VALUE',
+                   help='override a weight parameter of weights.py (repeatable)')
     q.set_defaults(func=cmd_mu)
     q = sub.add_parser('fixed', help='fixed-structure robust tuning')
     q.add_argument('--case', default='600L')
@@ -163,16 +340,32 @@ def build_parser():
     q.add_argument('-o', '--output', help='case file to write')
     q.add_argument('--case', help='case to start from and to complete the written file')
     q.set_defaults(func=cmd_identify)
-    q = sub.add_parser('analyze', help='analyse a controller file')
-    q.add_argument('file')
-    q.add_argument('--case')
-    q.add_argument('--figures')
-    q.add_argument('--plants', type=int, default=10)
-    q.add_argument('--amplitude', type=float, default=0.055)
+    q = sub.add_parser('analyze', help='analyse controller files (margins, mu, worst case, '
+                       'time simulations, figures)')
+    q.add_argument('files', nargs='+', metavar='FILE', help='controller files or shipped names')
+    q.add_argument('--case', help='case (default: the first file\'s)')
+    q.add_argument('--figures', help='directory for PNG figures')
+    q.add_argument('--sim', type=int, default=10, help='random plants for the batch time '
+                   'simulation (per fluid); 0: linear design model only')
+    q.add_argument('--fluids', default='linear,pendulum')
+    q.add_argument('--amplitude', type=float, default=0.06, help='initial slosh amplitude (m)')
     q.add_argument('--seed', type=int, default=1)
+    q.add_argument('--no-worst-case', action='store_true', help='skip the worst-case search')
     q.set_defaults(func=cmd_analyze)
+    q = sub.add_parser('batch', help='batch closed-loop simulation on random uncertain plants')
+    q.add_argument('files', nargs='+', metavar='FILE', help='controller files or shipped names')
+    q.add_argument('--case', help='case (default: the first file\'s)')
+    q.add_argument('--plants', type=int, default=50)
+    q.add_argument('--fluids', default='linear,pendulum')
+    q.add_argument('--seed', type=int, default=0)
+    q.add_argument('--amplitude', type=float, default=0.06, help='initial slosh amplitude (m); '
+                   'the controller engages at the next force maximum after 0.5 s')
+    q.add_argument('--json', help='write statistics and runs here')
+    q.set_defaults(func=cmd_batch)
     q = sub.add_parser('compare-dkpy', help='dkpy next to ours on the same problem')
     q.add_argument('--case', default='600L')
+    q.add_argument('--iterations', type=int, default=3, help="dkpy's D-K iterations")
+    q.add_argument('--fit-order', type=int, default=4, help='D-scale fit order (both)')
     q.set_defaults(func=cmd_compare_dkpy)
     return p
 
