@@ -27,8 +27,9 @@ import slycot
 
 from .uncertain import MuStructure
 
-__all__ = ['mu_upper', 'mu_lower', 'mu_sweep', 'MuSweep', 'hinf_synthesis', 'fit_dscales',
-           'dk_iteration', 'DKResult', 'reduce_controller', 'freqresp']
+__all__ = ['mu_upper', 'refine_upper', 'certified_bound', 'mu_lower', 'mu_sweep', 'refine_sweep', 'MuSweep',
+           'hinf_synthesis', 'fit_dscales', 'dk_iteration', 'DKResult', 'reduce_controller',
+           'ReductionStep', 'freqresp']
 
 
 # ---------------------------------------------------------------------------------------------
@@ -61,6 +62,14 @@ def mu_upper(M, structure: MuStructure, refine: bool = True):
     through slycot 0.7.1 it can hang.)
     """
     M = _check(M, structure)
+    bound, d, g = _split_bound(M, structure)
+    if refine:
+        return refine_upper(M, structure, bound, d, g)
+    return bound, d, g
+
+
+def _split_bound(M, structure: MuStructure):
+    """AB13MD on the prebalanced matrix, repeated reals split; scalings for ``M`` itself."""
     # exact zeros instead of round-off dust (AB13MD and the descent slow down on it)
     M = np.where(np.abs(M) < 1e-14 * np.abs(M).max(), 0.0, M)
     sp = structure.split()
@@ -69,12 +78,48 @@ def mu_upper(M, structure: MuStructure, refine: bool = True):
     d0 = _prebalance(M, sp)
     Mb = (d0[:, None] * M) / d0[None, :]
     bound, d, g, _ = slycot.ab13md(Mb, nb, it)
+    d, g = np.asarray(d, dtype=float), np.asarray(g, dtype=float)
+    bound = certified_bound(Mb, np.diag(d ** 2), np.diag(g), bound)
     # scalings of Mb = D0 M D0^-1 carry over to M as d * d0, g * d0^2
-    d, g = np.asarray(d) * d0, np.asarray(g) * d0 ** 2
-    if refine and structure.has_repeated_real and bound > 0:
-        b2, D, G = _refine_repeated(M, structure, d, g, bound)
-        if b2 < bound:
-            return b2, np.sqrt(np.real(np.diag(D))), np.real(np.diag(G))
+    return bound, d * d0, g * d0 ** 2
+
+
+def certified_bound(M, D, G, bound: float) -> float:
+    """The smallest ``b >= bound`` for which ``X - b^2 D <= 0``, ``X = M^H D M + j(G M -
+    M^H G)``, holds by an eigenvalue check with a margin for its rounding: the certificate
+    of Fan, Tits and Doyle that ``mu(M) <= b`` (``D > 0`` and ``G`` Hermitian, both
+    commuting with the structure). A solver's bound can sit slightly below what its own
+    scalings certify, and far below when ``D`` is nearly singular (a generalized eigenvalue
+    with an ill-conditioned ``D`` is inaccurate); then ``b`` grows by
+    ``lambda_max(X - bound^2 D) / lambda_min(D)``, which makes the check hold. ``inf`` if ``D``
+    is not positive definite."""
+    M = np.asarray(M, dtype=complex)
+    D = np.asarray(D, dtype=complex)
+    G = np.asarray(G, dtype=complex)
+    lam_d = float(np.linalg.eigvalsh(0.5 * (D + D.conj().T))[0])
+    if not lam_d > 0:
+        return float('inf')
+    X = M.conj().T @ D @ M + 1j * (G @ M - M.conj().T @ G)
+    X = 0.5 * (X + X.conj().T)
+    b2 = max(float(bound), 0.0) ** 2
+    lam = float(np.linalg.eigvalsh(X - b2 * D)[-1])
+    tol = 16 * M.shape[0] * np.finfo(float).eps * (np.linalg.norm(X, 2) +
+                                                   b2 * np.linalg.norm(D, 2))
+    if lam + tol > 0:
+        b2 += (lam + tol) / lam_d
+    return float(np.sqrt(b2))
+
+
+def refine_upper(M, structure: MuStructure, bound: float, d, g):
+    """The split bound ``(bound, d, g)`` of ``M`` (from AB13MD) lowered for repeated real
+    scalars by the full-block descent of :func:`mu_upper`; unchanged without repeated reals.
+    Returns ``(bound, d, g)``; the bound is re-checked on ``M``, never above the input."""
+    M = np.asarray(M, dtype=complex)
+    if not structure.has_repeated_real or bound <= 0:
+        return float(bound), d, g
+    b2, D, G = _refine_repeated(M, structure, d, g, bound)
+    if b2 < bound:
+        return b2, np.sqrt(np.real(np.diag(D))), np.real(np.diag(G))
     return float(bound), d, g
 
 
@@ -210,13 +255,17 @@ def _refine_repeated(M, structure, d, g, bound):
                                   options={'maxiter': 100, 'gtol': 1e-6 * max(abs(f0), 1e-12)})
     x = res.x if res.fun < f0 else x0
     D, G, _ = dg.build(x)
+    # the certificate, checked on the balanced matrix (better conditioned, same mu)
+    try:
+        X = Mb.conj().T @ D @ Mb + 1j * (G @ Mb - Mb.conj().T @ G)
+        b = float(np.sqrt(max(scipy.linalg.eigh(0.5 * (X + X.conj().T), D,
+                                                eigvals_only=True)[-1], 0.0)))
+    except (np.linalg.LinAlgError, ValueError):
+        return float('inf'), D, G
+    b = certified_bound(Mb, D, G, b)
     D = (d0[:, None] * D) * d0[None, :]
     G = (d0[:, None] * G) * d0[None, :]
-    # verify the certificate on the original matrix
-    X = M.conj().T @ D @ M + 1j * (G @ M - M.conj().T @ G)
-    X = 0.5 * (X + X.conj().T)
-    b2 = float(scipy.linalg.eigh(X, D, eigvals_only=True)[-1])
-    return float(np.sqrt(max(b2, 0.0))), D, G
+    return b, D, G
 
 
 def _prebalance(M, structure, sweeps: int = 6, limit: float = 1e8):
@@ -271,30 +320,31 @@ def _q_matrix(structure, sl, q, b, w):
 
 
 def _certify(M, structure, sl, Q):
-    """Largest ``beta`` with ``det(beta I - Q_theta M) = 0`` for a real ``beta``, where
-    ``Q_theta`` rotates the complex blocks by ``exp(j theta)``; then ``Delta = Q_theta / beta``
-    is structured with norm ``1/beta`` and makes ``I - M Delta`` singular."""
+    """Largest ``beta`` with ``det(beta I - s Q_theta M) = 0`` for a real ``beta``, where
+    ``Q_theta`` rotates the complex blocks by ``exp(j theta)`` and ``s = +-1`` (``-1`` only
+    without complex blocks); then ``Delta = s Q_theta / beta`` is structured and makes
+    ``I - M Delta`` singular. Returns ``(beta, theta, s)``, beta 0 if none was found."""
     n = structure.n
     cplx = np.zeros(n, dtype=bool)
-    for s, t in zip(sl, structure.itype):
+    for s_, t in zip(sl, structure.itype):
         if t == 2:
-            cplx[s] = True
+            cplx[s_] = True
 
     def eigs(theta):
         R = np.where(cplx, np.exp(1j * theta), 1.0)
         return np.linalg.eigvals((R[:, None] * Q) @ M)
 
-    best = 0.0
+    best = (0.0, 0.0, 1.0)
     lam = eigs(0.0)
     tol = 1e-9
     for l in lam:
-        if abs(l.imag) <= tol * max(abs(l), 1e-300) and l.real > 0:
-            best = max(best, l.real)
+        if abs(l.imag) <= tol * max(abs(l), 1e-300) and l.real > best[0]:
+            best = (float(l.real), 0.0, 1.0)
     if not cplx.any():
         # all real: negative real eigenvalues count too (Delta = -Q/|beta| is allowed)
         for l in lam:
-            if abs(l.imag) <= tol * max(abs(l), 1e-300):
-                best = max(best, abs(l.real))
+            if abs(l.imag) <= tol * max(abs(l), 1e-300) and -l.real > best[0]:
+                best = (float(-l.real), 0.0, -1.0)
         return best
     # follow each of the largest eigenvalues in theta until it is real and positive
     order = np.argsort(-np.abs(lam))[:3]
@@ -303,7 +353,7 @@ def _certify(M, structure, sl, Q):
         if abs(lam0) < 1e-300:
             continue
 
-        def track(theta, target=[lam0]):
+        def track(theta, target):
             e = eigs(theta)
             k = np.argmin(np.abs(e - target[0]))
             target[0] = e[k]
@@ -311,30 +361,23 @@ def _certify(M, structure, sl, Q):
 
         # phase of the eigenvalue as a function of theta; it has to reach 0 (mod 2 pi)
         thetas = np.linspace(0.0, 2 * np.pi, 73)
-        vals = []
         tgt = [lam0]
-        for th in thetas:
-            vals.append(track(th, tgt))
-        vals = np.asarray(vals)
+        vals = np.asarray([track(th, tgt) for th in thetas])
         ang = np.angle(vals)
         for i in range(len(thetas) - 1):
             a0, a1 = ang[i], ang[i + 1]
-            if a0 == 0 and vals[i].real > 0:
-                best = max(best, vals[i].real)
             if np.sign(a0) != np.sign(a1) and abs(a0 - a1) < np.pi and \
                     vals[i].real > 0 and vals[i + 1].real > 0:
                 tg = [vals[i]]
-
-                def f(th):
-                    return np.angle(track(th, tg))
                 try:
-                    th = scipy.optimize.brentq(f, thetas[i], thetas[i + 1], xtol=1e-12)
+                    th = scipy.optimize.brentq(lambda x: np.angle(track(x, tg)), thetas[i],
+                                               thetas[i + 1], xtol=1e-14)
                 except ValueError:
                     continue
                 e = eigs(th)
                 k = np.argmin(np.abs(np.angle(e)) + (e.real <= 0) * 10)
-                if abs(e[k].imag) <= 1e-7 * abs(e[k]) and e[k].real > 0:
-                    best = max(best, e[k].real)
+                if abs(e[k].imag) <= 1e-7 * abs(e[k]) and e[k].real > best[0]:
+                    best = (float(e[k].real), float(th), 1.0)
     return best
 
 
@@ -347,7 +390,7 @@ def mu_lower(M, structure: MuStructure, iterations: int = 60, restarts: int = 4,
     n = structure.n
     sl = _block_slices(structure)
     it = structure.itype
-    best, best_Q = 0.0, None
+    best, best_delta = 0.0, None
     for r in range(restarts):
         if r == 0:
             # start from the dominant singular vectors
@@ -393,36 +436,21 @@ def mu_lower(M, structure: MuStructure, iterations: int = 60, restarts: int = 4,
                 break
             a = anew / na
         Q = _q_matrix(structure, sl, q, b, w)
-        beta = _certify(M, structure, sl, Q)
-        if beta > best:
-            best, best_Q = beta, Q
+        qn = np.linalg.norm(Q, 2)
+        if qn <= 0:
+            continue
+        beta, theta, sign = _certify(M, structure, sl, Q)
+        # Delta = sign Q_theta / beta has norm ||Q|| / beta (real q may sit inside [-1, 1])
+        if beta / qn > best:
+            best, best_delta = beta / qn, (Q, theta, sign, beta)
     if best <= 0:
         return 0.0, None
-    # recover the rotated Delta that was certified: re-run certification bookkeeping cheaply
-    Delta = _certified_delta(M, structure, sl, best_Q, best)
-    return best, Delta
-
-
-def _certified_delta(M, structure, sl, Q, beta):
-    n = structure.n
-    cplx = np.zeros(n, dtype=bool)
-    for s, t in zip(sl, structure.itype):
+    Q, theta, sign, beta = best_delta
+    R = np.ones(n, dtype=complex)
+    for s_, t in zip(sl, it):
         if t == 2:
-            cplx[s] = True
-    best_th, best_err = 0.0, np.inf
-    for th in np.linspace(0, 2 * np.pi, 721):
-        R = np.where(cplx, np.exp(1j * th), 1.0)
-        Dl = (R[:, None] * Q) / beta
-        err = abs(np.linalg.det(np.eye(n) - M @ Dl))
-        if err < best_err:
-            best_th, best_err = th, err
-    R = np.where(cplx, np.exp(1j * best_th), 1.0)
-    D = (R[:, None] * Q) / beta
-    if not cplx.any():
-        D2 = -Q / beta
-        if abs(np.linalg.det(np.eye(n) - M @ D2)) < abs(np.linalg.det(np.eye(n) - M @ D)):
-            D = D2
-    return D
+            R[s_] = np.exp(1j * theta)
+    return float(best), sign * (R[:, None] * Q) / beta
 
 
 # ---------------------------------------------------------------------------------------------
@@ -467,12 +495,12 @@ def mu_sweep(N, structure: MuStructure, omega, lower_at: int = 0,
     grid, and a power-iteration lower bound at the ``lower_at`` highest upper-bound points.
 
     With repeated real scalars the AB13MD bound (split scalars) is refined
-    (:func:`mu_upper`): ``refine='peak'`` refines frequencies in decreasing order of the split
-    bound until none left can exceed the refined peak (the peak is that of the refined bound,
-    elsewhere the split bound, also valid, may remain); ``'all'`` refines every point;
-    ``False`` none."""
+    (:func:`refine_sweep`): ``refine='peak'`` refines frequencies in decreasing order of the
+    split bound until none left can exceed the refined peak (the peak is that of the refined
+    bound, elsewhere the split bound, also valid, may remain); ``'all'`` refines every point;
+    ``False`` none. One AB13MD call per frequency."""
     omega = np.asarray(omega, dtype=float)
-    Nw = N if isinstance(N, np.ndarray) else freqresp(N, omega)
+    Nw = _response(N, omega, structure)
     nf = len(omega)
     up = np.zeros(nf)
     d = np.zeros((structure.n, nf))
@@ -480,30 +508,55 @@ def mu_sweep(N, structure: MuStructure, omega, lower_at: int = 0,
     for i in range(nf):
         Mi = Nw[:, :, i]
         try:
-            up[i], d[:, i], g[:, i] = mu_upper(Mi, structure, refine=False)
+            up[i], d[:, i], g[:, i] = _split_bound(_check(Mi, structure), structure)
         except (slycot.exceptions.SlycotError, ArithmeticError):
             # fall back on the (valid, conservative) maximum singular value
             up[i] = np.linalg.norm(Mi, 2)
             d[:, i], g[:, i] = 1.0, 0.0
+    return refine_sweep(Nw, structure, MuSweep(omega, up, d, g), lower_at=lower_at,
+                        refine=refine)
+
+
+def _response(N, omega, structure):
+    Nw = N if isinstance(N, np.ndarray) else freqresp(N, omega)
+    if Nw.ndim != 3 or Nw.shape[:2] != (structure.n, structure.n) or \
+            Nw.shape[2] != len(omega):
+        raise ValueError(f'mu sweep: response of shape {Nw.shape} does not fit the structure '
+                         f'({structure.n} channels) and {len(omega)} frequencies')
+    return Nw
+
+
+def refine_sweep(N, structure: MuStructure, sweep: MuSweep, lower_at: int = 0,
+                 refine: str | bool = 'peak') -> MuSweep:
+    """A copy of ``sweep`` (the upper bound of ``N`` on ``sweep.omega``, e.g. from a
+    ``refine=False`` sweep) with the repeated-real refinement of :func:`mu_sweep` and lower
+    bounds at the ``lower_at`` highest local maxima, without computing the split bound again.
+    Lower bounds already in ``sweep`` are kept."""
+    omega = sweep.omega
+    Nw = _response(N, omega, structure)
+    nf = len(omega)
+    up, d, g = sweep.upper.copy(), sweep.d.copy(), sweep.g.copy()
     if refine and structure.has_repeated_real:
         best = 0.0
         for i in np.argsort(-up):
             if refine == 'peak' and up[i] <= best:
                 break
             try:
-                up[i], d[:, i], g[:, i] = mu_upper(Nw[:, :, i], structure, refine=True)
-            except (slycot.exceptions.SlycotError, ArithmeticError, np.linalg.LinAlgError):
+                up[i], d[:, i], g[:, i] = refine_upper(Nw[:, :, i], structure, up[i], d[:, i],
+                                                       g[:, i])
+            except (ArithmeticError, np.linalg.LinAlgError, ValueError):
                 pass
             best = max(best, up[i])
-    low = None
+    low = None if sweep.lower is None else sweep.lower.copy()
     if lower_at > 0:
-        low = np.full(nf, np.nan)
+        low = np.full(nf, np.nan) if low is None else low
         # local maxima of the upper bound, highest first
         idx = [i for i in range(nf) if (i == 0 or up[i] >= up[i - 1]) and
                (i == nf - 1 or up[i] >= up[i + 1])]
         idx = sorted(idx, key=lambda i: -up[i])[:lower_at]
         for i in idx:
-            low[i] = mu_lower(Nw[:, :, i], structure)[0]
+            if np.isnan(low[i]):
+                low[i] = mu_lower(Nw[:, :, i], structure)[0]
     return MuSweep(omega, up, d, g, low)
 
 
@@ -750,40 +803,85 @@ def dk_iteration(P: ct.StateSpace, structure: MuStructure, nmeas: int, ncon: int
     return DKResult(K, sweep, history, bi)
 
 
+@dataclass
+class ReductionStep:
+    """One order tried by :func:`reduce_controller`. ``complete``: the whole curve was
+    computed (``peak``, ``excess`` are its values); otherwise the order was rejected at the
+    first frequency that broke a limit and ``peak``/``excess`` are lower estimates of those
+    (inf: closed loop unstable or truncation refused)."""
+    order: int
+    peak: float
+    excess: float
+    complete: bool
+    omega: float = float('nan')      # rad/s, where a rejected order broke the limit
+
+
 def reduce_controller(P, K, structure, nmeas, ncon, omega, max_rise: float = 0.10,
                       reference: MuSweep | None = None, pointwise: bool = True,
-                      progress=print):
+                      progress=print, lower_at: int = 0, max_peak: float | None = None):
     """Balanced truncation of ``K`` (control.balred; an unstable part is kept) to the lowest
     order whose closed loop is stable and whose peak mu is at most ``(1 + max_rise)`` times
     that of the full controller. With ``pointwise`` the whole mu curve must also stay within
     ``max_rise * peak`` above the full controller's (the peak alone lets a reduced controller
-    trade performance away at frequencies below the peak). Returns
-    ``(Kr, sweep_r, table)`` with table rows ``(order, peak mu, max excess)``."""
+    trade performance away at frequencies below the peak). Both use the split bound
+    (``refine=False``) of ``reference`` and of each reduced loop.
+
+    An order is rejected at the first frequency that breaks a limit, trying frequencies in
+    decreasing order of the reference curve (where a rise first shows); the accepted order's
+    curve is complete, refined at its peak, with lower bounds at ``lower_at`` local maxima.
+    ``max_peak``: an absolute limit on the reduced peak too (1: keep robust performance).
+    Returns ``(Kr, sweep_r, table)``, table a list of :class:`ReductionStep`."""
     K = ct.ss(K)
+    omega = np.asarray(omega, dtype=float)
     if reference is None:
         reference = mu_sweep(closed_loop(P, K, nmeas, ncon), structure, omega, refine=False)
     full = reference.peak
+    limit = full * (1 + max_rise)
+    if max_peak is not None:
+        limit = min(limit, float(max_peak))
+    nf = len(omega)
+    tries = np.argsort(-reference.upper)
+    say = progress or (lambda s: None)
     table = []
     for order in range(1, K.nstates):
         try:
             Kr = ct.balred(K, order, method='truncate')
         except Exception:       # slycot refuses orders inside a Hankel-singular-value cluster
-            table.append((order, float('inf'), float('inf')))
+            table.append(ReductionStep(order, float('inf'), float('inf'), False))
+            say(f'  reduced order {order}: truncation refused (Hankel singular value cluster)')
             continue
         N = closed_loop(P, Kr, nmeas, ncon)
         if not _stable(N):
-            table.append((order, float('inf'), float('inf')))
-            if progress:
-                progress(f'  reduced order {order}: closed loop unstable')
+            table.append(ReductionStep(order, float('inf'), float('inf'), False))
+            say(f'  reduced order {order}: closed loop unstable')
             continue
-        sw = mu_sweep(N, structure, omega, refine=False)
-        excess = float(np.max(sw.upper - reference.upper))
-        table.append((order, sw.peak, excess))
-        ok = sw.peak <= full * (1 + max_rise) and (not pointwise or excess <= max_rise * full)
-        if progress:
-            progress(f'  reduced order {order}: peak mu {sw.peak:.4f} '
-                     f'({100 * (sw.peak / full - 1):+.1f} %), largest rise over the full curve '
-                     f'{excess:.4f}{"  <- accepted" if ok else ""}')
-        if ok:
-            return ct.ss(Kr), mu_sweep(N, structure, omega), table
-    return K, mu_sweep(closed_loop(P, K, nmeas, ncon), structure, omega), table
+        Nw = freqresp(N, omega)
+        up = np.full(nf, np.nan)
+        d = np.ones((structure.n, nf))
+        g = np.zeros((structure.n, nf))
+        broke = None
+        for i in tries:
+            try:
+                up[i], d[:, i], g[:, i] = _split_bound(_check(Nw[:, :, i], structure), structure)
+            except (slycot.exceptions.SlycotError, ArithmeticError):
+                up[i] = np.linalg.norm(Nw[:, :, i], 2)
+            if up[i] > limit or (pointwise and up[i] - reference.upper[i] > max_rise * full):
+                broke = i
+                break
+        seen = ~np.isnan(up)
+        peak = float(np.nanmax(up))
+        excess = float(np.max(up[seen] - reference.upper[seen]))
+        if broke is not None:
+            table.append(ReductionStep(order, peak, excess, False, float(omega[broke])))
+            say(f'  reduced order {order}: rejected at {omega[broke]:.3g} rad/s: mu '
+                f'{up[broke]:.4f} against {reference.upper[broke]:.4f} of the full controller '
+                f'(limits: peak {limit:.4f}, rise {max_rise * full:.4f})')
+            continue
+        table.append(ReductionStep(order, peak, excess, True))
+        say(f'  reduced order {order}: peak mu {peak:.4f} ({100 * (peak / full - 1):+.1f} %), '
+            f'largest rise over the full curve {excess:.4f}  <- accepted')
+        sw = refine_sweep(Nw, structure, MuSweep(omega, up, d, g), lower_at=lower_at)
+        return ct.ss(Kr), sw, table
+    say(f'  no reduced order within the limits: keeping order {K.nstates}')
+    N = freqresp(closed_loop(P, K, nmeas, ncon), omega)
+    return K, refine_sweep(N, structure, reference, lower_at=lower_at), table
