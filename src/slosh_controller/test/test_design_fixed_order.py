@@ -7,10 +7,16 @@
   and its closed-form values at DC and at wn;
 - the fast closed-loop matrix against python-control's LFT, the gridded requirement against the
   exact one;
+- the higher slosh modes in the loop: the rig simulator's two-mode fluid (exact ZOH stepping)
+  against the estimate's transfer function the tuner uses, and the tuner's loop against the
+  parallel connection of python-control;
 - a small tuning problem: the controller's poles in the asked region, the loop stable on the
-  corners of the uncertainty box (python-control's feedback, not the tuner's own matrix), and
-  the reported worst case not exceeded by a brute-force grid of the box with exact norms.
+  corners of the uncertainty box (python-control's feedback, not the tuner's own matrix), the
+  higher modes decaying there, and the reported worst case not exceeded by a brute-force grid of
+  the box with exact norms.
 """
+import sys
+from pathlib import Path
 import itertools
 
 import control as ct
@@ -88,6 +94,17 @@ def test_bad_structure_parameters_are_refused(p, what):
         fo.structure_ss(p)
 
 
+def test_bad_design_input_is_refused():
+    case = load_case('600L')
+    with pytest.raises(ValueError, match='SISO'):
+        fo.design_fixed(case, reference=ct.ss(-np.eye(2), np.eye(2), np.eye(2), np.zeros((2, 2))),
+                        progress=None)
+    with pytest.raises(ValueError, match='unstable'):
+        fo.design_fixed(case, reference=ct.tf([1.0], [1.0, -1.0]), progress=None)
+    with pytest.raises(ValueError, match='initial_set'):
+        fo.design_fixed(case, initial_set='all', progress=None)
+
+
 def test_bad_goals_are_refused():
     with pytest.raises(ValueError, match='crossover_band'):
         fo.Goals(crossover_band=0.5)
@@ -133,6 +150,71 @@ def test_gridded_requirement_below_and_close_to_exact(sampled):
         wc.requirement(sp, fo.structure_response(p, om[:-1]))
 
 
+def test_stroke_of_the_engage_response_against_a_time_simulation():
+    """The tuner's stroke goal (doubling of expm(A h)) against python-control's initial response
+    of the interconnected loop (analysis.engage_response), for two shapes."""
+    from slosh_controller.design import analysis
+    case = load_case('600L')
+    dm = build_design_model(case)
+    soft = fo._Soft(dm, None, fo.Goals(), dm.omega_grid(40, 10))
+    for p in ([-3e-6, 1000.0, 2.6, 1.8, 9.0, 9.0], [-3.2e-4, -1.48, 0.25, 8.6, 23.5, 25.2]):
+        m = analysis.engage_response(dm, fo.structure_ss(p), None, amplitude=1.0, periods=6.0)[2]
+        assert soft.stroke_ratio(np.array(p)) == pytest.approx(m.stroke, rel=5e-3)
+
+
+# --- the higher slosh modes ---------------------------------------------------------------------
+def _mode_tf(m, kf=1.0):
+    w = m.omega * np.sqrt(kf)
+    return ct.tf([m.mass, 0.0, 0.0], [1.0, 2 * m.zeta * w, w * w])
+
+
+def test_second_mode_in_the_estimate_matches_the_two_mode_fluid():
+    """y = m_r a - F_s with the case's m_r (which counts mode 2 as rigid) on the simulator's
+    two-mode fluid: the first mode's slosh force plus m_2 s^2 / (s^2 + 2 zeta_2 w_2 s + w_2^2) a."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / 'slosh_sim'))
+    fluid = pytest.importorskip('slosh_sim.fluid')
+    case = load_case('600L')
+    model = fluid.make_fluid_model('two_mode', case)
+    model.reset()
+    dt = 0.001
+    t = np.arange(0.0, 6.0, dt)
+    a = 0.3 * np.sin(2 * np.pi * (0.2 + 0.4 * t) * t)        # chirp through both modes
+    y = np.empty_like(t)
+    for i, ai in enumerate(a):
+        model.step(dt, ai)
+        # estimate with a perfect sensor: m_r a - F_s, F_s = m_structure a - F_liquid
+        y[i] = case.m_r * ai - (case.m_structure * ai - model.force()[0])
+    m1 = case.modes[0]
+    T = ct.tf([-m1.mass * m1.c, -m1.mass * m1.k], [m1.mass, m1.c, m1.k]) + _mode_tf(case.modes[1])
+    Td = ct.c2d(ct.ss(T), dt, 'zoh')
+    x = np.asarray(ct.forced_response(Td, np.arange(len(t)) * dt, a,
+                                      return_x=True).states)
+    # the fluid's force after the step held at a[i]: the state one sample on, feedthrough a[i]
+    expected = (Td.C @ x[:, 1:]).ravel() + Td.D[0, 0] * a[:-1]
+    assert y[:-1] == pytest.approx(expected, abs=1e-6 * np.max(np.abs(expected)))
+    assert np.max(np.abs(np.asarray(ct.forced_response(
+        ct.c2d(ct.ss(_mode_tf(case.modes[1])), dt, 'zoh'), t, a).outputs))) > 5.0   # visible
+
+
+def test_higher_modes_loop_against_the_parallel_connection():
+    case = load_case('600L')
+    dm = build_design_model(case)
+    vals = dict(k=case.k * 1.15, m_r=case.m_r * 0.9, delay=0.02)
+    L = fo.higher_modes_loop(dm, vals)
+    G = dm.plant_sample(vals)
+    iu = G.input_labels.index('u')
+    Guy = G[G.output_labels.index('y'), iu]
+    Gua = G[G.output_labels.index('a_h'), iu]
+    ws = 2 * np.pi * case.rig.sensor_bandwidth_hz
+    H = sum(_mode_tf(m, 1.15) for m in case.modes[1:]) * ct.tf([ws], [1.0, ws])
+    w = np.concatenate([np.logspace(-1, 2, 50), [m.omega * np.sqrt(1.15) for m in case.modes]])
+    ref = np.asarray(Guy(1j * w)).ravel() + np.asarray(H(1j * w)).ravel() * \
+        np.asarray(Gua(1j * w)).ravel()
+    assert np.asarray(L(1j * w)).ravel() == pytest.approx(ref, rel=1e-6)
+    # one copy of the plant: its states plus 2 per higher mode and the sensor low-pass
+    assert L.nstates == G.nstates + 2 * (len(case.modes) - 1) + 1
+
+
 # --- a small tuning problem ------------------------------------------------------------------------
 @pytest.fixture(scope='module')
 def tuned():
@@ -151,6 +233,26 @@ def test_tuned_controller_poles_in_region(tuned):
     assert np.all(np.abs(poles) <= goals.max_modulus * w0 * (1 + 1e-6))
     cplx = poles[np.abs(poles.imag) > 1e-9]
     assert np.all(-cplx.real / np.abs(cplx) >= goals.min_damping * (1 - 1e-6))
+
+
+def test_tuned_controller_keeps_the_higher_modes_decaying(tuned):
+    """On the corners, through python-control's parallel connection (the duplicated plant
+    states it brings are the stable open-loop poles, slower than none of the asked rate)."""
+    case, goals, d = tuned
+    dm = build_design_model(case)
+    blocks = [dm.blocks[n] for n in wc.real_block_names(dm)]
+    ws = 2 * np.pi * case.rig.sensor_bandwidth_hz
+    rate = goals.higher_mode_decay * min(m.zeta * m.omega for m in case.modes[1:])
+    for deltas in itertools.product((-1.0, 1.0), repeat=len(blocks)):
+        vals = {b.name: b.value(x) for b, x in zip(blocks, deltas)}
+        G = dm.plant_sample(vals)
+        iu = G.input_labels.index('u')
+        kf = vals['k'] / case.k
+        H = ct.ss(sum(_mode_tf(m, kf) for m in case.modes[1:]) * ct.tf([ws], [1.0, ws]))
+        L = ct.parallel(G[G.output_labels.index('y'), iu],
+                        ct.series(G[G.output_labels.index('a_h'), iu], H))
+        poles = ct.poles(ct.feedback(L, d.K, sign=+1))
+        assert np.max(poles.real) <= -rate * (1 - 1e-3), vals
 
 
 def test_tuned_worst_case_holds_on_a_grid_of_the_box(tuned):

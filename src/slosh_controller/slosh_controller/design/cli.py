@@ -67,7 +67,8 @@ def cmd_fixed(args):
         if ref.case_name != case.name:
             raise ValueError(f'reference {ref.name} was designed for case {ref.case_name}, not '
                              f'{case.name}')
-    goals = Goals(**({'zeta_cl': args.zeta_cl} if args.zeta_cl is not None else {}))
+    goals = Goals(**({'zeta_cl': args.zeta_cl} if args.zeta_cl is not None else {}),
+                  higher_modes=not args.no_higher_modes)
     t0 = time.perf_counter()
     res = design_fixed(case, reference=ref.sys_c() if ref else None, goals=goals,
                        starts=args.starts, seed=args.seed, initial_set=args.initial_set)
@@ -81,6 +82,7 @@ def cmd_fixed(args):
     command = f'design fixed --case {args.case}' + \
         (f' --reference {args.reference}' if args.reference else '') + \
         (f' --zeta-cl {args.zeta_cl}' if args.zeta_cl is not None else '') + \
+        (' --no-higher-modes' if args.no_higher_modes else '') + \
         f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}'
     _write_controller(name, 'fixed', case, res.K, design, out, provenance={'command': command})
     print(f'wrote {out}')
@@ -180,6 +182,8 @@ def build_parser():
     q.add_argument('--seed', type=int, default=0)
     q.add_argument('--zeta-cl', type=float, default=None,
                    help='closed-loop damping goal near omega0 (default: Goals.zeta_cl)')
+    q.add_argument('--no-higher-modes', action='store_true',
+                   help='drop the constraint that the slosh modes n >= 2 keep decaying')
     q.add_argument('--initial-set', choices=('corners', 'nominal'), default='corners',
                    help='model set of the first round (default: nominal and box corners)')
     q.set_defaults(func=cmd_fixed)

@@ -15,10 +15,19 @@ over ``(V, z1, z2, wn, w1, w2)``, after the paper's use of Apkarian's robust sys
   pole region as constraints;
 - controller poles in a region (hard, constraints and bounds): real part <= -min_decay omega0,
   modulus <= max_modulus omega0, damping of the complex pair >= min_damping;
+- the higher slosh modes (hard, constraints): the design model has the first mode only, the tank
+  has more (Dodge n = 2, 3 at about 1.9 and 2.5 omega0, a few % of the first mode's mass, damped
+  ~5e-4). With each member's loop closed over them (:func:`higher_modes_loop`) they must decay at
+  least at ``higher_mode_decay`` times their open-loop rate. Without this constraint the tuned
+  600 l controller (and the mu controller too) destabilised mode 2 (growth 0.10 and 0.024 1/s),
+  and the fixed one did not settle on the simulator's two-mode fluid;
 - soft goals (penalties added to the objective): open-loop shape (the last 0 dB crossing of
-  ``L = -C G`` in a band around the reference controller's, slope at it within 10 dB/decade of the
-  reference's -- the crossing sits on the flank of the slosh resonance, steeper than the textbook
-  -20 dB/decade), roll-off (above omega_c |C| under twice the reference's, or under a 20
+  ``L = -C G`` in a band around the reference controller's, the slope there within 50 % of the
+  reference's -- the crossing sits on the flank of the slosh resonance, where the slope is about
+  ``-2 w^2 / (w^2 - w0^2)``, -8 for the mu controller, not the textbook -1: a band of 10
+  dB/decade would pin the crossing within 1 % in frequency), the hexapod stroke of the linear
+  engage response on the nominal loop (max |x_h| at most ``stroke_per_amplitude`` times the slosh
+  amplitude at engage), roll-off (above omega_c |C| under twice the reference's, or under a 20
   dB/decade line from omega_c without a reference), a soft match of the mu controller's impulse
   response, and a closed-loop damping goal on the model set (every closed-loop pole between
   omega0/2 and 2 omega0 damped at least ``zeta_cl``: the slosh must fall to 10 % within about
@@ -136,20 +145,26 @@ class Goals:
     impulse_weight: float = 0.1      # soft match of the reference impulse response
     damping_weight: float = 10.0     # closed-loop damping on the model set
     zeta_cl: float = 0.15            # wanted damping of the closed-loop poles near omega0
+    stroke_weight: float = 3.0       # hexapod stroke of the engage response (nominal plant)
+    stroke_per_amplitude: float = 0.45   # wanted max |x_h| / slosh amplitude at engage
     crossover_band: float = 2.0      # last crossover within [w_ref / band, w_ref * band]
+    slope_tolerance: float = 0.5     # slope of |L| there within this fraction of the reference's
     min_decay: float = 0.05          # controller poles: Re <= -min_decay omega0
     max_modulus: float = 100.0       # |p| <= max_modulus omega0
     min_damping: float = 0.1         # damping of the controller's complex pair
+    higher_modes: bool = True        # the case's slosh modes n >= 2 must not be destabilised:
+    higher_mode_decay: float = 0.5   # ... closed-loop decay rate >= this x their open-loop one
     significant: float = 0.02        # a worst point 2 % above the set's value joins the set
     max_rounds: int = 6
 
     def __post_init__(self):
         for k in ('shape_weight', 'rolloff_weight', 'impulse_weight', 'damping_weight',
-                  'zeta_cl', 'significant'):
+                  'zeta_cl', 'significant', 'higher_mode_decay', 'stroke_weight',
+                  'stroke_per_amplitude'):
             v = getattr(self, k)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f'goal {k} must be >= 0 and finite, got {v!r}')
-        for k in ('crossover_band', 'min_decay', 'max_modulus', 'min_damping'):
+        for k in ('crossover_band', 'min_decay', 'max_modulus', 'min_damping', 'slope_tolerance'):
             v = getattr(self, k)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f'goal {k} must be positive and finite, got {v!r}')
@@ -160,9 +175,14 @@ class Goals:
 
 
 # ---- parameter transform: x (optimiser) <-> p, the sign of V fixed per start -----------------
-# x = (log |V|, z1, log z2, log wn/w0, log w1/w0, log w2/w0)
+# x = (log |V|, asinh z1, log z2, log wn/w0, log w1/w0, log w2/w0): z1 linear near 0 (notch,
+# right-half-plane zeros for z1 < 0), logarithmic when large (z1 >> 1: zeros at wn / (2 z1) and
+# 2 z1 wn, a differentiator in between)
+Z1_RANGE = (-3.0, 1000.0)
+
+
 def _bounds(goals: Goals):
-    return [(np.log(1e-9), np.log(1.0)), (-3.0, 50.0),
+    return [(np.log(1e-9), np.log(1.0)), tuple(np.arcsinh(Z1_RANGE)),
             (np.log(goals.min_damping), np.log(10.0)),
             (np.log(0.05), np.log(50.0)),
             (np.log(goals.min_decay), np.log(goals.max_modulus)),
@@ -170,14 +190,14 @@ def _bounds(goals: Goals):
 
 
 def _to_p(x, w0, sign):
-    return np.array([sign * np.exp(x[0]), x[1], np.exp(x[2]), w0 * np.exp(x[3]),
+    return np.array([sign * np.exp(x[0]), np.sinh(x[1]), np.exp(x[2]), w0 * np.exp(x[3]),
                      w0 * np.exp(x[4]), w0 * np.exp(x[5])])
 
 
 def _to_x(p, w0):
     V, z1, z2, wn, w1, w2 = p
-    return np.array([np.log(abs(V)), z1, np.log(z2), np.log(wn / w0), np.log(w1 / w0),
-                     np.log(w2 / w0)])
+    return np.array([np.log(abs(V)), np.arcsinh(z1), np.log(z2), np.log(wn / w0),
+                     np.log(w1 / w0), np.log(w2 / w0)])
 
 
 def _clip_x(x, bounds):
@@ -201,6 +221,7 @@ class _Soft:
         iy, iu = nom.output_labels.index('y'), nom.input_labels.index('u')
         self.G = mu_mod.freqresp(nom[iy, iu], omega)[0, 0]        # u -> y nominal
         self.wc = dm.weights.omega_c(self.w0)
+        self._engage_model(nom)
         self.ref = reference
         if reference is not None:
             self.Kref = mu_mod.freqresp(reference, omega)[0, 0]
@@ -212,6 +233,40 @@ class _Soft:
             self.h_norm = float(np.sqrt(np.trapezoid(self.h_ref ** 2, self.t)))
         else:
             self.Kref, self.x_ref, self.slope_ref = None, 1.3 * self.w0, None
+
+    def _engage_model(self, G):
+        """Matrices of the nominal loop for the engage response: plant u -> (y, a_h), the slosh
+        displacement state, the time step (a 40th of the period) and horizon (5 periods)."""
+        iu = G.input_labels.index('u')
+        iy, ia = G.output_labels.index('y'), G.output_labels.index('a_h')
+        self.eng_P = ct.ss(G.A, G.B[:, iu:iu + 1], G.C[iy:iy + 1], G.D[iy:iy + 1, iu:iu + 1])
+        self.eng_Ca = G.C[ia]
+        self.eng_Dau = float(G.D[ia, iu])
+        self.eng_iD = next(i for i, n in enumerate(G.state_labels) if n.endswith('slosh_Delta'))
+        self.eng_h = 2 * np.pi / self.w0 / 40
+        self.eng_steps = 200
+
+    def stroke_ratio(self, p):
+        """max |x_h| / Delta(0) of the linear engage response on the nominal loop: slosh
+        displaced, everything else at rest, the hexapod position the applied acceleration
+        integrated twice (the stroke loop in the plant brings it back)."""
+        Ak, Bk, Ck, Dk = structure_matrices(p)          # strictly proper: u = Ck xk
+        Acl = wc.closed_loop_matrix(self.eng_P, (Ak, Bk, Ck, Dk))
+        n, nk = self.eng_P.nstates, Ak.shape[0]
+        N = Acl.shape[0]
+        A = np.zeros((N + 2, N + 2))
+        A[:N, :N] = Acl
+        A[N, :n] = self.eng_Ca                          # v_h' = a_h
+        A[N, n:n + nk] = self.eng_Dau * Ck[0]
+        A[N + 1, N] = 1.0                               # x_h' = v_h
+        # states at t_k = k h, k = 0 .. 2^m - 1, by doubling: [X, Phi^m X]
+        P = scipy.linalg.expm(A * self.eng_h)
+        X = np.zeros((N + 2, 1))
+        X[self.eng_iD, 0] = 1.0
+        while X.shape[1] <= self.eng_steps:
+            X = np.hstack([X, P @ X])
+            P = P @ P
+        return float(np.max(np.abs(X[-1, :self.eng_steps + 1])))
 
     def _slope(self, L, wx):
         """d log|L| / d log omega at wx, interpolated (continuous in the parameters)."""
@@ -240,7 +295,7 @@ class _Soft:
             lo, hi = self.x_ref / g.crossover_band, self.x_ref * g.crossover_band
             miss = max(0.0, np.log(lo / wx), np.log(wx / hi))
             slope = 0.0 if self.slope_ref is None else \
-                max(0.0, abs(self._slope(L, wx) - self.slope_ref) - 0.5)
+                max(0.0, abs(self._slope(L, wx) / self.slope_ref - 1.0) - g.slope_tolerance)
             out['shape'] = miss ** 2 + slope ** 2
         # roll-off above omega_c
         hf = self.omega >= self.wc
@@ -251,6 +306,9 @@ class _Soft:
             c_wc = np.abs(structure_response(p, np.array([self.wc])))[0]
             bound = c_wc * self.wc / self.omega[hf]
         out['rolloff'] = float(np.mean(np.maximum(0.0, np.log(mag / bound)) ** 2))
+        # hexapod stroke of the engage response
+        out['stroke_ratio'] = self.stroke_ratio(p)
+        out['stroke'] = max(0.0, out['stroke_ratio'] / g.stroke_per_amplitude - 1.0) ** 2
         # impulse response match
         if self.ref is not None:
             h = structure_impulse(p, self.t)
@@ -262,7 +320,8 @@ class _Soft:
     def total(self, pen):
         g = self.goals
         return (g.shape_weight * pen['shape'] + g.rolloff_weight * pen['rolloff'] +
-                g.impulse_weight * pen['impulse'] + g.damping_weight * pen.get('damping', 0.0))
+                g.impulse_weight * pen['impulse'] + g.damping_weight * pen.get('damping', 0.0) +
+                g.stroke_weight * pen['stroke'])
 
 
 def _closed_loop_poles(sp, Kss):
@@ -280,17 +339,60 @@ def _damping_shortfall(poles, w0, zeta_cl):
     return float(max(0.0, zeta_cl - zeta.min()))
 
 
+def higher_modes_loop(dm, values):
+    """``u -> y`` of the physical loop at the real block ``values`` with the case's higher slosh
+    modes (Dodge, n >= 2; the design model has the first only) in the estimate, or None if the
+    case has no higher mode. Mode n moves its mass ``m_n`` relative to the tank, which the
+    estimator counts as rigid (``m_r`` includes it): the estimate gains
+    ``LP_sensor m_n s^2 / (s^2 + 2 zeta_n w_n s + w_n^2) a_h``, with ``w_n`` scaled like the
+    first mode by the value of k."""
+    case = dm.case
+    modes = case.modes[1:]
+    if not modes:
+        return None
+    G = dm.physical.sample(values)
+    iu = G.input_labels.index('u')
+    P2 = ct.ss(G.A, G.B[:, iu:iu + 1],
+               G.C[[G.output_labels.index('y'), G.output_labels.index('a_h')], :],
+               G.D[[G.output_labels.index('y'), G.output_labels.index('a_h')], iu:iu + 1])
+    kf = np.sqrt(float(values.get('k', case.k)) / case.k)
+    H = None
+    for m in modes:
+        w = m.omega * kf
+        Hn = ct.ss(ct.tf([m.mass, 0.0, 0.0], [1.0, 2 * m.zeta * w, w * w]))
+        H = Hn if H is None else ct.parallel(H, Hn)
+    ws = 2 * np.pi * case.rig.sensor_bandwidth_hz
+    H = ct.series(H, ct.ss(ct.tf([ws], [1.0, ws])))
+    # [y, a_h] -> y + H a_h
+    M = ct.ss(H.A, np.hstack([np.zeros((H.nstates, 1)), H.B]), H.C, [[1.0, float(H.D[0, 0])]])
+    return ct.series(P2, M)
+
+
+def higher_modes_decay(case):
+    """Smallest open-loop decay rate ``zeta_n w_n`` (1/s) of the modes n >= 2."""
+    return min((m.zeta * m.omega for m in case.modes[1:]), default=np.inf)
+
+
 # ---- the tuning problem on a model set --------------------------------------------------------
 class _Problem:
     """Hard requirement, constraints and soft goals for one sign of V, with a cache (SLSQP asks
     objective and constraints at the same points)."""
 
-    def __init__(self, dm, soft: _Soft, goals: Goals, model_set, sign):
+    def __init__(self, dm, soft: _Soft, goals: Goals, model_set, sign, hm_cache=None):
         self.dm, self.soft, self.goals, self.set, self.sign = dm, soft, goals, model_set, sign
         self.w0 = dm.omega0
         self.bounds = _bounds(goals)
         self._key, self._val = None, None
         self.evaluations = 0
+        self.hm_cache = {} if hm_cache is None else hm_cache
+        self.hm_rate = goals.higher_mode_decay * higher_modes_decay(dm.case)
+        self.use_hm = goals.higher_modes and np.isfinite(self.hm_rate)
+
+    def hm_plant(self, sp):
+        key = tuple(sorted(sp.values.items()))
+        if key not in self.hm_cache:
+            self.hm_cache[key] = higher_modes_loop(self.dm, sp.values)
+        return self.hm_cache[key]
 
     def eval(self, x):
         key = (x.tobytes(), len(self.set), len(self.soft.omega))
@@ -300,29 +402,48 @@ class _Problem:
         p = _to_p(x, self.w0, self.sign)
         C = structure_response(p, self.soft.omega)
         Kss = structure_matrices(p)
-        g, absc, damp = [], [], 0.0
+        g, absc, damp, hm = [], [], 0.0, []
         for sp in self.set:
             ev = _closed_loop_poles(sp, Kss)
             absc.append(float(np.max(ev.real)) if len(ev) else -np.inf)
             g.append(wc.requirement_channels(sp, C))
             damp = max(damp, _damping_shortfall(ev, self.w0, self.goals.zeta_cl))
+            if self.use_hm:
+                ev = np.linalg.eigvals(wc.closed_loop_matrix(self.hm_plant(sp), Kss))
+                hm.append(float(np.max(ev.real)))
         pen = self.soft.penalties(p, C)
         pen['damping'] = damp ** 2 / max(self.goals.zeta_cl, 1e-9) ** 2
         g = np.concatenate([q.ravel() for q in g])
         val = {'p': p, 'C': C, 'g': g, 'hard': float(np.max(g)), 'abscissa': np.array(absc),
-               'pen': pen, 'soft': self.soft.total(pen)}
+               'hm_abscissa': np.array(hm), 'pen': pen, 'soft': self.soft.total(pen)}
         self._key, self._val = key, val
         return val
 
-    def stable(self, x):
-        return bool(np.all(self.eval(x)['abscissa'] < 0))
+    def feasible(self, x):
+        """Every member's loop stable (and its higher modes decaying at the asked rate)."""
+        v = self.eval(x)
+        return bool(np.all(v['abscissa'] < 0) and np.all(v['hm_abscissa'] <= -self.hm_rate))
 
     def total(self, x):
-        """Hard requirement on the set plus the soft goals; inf if a member is unstable."""
+        """Hard requirement on the set plus the soft goals; inf if infeasible."""
+        v = self.eval(x)
+        if not self.feasible(x):
+            return np.inf
+        return v['hard'] + v['soft']
+
+    def start_score(self, x):
+        """For ranking starting points: inf if a member is unstable, else the objective plus
+        the higher modes' shortfall (SLSQP can still reach their constraint)."""
         v = self.eval(x)
         if not np.all(v['abscissa'] < 0):
             return np.inf
-        return v['hard'] + v['soft']
+        short = float(np.sum(np.maximum(0.0, -self.hm_margin(x))))
+        return v['hard'] + v['soft'] + short
+
+    def hm_margin(self, x):
+        """Constraint values for the higher modes (>= 0: decaying at the asked rate)."""
+        v = self.eval(x)
+        return -v['hm_abscissa'] / self.hm_rate - 1.0 if self.use_hm else np.zeros(0)
 
     def pole_margin(self, x):
         """>= 0 inside the controller pole region: Re <= -min_decay w0, |p| <= max_mod w0."""
@@ -343,7 +464,7 @@ class _Problem:
         def cons(z):
             v = self.eval(z[:n])
             return np.concatenate([z[-1] - v['g'], -v['abscissa'] / margin - 1.0,
-                                   self.pole_margin(z[:n])])
+                                   self.pole_margin(z[:n]), self.hm_margin(z[:n])])
 
         res = scipy.optimize.minimize(
             fun, np.append(x0, t0), method='SLSQP',
@@ -372,6 +493,7 @@ class FixedDesign:
     seconds: float = 0.0
     goals: Goals = field(default_factory=Goals)
     reference: bool = False
+    higher_modes: dict = field(default_factory=dict)
 
     def params_dict(self) -> dict:
         return {k: float(v) for k, v in zip(PARAM_NAMES, self.params)}
@@ -393,6 +515,7 @@ class FixedDesign:
                            'requirement_exact': float(n)}
                           for v, n in zip(self.set_values, self.set_norms)],
             'soft_goal_penalties': self.penalties,
+            'higher_modes': self.higher_modes,
             'mu_peak': self.mu_peak,
             'mu_rs_peak': self.mu_rs_peak,
             'robust_stability_margin': 1.0 / self.mu_rs_peak if self.mu_rs_peak > 0 else None,
@@ -435,6 +558,15 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     say = progress or (lambda s: None)
     if starts < 1:
         raise ValueError(f'fixed design: starts must be >= 1, got {starts}')
+    if reference is not None:
+        reference = ct.ss(reference)
+        if reference.ninputs != 1 or reference.noutputs != 1:
+            raise ValueError(f'fixed design: the reference controller must be SISO (slosh force '
+                             f'in, acceleration out), got {reference.noutputs}x'
+                             f'{reference.ninputs}')
+        if reference.nstates and np.max(np.linalg.eigvals(reference.A).real) >= 0:
+            raise ValueError('fixed design: the reference controller is unstable; its impulse '
+                             'response cannot be a goal')
     dm = build_design_model(case, weights)
     w0 = dm.omega0
     omega = dm.omega_grid(*grid)
@@ -449,7 +581,8 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     elif initial_set != 'nominal':
         raise ValueError(f"fixed design: initial_set must be 'nominal' or 'corners', got "
                          f"{initial_set!r}")
-    problems = {s: _Problem(dm, soft, goals, model_set, s) for s in (1.0, -1.0)}
+    hm_cache = {}
+    problems = {s: _Problem(dm, soft, goals, model_set, s, hm_cache) for s in (1.0, -1.0)}
 
     # starting points: a coarse grid of shapes (gain set to the reference's |K(j omega0)|, both
     # signs) and the least-squares fit to the reference; the best few stable ones
@@ -457,7 +590,7 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
              else 0.8 * 2 * goals.zeta_cl * w0 ** 2 / case.k)   # a_h ~ 2 zeta w0 Delta'
     cands = []
     for wn_r in (0.5, 1.0, 2.0, 4.0):
-        for z1 in (0.5, 2.0, 8.0):
+        for z1 in (0.5, 2.0, 8.0, 100.0):
             for z2 in (0.3, 0.8):
                 for wl in (5.0, 15.0):
                     p = np.array([1.0, z1, z2, wn_r * w0, wl * w0, 2 * wl * w0])
@@ -466,7 +599,7 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
                         cands.append((_to_x(p, w0), sgn))
     if reference is not None:
         cands.append(_fit_structure(reference, w0, omega, goals))
-    scored = sorted(((problems[s].total(x), i) for i, (x, s) in enumerate(cands)),
+    scored = sorted(((problems[s].start_score(x), i) for i, (x, s) in enumerate(cands)),
                     key=lambda t: t[0])
     picked = [cands[i] for v, i in scored if np.isfinite(v)][:starts]
     if not picked:
@@ -481,10 +614,15 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     for j, (x0, s) in enumerate(picked):
         x, f = problems[s].tune(x0)
         results.append((f, j, x, s))
-        say(f'  start {j}: V {"+" if s > 0 else "-"}, objective {problems[s].total(x0):.4f} -> '
-            f'{f:.4f}, {time.perf_counter() - t0:.1f} s')
+        say(f'  start {j}: V {"+" if s > 0 else "-"}, objective {problems[s].start_score(x0):.4f}'
+            f' -> {f:.4f}, {time.perf_counter() - t0:.1f} s')
     results.sort(key=lambda r: r[0])
     best_f, _, best_x, best_s = results[0]
+    if not np.isfinite(best_f):
+        raise RuntimeError(f'fixed design {case.name}: no start reached a point where every '
+                           'member is stable' + (' and the higher slosh modes decay at '
+                                                 f'{problems[best_s].hm_rate:.3g} 1/s'
+                                                 if problems[best_s].use_hm else ''))
     # keep the runner-up of another shape as a second start for the later rounds
     second = next(((x, s) for f, _, x, s in results[1:] if np.isfinite(f) and
                    np.linalg.norm(x - best_x) > 0.3), None)
@@ -536,7 +674,20 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     K = structure_ss(p)
     norms = [wc.exact_requirement(sp, K) for sp in model_set]
     worst_exact = max(norms + [wc.exact_requirement(wc.sample_plant(dm, worst_vals, omega), K)])
-    pen = {k: float(v) for k, v in problems[best_s].eval(best_x)['pen'].items()}
+    final = problems[best_s].eval(best_x)
+    pen = {k: float(v) for k, v in final['pen'].items()}
+    hm = {}
+    if len(case.modes) > 1:
+        hm_abs = [float(np.max(np.linalg.eigvals(wc.closed_loop_matrix(
+            higher_modes_loop(dm, sp.values), structure_matrices(p))).real)) for sp in model_set]
+        hm = {'modes': [{'n': m.n, 'omega_rad_s': m.omega, 'mass_kg': m.mass, 'zeta': m.zeta}
+                        for m in case.modes[1:]],
+              'constrained': bool(goals.higher_modes),
+              'open_loop_decay_1_s': float(higher_modes_decay(case)),
+              'closed_loop_slowest_decay_1_s': float(-max(hm_abs))}
+        say(f'  higher slosh modes {", ".join(f"{m.omega:.2f}" for m in case.modes[1:])} rad/s: '
+            f'in the loop, its slowest pole on the set decays at {-max(hm_abs):.4f} 1/s (their open loop '
+            f'{higher_modes_decay(case):.4f})')
     rp = rs = float('nan')
     if mu_check:
         # mixed mu of the result, for comparison with the mu design
@@ -547,7 +698,8 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
         rp = mu_mod.mu_sweep(R, dm.structure_rp, om_mu).peak
         rs = mu_mod.mu_sweep(R[:n, :n], dm.structure, om_mu).peak
     d = FixedDesign(p, K, worst_exact, [sp.values for sp in model_set], norms, worst_vals,
-                    pen, rp, rs, rounds, time.perf_counter() - t0, goals, reference is not None)
+                    pen, rp, rs, rounds, time.perf_counter() - t0, goals, reference is not None,
+                    hm)
     say(f'fixed {case.name}: {_fmt(d.params_dict())}; worst-case requirement (exact, ab13dd) '
         f'{worst_exact:.4f}; mixed mu {rp:.4f}, robust stability mu {rs:.4f}; '
         f'{d.seconds:.1f} s')
