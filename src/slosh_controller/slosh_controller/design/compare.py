@@ -1,13 +1,35 @@
 """Our D-K iteration next to dkpy's (D-K with complex blocks only) on the same problem.
 
-dkpy 0.1.9 has no real blocks: the real parameters (k, m_r and the delay's two scalars) are
-taken as complex blocks for it. Both run in the same process on the same partitioned plant and
-frequency grid; each controller is then evaluated with both bounds (AB13MD with the real blocks
-complex, and our mixed bound), so the peak values can be compared like for like.
+dkpy 0.1.9 (``dkpy.DkIterFixedOrder``: K step ``HinfSynSlicot`` = ``control.hinfsyn``, mu by
+``SsvLmiBisection`` = an LMI per frequency solved by cvxpy/Clarabel, D-scale fit
+``DScaleFitSlicot`` = slycot sb10yd) has no real blocks: the real parameters (k, m_r and the
+delay's two scalars) are complex blocks for it. In the same process, on the same partitioned
+plant and frequency grid, three runs:
+
+- ``ours``: our D-K on the mixed structure (what ``./bench design mu`` does before reduction);
+- ``ours_complex``: our D-K on dkpy's problem (every block complex), the like-for-like run;
+- ``dkpy``: dkpy with the same maximum D-scale order and three iterations (its default
+  example), single process (``n_jobs=None``).
+
+Each controller is then evaluated with both bounds (AB13MD with the real blocks complex, and
+our mixed bound), so the peak values compare like for like. dkpy returns the controller of its
+last iteration (not the best one); its per-iteration peaks are reported as well.
+
+All three run on the plant prebalanced by one constant scaling of the uncertainty and
+performance channels, constant within each block (the median over the grid of the Osborne
+balancing of the open-loop ``w -> z`` response). mu of every closed loop is unchanged by it
+(the scaling commutes with Delta), so is the D-K problem; only the first, unscaled H-infinity
+step sees it. dkpy needs it: on the raw plant (channels in N, m, m/s^2, entries from 1e-10 to
+1e3) its LMI bound came out up to 125 times AB13MD's at the first iteration, and Clarabel
+panicked ('Eigval error') in the second. Prebalanced, its bound agrees with AB13MD to 1e-4,
+but a few frequencies still fail (Cholesky of a numerically singular D); there each
+frequency is retried with ``lmi_strictness=1e-6``, then ``objective='minimize'`` (counted in
+the output). A dkpy failure beyond that is reported, not hidden.
 """
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
@@ -17,41 +39,174 @@ from .lft_model import build_design_model
 __all__ = ['compare_dkpy']
 
 
-def compare_dkpy(case, say=print, iterations: int = 3, fit_order: int = 4) -> dict:
-    import dkpy
+def _dkpy():
+    try:
+        import dkpy
+    except ImportError as err:
+        raise RuntimeError(f'compare-dkpy needs the dkpy package ({err}); it is pinned in '
+                           'requirements/constraints.txt') from None
+    return dkpy
+
+
+def _prebalanced(P, structure, omega):
+    """``diag(S, I) P diag(S^-1, I)`` on the ``structure.n`` uncertainty/performance
+    channels, ``S`` constant within blocks (see the module docstring); returns (P_s, S)."""
+    import control as ct
+    n = structure.n
+    R = mu.freqresp(P, omega)[:n, :n, :]
+    logs = np.array([np.log(mu._prebalance(R[:, :, i], structure)) for i in range(len(omega))])
+    S = np.exp(np.median(logs, axis=0))
+    S /= S[-1]
+    si = np.concatenate([S, np.ones(P.ninputs - n)])
+    so = np.concatenate([S, np.ones(P.noutputs - n)])
+    return ct.ss(P.A, P.B / si[None, :], so[:, None] * P.C, (so[:, None] * P.D) / si[None, :]), S
+
+
+def _is_fatal(err):
+    return isinstance(err, (KeyboardInterrupt, SystemExit, GeneratorExit))
+
+
+def _retrying_ssv(dkpy):
+    """dkpy's SsvLmiBisection per frequency, retried with other settings where it fails."""
+
+    class RetryingSsv(dkpy.SsvLmiBisection):
+        fallbacks = ({}, {'lmi_strictness': 1e-6}, {'objective': 'minimize'})
+
+        def __init__(self):
+            super().__init__(n_jobs=None)
+            self.retried = 0
+
+        def compute_ssv(self, N_omega, block_structure=None):
+            mus, dls, drs = [], [], []
+            for i in range(N_omega.shape[2]):
+                last = None
+                for k, kw in enumerate(self.fallbacks):
+                    try:
+                        with warnings.catch_warnings():
+                            warnings.simplefilter('ignore')
+                            m, dl, dr, _ = dkpy.SsvLmiBisection(n_jobs=None, **kw).compute_ssv(
+                                N_omega[:, :, i:i + 1], block_structure)
+                        if m[0] is None:
+                            raise RuntimeError('no feasible bound')
+                        break
+                    except BaseException as err:      # Clarabel panics are BaseExceptions
+                        if _is_fatal(err):
+                            raise
+                        last = err
+                else:
+                    raise RuntimeError(f'dkpy SsvLmiBisection failed at frequency index {i} '
+                                       f'with every setting tried: {type(last).__name__}: '
+                                       f'{str(last)[:120]}')
+                self.retried += k > 0
+                mus.append(float(m[0]))
+                dls.append(dl[:, :, 0])
+                drs.append(dr[:, :, 0])
+            return np.array(mus), np.stack(dls, -1), np.stack(drs, -1), {}
+
+    return RetryingSsv()
+
+
+def compare_dkpy(case, say=print, iterations: int = 3, fit_order: int = 4, omega=None) -> dict:
+    """Run the three D-K iterations of the module docstring; returns a dict of peaks, orders
+    and wall times (and prints a summary and a RESULT line through ``say``)."""
+    if iterations < 1:
+        raise ValueError(f'compare-dkpy: iterations must be >= 1, got {iterations}')
+    if fit_order < 0:
+        raise ValueError(f'compare-dkpy: fit_order must be >= 0, got {fit_order}')
+    dkpy = _dkpy()
     dm = build_design_model(case)
     P = dm.P()
-    omega = dm.omega_grid()
+    omega = dm.omega_grid() if omega is None else np.asarray(omega, dtype=float)
     mixed = dm.structure_rp
     cplx = mixed.as_complex()
     say(f'compare-dkpy {case.name}: plant order {P.nstates}, {len(omega)} frequencies, blocks '
-        f'{cplx.labels} (real ones as complex for dkpy)')
+        f'{cplx.labels} (sizes {cplx.nblock}); ours: mixed (real k, m_r, delay) and all '
+        f'complex; dkpy: all complex; D-scale order <= {fit_order}')
+
+    P, scaling = _prebalanced(P, cplx, omega)
+    say(f'  plant prebalanced on the w/z channels by {np.array2string(scaling, precision=2)}')
+
+    def hist(h):
+        return ' -> '.join(f'{x:.4f}' for x in h)
 
     t = time.perf_counter()
-    ours = mu.dk_iteration(P, mixed, 1, 1, omega, progress=None)
+    ours = mu.dk_iteration(P, mixed, 1, 1, omega, max_dscale_order=fit_order, progress=None)
     t_ours = time.perf_counter() - t
-    N_ours = mu.closed_loop(P, ours.K, 1, 1)
-
+    say(f'  ours (mixed) done: {hist([r.mu_peak for r in ours.history])}, {t_ours:.1f} s')
     t = time.perf_counter()
+    ours_c = mu.dk_iteration(P, cplx, 1, 1, omega, max_dscale_order=fit_order, progress=None)
+    t_ours_c = time.perf_counter() - t
+    say(f'  ours (complex) done: {hist([r.mu_peak for r in ours_c.history])}, {t_ours_c:.1f} s')
+
+    ssv = _retrying_ssv(dkpy)
     dk = dkpy.DkIterFixedOrder(controller_synthesis=dkpy.HinfSynSlicot(),
-                               structured_singular_value=dkpy.SsvLmiBisection(n_jobs=None),
+                               structured_singular_value=ssv,
                                d_scale_fit=dkpy.DScaleFitSlicot(), n_iterations=iterations,
                                fit_order=fit_order)
     blocks = [dkpy.ComplexFullBlock(n, n) for n in cplx.nblock]
-    K_dk, N_dk, mu_dk, _, _ = dk.synthesize(P, 1, 1, omega, blocks)
+    t = time.perf_counter()
+    dk_error = None
+    caught = []
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter('always')
+            K_dk, N_dk, mu_dk, iters, _ = dk.synthesize(P, 1, 1, omega, blocks)
+        if K_dk is None:
+            dk_error = 'the H-infinity synthesis (control.hinfsyn) found no controller'
+    except BaseException as err:
+        if _is_fatal(err):
+            raise
+        dk_error = f'{type(err).__name__}: {str(err)[:200]}'
     t_dk = time.perf_counter() - t
+    if dk_error:
+        K_dk, mu_dk, iters = None, float('nan'), []
+        say(f'  dkpy FAILED after {t_dk:.1f} s: {dk_error}')
+    dk_history = [float(np.max(r.mu_omega)) for r in iters] + ([float(mu_dk)] if K_dk is not None
+                                                                else [])
 
-    out = {'ours_seconds': t_ours, 'dkpy_seconds': t_dk, 'dkpy_mu_own': float(mu_dk)}
-    for tag, N in (('ours', N_ours), ('dkpy', N_dk)):
-        out[f'{tag}_mu_complex'] = mu.mu_sweep(N, cplx, omega).peak
-        out[f'{tag}_mu_mixed'] = mu.mu_sweep(N, mixed, omega).peak
-        out[f'{tag}_order'] = int((ours.K if tag == 'ours' else K_dk).nstates)
-    say(f'  ours: D-K with mixed mu, {len(ours.history)} iterations, order {out["ours_order"]}, '
-        f'{t_ours:.1f} s; peak mu mixed {out["ours_mu_mixed"]:.4f}, with the real blocks '
-        f'complex {out["ours_mu_complex"]:.4f}')
-    say(f'  dkpy: D-K complex only, {iterations} iterations, fit order {fit_order}, order '
-        f'{out["dkpy_order"]}, {t_dk:.1f} s; peak mu (its LMI bound) {mu_dk:.4f}, AB13MD '
-        f'complex {out["dkpy_mu_complex"]:.4f}, mixed {out["dkpy_mu_mixed"]:.4f}')
+    out = {'case': case.name, 'frequencies': len(omega), 'fit_order': fit_order,
+           'ours_seconds': t_ours, 'ours_complex_seconds': t_ours_c, 'dkpy_seconds': t_dk,
+           'dkpy_mu_own': float(mu_dk), 'dkpy_history': dk_history, 'dkpy_error': dk_error,
+           'dkpy_retried_frequencies': ssv.retried,
+           'ours_history': [r.mu_peak for r in ours.history],
+           'ours_complex_history': [r.mu_peak for r in ours_c.history],
+           'dkpy_warnings': len(caught), 'scaling': scaling.tolist()}
+    for tag, K in (('ours', ours.K), ('ours_complex', ours_c.K), ('dkpy', K_dk)):
+        if K is None:
+            out[f'{tag}_order'], out[f'{tag}_stable'] = 0, False
+            out[f'{tag}_mu_complex'] = out[f'{tag}_mu_mixed'] = float('nan')
+            continue
+        N = mu.closed_loop(P, K, 1, 1)
+        out[f'{tag}_order'] = int(K.nstates)
+        out[f'{tag}_stable'] = mu._stable(N)
+        if not out[f'{tag}_stable']:
+            # mu of an unstable loop bounds nothing (dkpy does not check this)
+            out[f'{tag}_mu_complex'] = out[f'{tag}_mu_mixed'] = float('inf')
+            continue
+        R = mu.freqresp(N, omega)
+        out[f'{tag}_mu_complex'] = mu.mu_sweep(R, cplx, omega).peak
+        out[f'{tag}_mu_mixed'] = mu.mu_sweep(R, mixed, omega).peak
+
+    say(f'  ours (mixed):   {len(ours.history)} iterations ({hist(out["ours_history"])}), '
+        f'order {out["ours_order"]}, {t_ours:.1f} s; peak mu mixed {out["ours_mu_mixed"]:.4f}, '
+        f'real blocks as complex {out["ours_mu_complex"]:.4f}')
+    say(f'  ours (complex): {len(ours_c.history)} iterations ({hist(out["ours_complex_history"])}'
+        f'), order {out["ours_complex_order"]}, {t_ours_c:.1f} s; peak mu complex '
+        f'{out["ours_complex_mu_complex"]:.4f}, mixed {out["ours_complex_mu_mixed"]:.4f}')
+    if K_dk is None:
+        say(f'  dkpy (complex): failed after {t_dk:.1f} s ({dk_error})')
+    else:
+        say(f'  dkpy (complex): {iterations} iterations ({hist(dk_history)}; the last is '
+            f'returned), order {out["dkpy_order"]}, {t_dk:.1f} s; peak mu by its LMI bound '
+            f'{mu_dk:.4f}, '
+            + (f'AB13MD complex {out["dkpy_mu_complex"]:.4f}, mixed {out["dkpy_mu_mixed"]:.4f}'
+               if out['dkpy_stable'] else 'but its controller does NOT stabilise the nominal '
+               'loop (its mu is then meaningless)')
+            + f'; {ssv.retried} frequency solves retried with other LMI settings'
+            + (f', {len(caught)} warnings from dkpy/cvxpy' if caught else ''))
     say(f'RESULT ours_mu={out["ours_mu_mixed"]:.4f} ours_seconds={t_ours:.1f} '
-        f'dkpy_mu={mu_dk:.4f} dkpy_seconds={t_dk:.1f} dkpy_mu_mixed={out["dkpy_mu_mixed"]:.4f}')
+        f'ours_complex_mu={out["ours_complex_mu_complex"]:.4f} '
+        f'ours_complex_seconds={t_ours_c:.1f} dkpy_mu={mu_dk:.4f} dkpy_seconds={t_dk:.1f} '
+        f'dkpy_mu_mixed={out["dkpy_mu_mixed"]:.4f} dkpy_stable={out["dkpy_stable"]} '
+        f'dkpy_status={"failed" if dk_error else "ok"}')
     return out
