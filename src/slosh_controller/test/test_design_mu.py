@@ -208,3 +208,18 @@ def test_hinf_synthesis_says_when_nothing_stabilises():
     P = ct.ss([[1.0]], [[1.0, 0.0]], [[1.0], [1.0]], [[0.0, 1.0], [1.0, 0.0]])
     with pytest.raises(RuntimeError, match='no stabilising controller'):
         mu.hinf_synthesis(P, 1, 1)
+
+
+@pytest.mark.parametrize('spread', [1e2, 1e4, 1e6])
+def test_bounds_do_not_depend_on_units(spread):
+    # D M D^-1 with D constant within blocks has the same mu: channels in other units. The
+    # design's channels (N, m, m/s^2) differ by 1e5; an entry 1e-8 of the largest can matter.
+    rng = np.random.default_rng(1)
+    st = MuStructure((1, 1, 2), (1, 2, 2), ('r', 'c', 'full'))
+    M = rng.normal(size=(4, 4)) + 1j * rng.normal(size=(4, 4))
+    s = np.array([spread, 1.0 / spread, 1.0, 1.0])
+    Ms = (s[:, None] * M) / s[None, :]
+    ub, lb = mu.mu_upper(M, st)[0], mu.mu_lower(M, st)[0]
+    assert mu.mu_upper(Ms, st)[0] == pytest.approx(ub, rel=1e-4)
+    assert mu.mu_lower(Ms, st)[0] == pytest.approx(lb, rel=1e-6)
+    assert lb <= ub * (1 + 1e-7)

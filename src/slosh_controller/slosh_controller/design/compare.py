@@ -15,16 +15,15 @@ Each controller is then evaluated with both bounds (AB13MD with the real blocks 
 our mixed bound), so the peak values compare like for like. dkpy returns the controller of its
 last iteration (not the best one); its per-iteration peaks are reported as well.
 
-All three run on the plant prebalanced by one constant scaling of the uncertainty and
-performance channels, constant within each block (the median over the grid of the Osborne
-balancing of the open-loop ``w -> z`` response). mu of every closed loop is unchanged by it
-(the scaling commutes with Delta), so is the D-K problem; only the first, unscaled H-infinity
-step sees it. dkpy needs it: on the raw plant (channels in N, m, m/s^2, entries from 1e-10 to
+dkpy gets each frequency's matrix prebalanced: its LMI runs on ``S N S^-1`` with ``S`` the
+Osborne balancing of that matrix, constant within each block (mu is unchanged: ``S`` commutes
+with Delta), and the D scalings it returns are mapped back (``D S``), so D-K sees exactly the
+D of ``N``. dkpy needs it: on the raw matrices (channels in N, m, m/s^2, entries from 1e-10 to
 1e3) its LMI bound came out up to 125 times AB13MD's at the first iteration, and Clarabel
-panicked ('Eigval error') in the second. Prebalanced, its bound agrees with AB13MD to 1e-4,
-but a few frequencies still fail (Cholesky of a numerically singular D); there each
-frequency is retried with ``lmi_strictness=1e-6``, then ``objective='minimize'`` (counted in
-the output). A dkpy failure beyond that is reported, not hidden.
+panicked ('Eigval error') in the second. (Scaling the plant itself instead made the
+H-infinity steps of both tools ill-conditioned.) Where a frequency still fails, it is retried
+with ``lmi_strictness=1e-6``, then ``objective='minimize'`` (counted in the output). A dkpy
+failure beyond that is reported, not hidden.
 """
 from __future__ import annotations
 
@@ -48,26 +47,14 @@ def _dkpy():
     return dkpy
 
 
-def _prebalanced(P, structure, omega):
-    """``diag(S, I) P diag(S^-1, I)`` on the ``structure.n`` uncertainty/performance
-    channels, ``S`` constant within blocks (see the module docstring); returns (P_s, S)."""
-    import control as ct
-    n = structure.n
-    R = mu.freqresp(P, omega)[:n, :n, :]
-    logs = np.array([np.log(mu._prebalance(R[:, :, i], structure)) for i in range(len(omega))])
-    S = np.exp(np.median(logs, axis=0))
-    S /= S[-1]
-    si = np.concatenate([S, np.ones(P.ninputs - n)])
-    so = np.concatenate([S, np.ones(P.noutputs - n)])
-    return ct.ss(P.A, P.B / si[None, :], so[:, None] * P.C, (so[:, None] * P.D) / si[None, :]), S
-
-
 def _is_fatal(err):
     return isinstance(err, (KeyboardInterrupt, SystemExit, GeneratorExit))
 
 
-def _retrying_ssv(dkpy):
-    """dkpy's SsvLmiBisection per frequency, retried with other settings where it fails."""
+def _retrying_ssv(dkpy, structure):
+    """dkpy's SsvLmiBisection per frequency on the prebalanced matrix (D mapped back),
+    retried with other settings where it fails. ``structure``: our MuStructure of the blocks
+    (for the balancing, constant within blocks)."""
 
     class RetryingSsv(dkpy.SsvLmiBisection):
         fallbacks = ({}, {'lmi_strictness': 1e-6}, {'objective': 'minimize'})
@@ -79,13 +66,17 @@ def _retrying_ssv(dkpy):
         def compute_ssv(self, N_omega, block_structure=None):
             mus, dls, drs = [], [], []
             for i in range(N_omega.shape[2]):
+                Ni = N_omega[:, :, i]
+                sc = mu._prebalance(Ni, structure, sweeps=50)
+                sc = sc / sc[-1]                  # dkpy fixes the last block's D to I
+                Nb = (sc[:, None] * Ni) / sc[None, :]
                 last = None
                 for k, kw in enumerate(self.fallbacks):
                     try:
                         with warnings.catch_warnings():
                             warnings.simplefilter('ignore')
                             m, dl, dr, _ = dkpy.SsvLmiBisection(n_jobs=None, **kw).compute_ssv(
-                                N_omega[:, :, i:i + 1], block_structure)
+                                Nb[:, :, None], block_structure)
                         if m[0] is None:
                             raise RuntimeError('no feasible bound')
                         break
@@ -99,8 +90,9 @@ def _retrying_ssv(dkpy):
                                        f'{str(last)[:120]}')
                 self.retried += k > 0
                 mus.append(float(m[0]))
-                dls.append(dl[:, :, 0])
-                drs.append(dr[:, :, 0])
+                # X = D^H D certifies S N S^-1; D S certifies N
+                dls.append(dl[:, :, 0] * sc[None, :])
+                drs.append(dr[:, :, 0] * sc[None, :])
             return np.array(mus), np.stack(dls, -1), np.stack(drs, -1), {}
 
     return RetryingSsv()
@@ -123,9 +115,6 @@ def compare_dkpy(case, say=print, iterations: int = 3, fit_order: int = 4, omega
         f'{cplx.labels} (sizes {cplx.nblock}); ours: mixed (real k, m_r, delay) and all '
         f'complex; dkpy: all complex; D-scale order <= {fit_order}')
 
-    P, scaling = _prebalanced(P, cplx, omega)
-    say(f'  plant prebalanced on the w/z channels by {np.array2string(scaling, precision=2)}')
-
     def hist(h):
         return ' -> '.join(f'{x:.4f}' for x in h)
 
@@ -138,7 +127,7 @@ def compare_dkpy(case, say=print, iterations: int = 3, fit_order: int = 4, omega
     t_ours_c = time.perf_counter() - t
     say(f'  ours (complex) done: {hist([r.mu_peak for r in ours_c.history])}, {t_ours_c:.1f} s')
 
-    ssv = _retrying_ssv(dkpy)
+    ssv = _retrying_ssv(dkpy, cplx)
     dk = dkpy.DkIterFixedOrder(controller_synthesis=dkpy.HinfSynSlicot(),
                                structured_singular_value=ssv,
                                d_scale_fit=dkpy.DScaleFitSlicot(), n_iterations=iterations,
@@ -170,7 +159,7 @@ def compare_dkpy(case, say=print, iterations: int = 3, fit_order: int = 4, omega
            'dkpy_retried_frequencies': ssv.retried,
            'ours_history': [r.mu_peak for r in ours.history],
            'ours_complex_history': [r.mu_peak for r in ours_c.history],
-           'dkpy_warnings': len(caught), 'scaling': scaling.tolist()}
+           'dkpy_warnings': len(caught)}
     for tag, K in (('ours', ours.K), ('ours_complex', ours_c.K), ('dkpy', K_dk)):
         if K is None:
             out[f'{tag}_order'], out[f'{tag}_stable'] = 0, False

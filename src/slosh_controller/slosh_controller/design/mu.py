@@ -70,14 +70,16 @@ def mu_upper(M, structure: MuStructure, refine: bool = True):
 
 def _split_bound(M, structure: MuStructure):
     """AB13MD on the prebalanced matrix, repeated reals split; scalings for ``M`` itself."""
-    # exact zeros instead of round-off dust (AB13MD and the descent slow down on it)
-    M = np.where(np.abs(M) < 1e-14 * np.abs(M).max(), 0.0, M)
     sp = structure.split()
     nb = np.asarray(sp.nblock, dtype=int)
     it = np.asarray(sp.itype, dtype=int)
     d0 = _prebalance(M, sp)
     Mb = (d0[:, None] * M) / d0[None, :]
-    bound, d, g, _ = slycot.ab13md(Mb, nb, it)
+    # exact zeros instead of round-off dust for AB13MD (it slows down on it), judged after
+    # balancing: before it, entries 1e-8 of the largest can be real couplings between
+    # channels in different units. The bound is certified on the matrix itself.
+    Mz = np.where(np.abs(Mb) < 1e-14 * np.abs(Mb).max(), 0.0, Mb)
+    bound, d, g, _ = slycot.ab13md(Mz, nb, it)
     d, g = np.asarray(d, dtype=float), np.asarray(g, dtype=float)
     bound = certified_bound(Mb, np.diag(d ** 2), np.diag(g), bound)
     # scalings of Mb = D0 M D0^-1 carry over to M as d * d0, g * d0^2
