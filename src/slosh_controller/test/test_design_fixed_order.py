@@ -235,9 +235,6 @@ def test_tuned_controller_poles_in_region(tuned):
     assert np.all(-cplx.real / np.abs(cplx) >= goals.min_damping * (1 - 1e-6))
 
 
-@pytest.mark.xfail(strict=False, reason='issue 3 open: on this small tuning problem the tuner '
-                   'misses its higher-mode constraint at a corner of the box (delay 5 ms, k +, '
-                   'm_r -: a pole at +0.16 1/s); the fixed-order work was still in progress')
 def test_tuned_controller_keeps_the_higher_modes_decaying(tuned):
     """On the corners, through python-control's parallel connection (the duplicated plant
     states it brings are the stable open-loop poles, slower than none of the asked rate)."""
@@ -258,9 +255,6 @@ def test_tuned_controller_keeps_the_higher_modes_decaying(tuned):
         assert np.max(poles.real) <= -rate * (1 - 1e-3), vals
 
 
-@pytest.mark.xfail(strict=False, reason='issue 3 open: the last worst-case round stopped 12 % '
-                   'above the set value (0.571 vs 0.511, tolerance 2 %) on this small problem; '
-                   'the fixed-order work was still in progress')
 def test_tuned_worst_case_holds_on_a_grid_of_the_box(tuned):
     """Brute force: exact norms (ab13dd) on 3 x 3 x 3 points of (delay, k, m_r) and stability
     by python-control's feedback; none may exceed the reported worst case by more than the
@@ -282,3 +276,4 @@ def test_tuned_worst_case_holds_on_a_grid_of_the_box(tuned):
     # the tuner's set value is what it minimised: the worst point is not far above it
     assert d.worst_case <= max(d.set_norms) * (1 + goals.significant) + 1e-9
     assert d.rounds[-1]['worst_found'] <= d.rounds[-1]['set_requirement'] * (1 + goals.significant)
+    assert d.converged

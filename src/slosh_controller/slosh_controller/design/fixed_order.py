@@ -378,8 +378,12 @@ class _Problem:
     """Hard requirement, constraints and soft goals for one sign of V, with a cache (SLSQP asks
     objective and constraints at the same points)."""
 
-    def __init__(self, dm, soft: _Soft, goals: Goals, model_set, sign, hm_cache=None):
+    def __init__(self, dm, soft: _Soft, goals: Goals, model_set, sign, hm_cache=None,
+                 hm_points=None):
         self.dm, self.soft, self.goals, self.set, self.sign = dm, soft, goals, model_set, sign
+        # the higher modes are checked on their own points (the corners of the box besides the
+        # set): their growth is largest at a corner, which the worst-case search need not visit
+        self.hm_points = hm_points if hm_points is not None else [sp.values for sp in model_set]
         self.w0 = dm.omega0
         self.bounds = _bounds(goals)
         self._key, self._val = None, None
@@ -388,14 +392,14 @@ class _Problem:
         self.hm_rate = goals.higher_mode_decay * higher_modes_decay(dm.case)
         self.use_hm = goals.higher_modes and np.isfinite(self.hm_rate)
 
-    def hm_plant(self, sp):
-        key = tuple(sorted(sp.values.items()))
+    def hm_plant(self, values):
+        key = tuple(sorted(values.items()))
         if key not in self.hm_cache:
-            self.hm_cache[key] = higher_modes_loop(self.dm, sp.values)
+            self.hm_cache[key] = higher_modes_loop(self.dm, values)
         return self.hm_cache[key]
 
     def eval(self, x):
-        key = (x.tobytes(), len(self.set), len(self.soft.omega))
+        key = (x.tobytes(), len(self.set), len(self.hm_points), len(self.soft.omega))
         if key == self._key:
             return self._val
         self.evaluations += 1
@@ -408,8 +412,9 @@ class _Problem:
             absc.append(float(np.max(ev.real)) if len(ev) else -np.inf)
             g.append(wc.requirement_channels(sp, C))
             damp = max(damp, _damping_shortfall(ev, self.w0, self.goals.zeta_cl))
-            if self.use_hm:
-                ev = np.linalg.eigvals(wc.closed_loop_matrix(self.hm_plant(sp), Kss))
+        if self.use_hm:
+            for values in self.hm_points:
+                ev = np.linalg.eigvals(wc.closed_loop_matrix(self.hm_plant(values), Kss))
                 hm.append(float(np.max(ev.real)))
         pen = self.soft.penalties(p, C)
         pen['damping'] = damp ** 2 / max(self.goals.zeta_cl, 1e-9) ** 2
@@ -494,6 +499,7 @@ class FixedDesign:
     goals: Goals = field(default_factory=Goals)
     reference: bool = False
     higher_modes: dict = field(default_factory=dict)
+    converged: bool = False           # the last worst point was within `significant` of the set
 
     def params_dict(self) -> dict:
         return {k: float(v) for k, v in zip(PARAM_NAMES, self.params)}
@@ -520,6 +526,7 @@ class FixedDesign:
             'mu_rs_peak': self.mu_rs_peak,
             'robust_stability_margin': 1.0 / self.mu_rs_peak if self.mu_rs_peak > 0 else None,
             'rounds': self.rounds,
+            'converged': self.converged,
             'seconds': self.seconds,
         }
 
@@ -582,7 +589,14 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
         raise ValueError(f"fixed design: initial_set must be 'nominal' or 'corners', got "
                          f"{initial_set!r}")
     hm_cache = {}
-    problems = {s: _Problem(dm, soft, goals, model_set, s, hm_cache) for s in (1.0, -1.0)}
+    blocks = [dm.blocks[n] for n in names]
+    hm_points = [sp.values for sp in model_set]
+    for corner in itertools.product((-1.0, 1.0), repeat=len(blocks)):
+        vals = {b.name: b.value(d) for b, d in zip(blocks, corner)}
+        if vals not in hm_points:
+            hm_points.append(vals)
+    problems = {s: _Problem(dm, soft, goals, model_set, s, hm_cache, hm_points)
+                for s in (1.0, -1.0)}
 
     # starting points: a coarse grid of shapes (gain set to the reference's |K(j omega0)|, both
     # signs) and the least-squares fit to the reference; the best few stable ones
@@ -627,6 +641,7 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     second = next(((x, s) for f, _, x, s in results[1:] if np.isfinite(f) and
                    np.linalg.norm(x - best_x) > 0.3), None)
     worst_vals = {}
+    converged = False
     for rnd in range(goals.max_rounds):
         if rnd > 0:
             pool = [(best_x, best_s)] + ([second] if second is not None else [])
@@ -664,8 +679,10 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
             f'worst found {worst:.4f} (exact) at {_fmt(worst_vals)}, objective {best_f:.4f} '
             f'(soft {_fmt(pen)}){grid_note}, {time.perf_counter() - t0:.1f} s')
         if worst <= set_value * (1 + goals.significant):
+            converged = True
             break
         model_set.append(wsp)
+        hm_points.append(wsp.values)
     else:
         say(f'  stopped after {goals.max_rounds} rounds: the worst point is still '
             f'{100 * (worst / set_value - 1):.1f} % above the set')
@@ -679,14 +696,14 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     hm = {}
     if len(case.modes) > 1:
         hm_abs = [float(np.max(np.linalg.eigvals(wc.closed_loop_matrix(
-            higher_modes_loop(dm, sp.values), structure_matrices(p))).real)) for sp in model_set]
+            higher_modes_loop(dm, v), structure_matrices(p))).real)) for v in hm_points]
         hm = {'modes': [{'n': m.n, 'omega_rad_s': m.omega, 'mass_kg': m.mass, 'zeta': m.zeta}
                         for m in case.modes[1:]],
               'constrained': bool(goals.higher_modes),
               'open_loop_decay_1_s': float(higher_modes_decay(case)),
               'closed_loop_slowest_decay_1_s': float(-max(hm_abs))}
         say(f'  higher slosh modes {", ".join(f"{m.omega:.2f}" for m in case.modes[1:])} rad/s: '
-            f'in the loop, its slowest pole on the set decays at {-max(hm_abs):.4f} 1/s '
+            f'in the loop, its slowest pole on the set and the corners decays at {-max(hm_abs):.4f} 1/s '
             f'(their open loop {higher_modes_decay(case):.4f})')
     rp = rs = float('nan')
     if mu_check:
@@ -699,7 +716,7 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
         rs = mu_mod.mu_sweep(R[:n, :n], dm.structure, om_mu).peak
     d = FixedDesign(p, K, worst_exact, [sp.values for sp in model_set], norms, worst_vals,
                     pen, rp, rs, rounds, time.perf_counter() - t0, goals, reference is not None,
-                    hm)
+                    hm, converged)
     say(f'fixed {case.name}: {_fmt(d.params_dict())}; worst-case requirement (exact, ab13dd) '
         f'{worst_exact:.4f}; mixed mu {rp:.4f}, robust stability mu {rs:.4f}; '
         f'{d.seconds:.1f} s')
