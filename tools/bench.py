@@ -148,6 +148,9 @@ def cmd_inspect(args):
 
 def cmd_test(args):
     env = benv.ros_env(benv.pick_domain_id())
+    # the design tests' matrices are small too: one BLAS thread, as for `./bench design`
+    for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS'):
+        env.setdefault(var, '1')
     cmd = [sys.executable, '-m', 'pytest', '-q'] + args.pytest_args
     return subprocess.call(cmd, env=env, cwd=str(ROOT))
 

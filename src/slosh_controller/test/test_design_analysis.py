@@ -103,3 +103,24 @@ def test_figures_are_written(dm, first, tmp_path):
         assert p.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and p.stat().st_size > 20000
     with pytest.raises(ValueError, match='no controller'):
         analysis.figures(dm, {}, tmp_path)
+
+
+def test_higher_modes_without_control_decay_at_their_open_loop_rate():
+    # K = 0: mode n's poles are -zeta_n w_n +- j w_n sqrt(1 - zeta_n^2) whatever k does to
+    # w_n (the damper c_n = 2 zeta_n w_n m_n is fixed): the slowest is min zeta_n w_n
+    case = load_case('600L')
+    hm = analysis.higher_mode_decay(case, ZERO, k_points=3)
+    expected = min(m.zeta * m.omega for m in case.modes[1:])
+    assert hm['open_loop_1_s'] == pytest.approx(expected)
+    assert hm['closed_loop_1_s'] == pytest.approx(expected, rel=1e-6)
+
+
+def test_a_controller_that_destabilises_the_second_mode_is_reported(first):
+    # a pure gain u = g y with the phase that pumps mode 2: near w_2 the estimate is
+    # ~ (j m_2 w_2 / 2) / (s - j w_2) a_h, so positive real g moves the pole by ~ g m_2 w_2 / 2
+    # times the loop's phase lag of a few tens of degrees: to the right for g > 0 large enough
+    case = load_case('600L')
+    g = 4.0 * min(m.zeta * m.omega for m in case.modes[1:]) / (case.modes[1].mass
+                                                                 * case.modes[1].omega / 2)
+    hm = analysis.higher_mode_decay(case, ct.ss([], [], [], [[g]]), k_points=3)
+    assert hm['closed_loop_1_s'] < 0

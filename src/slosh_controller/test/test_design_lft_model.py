@@ -100,3 +100,32 @@ def test_weights_relative_to_omega0():
         assert abs(Wc(0)) == pytest.approx(m_s / wt.effort_margin * wt.stroke_gain, rel=1e-9)
         assert abs(Wc(1j * 1e6 * w0)) == pytest.approx(m_s / wt.effort_margin * wt.rolloff_ratio,
                                                        rel=1e-3)
+
+
+def test_higher_modes_add_their_mass_above_and_nothing_below_their_frequency():
+    """Mode n (a mass m_n on a spring, counted rigid in m_r) adds to the estimate
+    LP_sensor m_n s^2 / (s^2 + 2 zeta_n w_n s + w_n^2) times a_h: nothing where the mass moves
+    with the tank, +m_n a_h far above w_n, and the closed form in between."""
+    case = load_case('600L')
+    one = build_design_model(case).plant_sample()
+    many = build_design_model(case, higher_modes=True).plant_sample()
+
+    def tf(G, out):
+        return G[G.output_labels.index(out), G.input_labels.index('u')]
+    a_h = resp(tf(one, 'a_h'))
+    extra = resp(tf(many, 'y')) - resp(tf(one, 'y'))
+    ref = 0 * s
+    for m in case.modes[1:]:
+        ref = ref + m.mass * s ** 2 / (s ** 2 + 2 * m.zeta * m.omega * s + m.omega ** 2)
+    expected = resp(ref * lp(case.rig.sensor_bandwidth_hz)) * a_h
+    # (the difference of two estimates that are large at the first mode: 1e-4, not 1e-9)
+    np.testing.assert_allclose(extra, expected, rtol=1e-4, atol=1e-9 * np.max(np.abs(a_h)))
+    hm_mass = sum(m.mass for m in case.modes[1:])
+    low = W < 0.05 * case.modes[1].omega
+    assert np.all(np.abs(extra[low]) < 0.01 * hm_mass * np.abs(a_h[low]))
+    high = W > 20 * case.modes[-1].omega           # behind the sensor low-pass
+    assert high.any()
+    seen = np.abs(extra[high] / (a_h[high] * resp(lp(case.rig.sensor_bandwidth_hz))[high]))
+    np.testing.assert_allclose(seen, hm_mass, rtol=0.01)
+    # same plant otherwise: the first mode and the rigid mass are untouched
+    assert np.allclose(resp(tf(many, 'a_h')), a_h)

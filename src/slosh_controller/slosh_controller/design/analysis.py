@@ -3,6 +3,8 @@
 - :func:`robustness`: robust-stability mu (margin ``1/peak``), robust-performance mu (the
   worst-case gain of the weighted loop over the uncertainty set is ``<= peak``), nominal
   performance, with lower bounds (certified perturbations, :func:`mu.mu_lower`).
+- :func:`higher_mode_decay`: do the tank's slosh modes n >= 2 (not in the design model) still
+  decay with the controller in the loop, over a grid of the real parameter box?
 - :func:`worst_case_gain`: the worst case over the real parameters, searched, with the exact
   H-infinity norm at the worst point (``worstcase``).
 - :func:`closed_loop` / :func:`engage_response`: the linear closed loop on a member of the
@@ -31,7 +33,7 @@ from .lft_model import DesignModel, PERF_INPUTS
 __all__ = ['closed_loop', 'engage_response', 'worst_case_gain', 'EngageMetrics', 'random_values',
            'robustness', 'Robustness', 'disturbance_responses', 'noise_to_command', 'impulse',
            'figures', 'figure_mu_design', 'figure_impulse', 'figure_time', 'batch_linear',
-           'run_statistics']
+           'run_statistics', 'higher_mode_decay']
 
 
 def _integrators():
@@ -178,6 +180,39 @@ def robustness(dm: DesignModel, K, omega=None, lower_at: int = 3,
         out.append(sw)
     nomp = np.array([np.linalg.norm(R[n:, n:, i], 2) for i in range(len(omega))])
     return Robustness(omega, out[0], out[1], nomp)
+
+
+def higher_mode_decay(case, K, k_points: int = 9) -> dict | None:
+    """Slowest decay rate (1/s) of the closed-loop poles at the case's slosh modes n >= 2 with
+    ``u = K y``, on the loop with those modes (``build_design_model(higher_modes=True)``) over a
+    grid of the real parameters: ``k_points`` values of k (the modes' frequencies move with it,
+    a lightly damped mode's growth is not monotonic in k), m_r and delay at their ends and
+    nominal. Negative: a mode grows. None if the case has one mode.
+
+    Returns ``{'open_loop_1_s', 'closed_loop_1_s', 'at': values, 'band_rad_s'}``; the band is
+    where poles count as the higher modes' (0.85 w_2 .. 1.15 w_last sqrt(1 + k range))."""
+    from .lft_model import build_design_model
+    if len(case.modes) < 2:
+        return None
+    dm = build_design_model(case, higher_modes=True)
+    b = dm.blocks
+    r = float(case.uncertainty['k'])
+    lo = 0.85 * min(m.omega for m in case.modes[1:])
+    hi = 1.15 * max(m.omega for m in case.modes[1:]) * np.sqrt(1.0 + r)
+    K = ct.ss(K)
+    worst = (np.inf, None)
+    for k in np.linspace(b['k'].lo, b['k'].hi, k_points):
+        for m_r in (b['m_r'].lo, b['m_r'].nominal, b['m_r'].hi):
+            for delay in (b['delay'].lo, b['delay'].nominal, b['delay'].hi):
+                vals = {'k': float(k), 'm_r': float(m_r), 'delay': float(delay)}
+                G = dm.physical.sample(vals)
+                Guy = G[G.output_labels.index('y'), G.input_labels.index('u')]
+                p = ct.poles(ct.feedback(Guy, K, sign=+1))
+                sel = p[(np.abs(p) >= lo) & (np.abs(p) <= hi)]
+                if len(sel) and -np.max(sel.real) < worst[0]:
+                    worst = (float(-np.max(sel.real)), vals)
+    return {'open_loop_1_s': float(min(m.zeta * m.omega for m in case.modes[1:])),
+            'closed_loop_1_s': worst[0], 'at': worst[1], 'band_rad_s': [float(lo), float(hi)]}
 
 
 def worst_case_gain(dm: DesignModel, K, starts: int = 6, seed: int = 0) -> dict:

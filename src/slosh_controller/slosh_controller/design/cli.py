@@ -287,6 +287,12 @@ def cmd_analyze(args):
         print(f'  robust performance mu {s["mu_rp_peak"]:.4f} (lower bound '
               f'{s["mu_rp_lower"]:.4f}) at {s["mu_rp_peak_omega"]:.3g} rad/s; nominal weighted '
               f'gain {s["nominal_performance_peak"]:.4f}')
+        hm = analysis.higher_mode_decay(case, K)
+        if hm is not None:
+            grows = hm['closed_loop_1_s'] < 0
+            print(f'  higher slosh modes (n >= 2): slowest closed-loop decay '
+                  f'{hm["closed_loop_1_s"]:.4f} 1/s (open loop {hm["open_loop_1_s"]:.4f}) at '
+                  f'{hm["at"]}{": WARNING, they grow with this controller" if grows else ""}')
         wc = {'gain': float('nan')}
         if not args.no_worst_case:
             wc = analysis.worst_case_gain(dm, K)

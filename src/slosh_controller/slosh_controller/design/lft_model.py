@@ -87,6 +87,7 @@ class DesignModel:
     physical: USys               # inputs [n, F_d, u], outputs PHYSICAL_OUTPUTS (unweighted)
     blocks: dict = field(default_factory=dict)
     stroke_loop: bool = True
+    higher_modes: tuple = ()     # the case's modes n >= 2 that are in the model (SloshMode)
 
     nmeas: int = 1
     ncon: int = 1
@@ -121,8 +122,10 @@ class DesignModel:
         scalars drive its G scaling towards infinity."""
         w0 = self.omega0
         base = np.logspace(np.log10(0.02 * w0), np.log10(200 * w0), n)
-        dense = w0 * np.linspace(0.7, 1.4, dense)
-        return np.unique(np.concatenate([[1e-4 * w0], base, dense]))
+        near = [w0 * np.linspace(0.7, 1.4, dense)]
+        # higher modes: their lightly damped peak moves with k over about +-10 %
+        near += [m.omega * np.linspace(0.85, 1.15, 9) for m in self.higher_modes]
+        return np.unique(np.concatenate([[1e-4 * w0], base] + near))
 
     def plant_sample(self, values=None) -> ct.StateSpace:
         """Physical plant at given uncertain values (missing: nominal)."""
@@ -158,13 +161,44 @@ def stroke_loop_parts(omega: float, zeta: float, inp: str = 'u', out: str = 'u_a
     return [integ, law, total]
 
 
+def higher_mode_parts(case, k_block):
+    """The case's slosh modes n >= 2 as parts of the loop: each a mass ``m_n`` on a spring
+    ``k_n = m_n w_n^2`` and damper ``2 zeta_n w_n m_n``, driven by ``a_h``. The springs scale
+    with the first mode's uncertain k (one Dodge formula, one error: the parameter repeats).
+    Output ``F_hm`` is what the modes add to the measured force: the rigid mass ``m_r`` of the
+    case counts their masses as rigid, so mode n adds ``m_n Delta_n'' = -(m_n a_h + F_n)`` to
+    ``F_s`` (``F_n`` its spring and damper force on the tank); ``F_s = m_r a_h - F_slosh -
+    F_hm``. Far below ``w_n`` the mode moves with the tank (adds nothing), far above it stays
+    behind (the estimate sees ``+m_n a_h``)."""
+    parts, names = [], []
+    for md in case.modes[1:]:
+        n, m, w = md.n, md.mass, md.omega
+        c_n = 2.0 * md.zeta * w * m
+        # state [Delta_n, Delta_n']: m Delta_n'' = -F_k - c_n Delta_n' - m a_h
+        parts.append(ct.ss([[0.0, 1.0], [0.0, -c_n / m]], [[0.0, 0.0], [-1.0, -1.0 / m]],
+                           [[1.0, 0.0], [0.0, c_n]], [[0.0, 0.0], [m, 1.0]],
+                           inputs=['a_h', f'F_k{n}'], outputs=[f'Delta{n}', f'F_hm{n}'],
+                           states=[f'Delta{n}', f'Delta{n}_dot'], name=f'slosh{n}'))
+        parts.append(ureal(k_block, f'Delta{n}', f'kD{n}'))
+        parts.append(_gain(m * w * w / case.k, f'kD{n}', f'F_k{n}'))
+        names.append(f'F_hm{n}')
+    if names:
+        parts.append(ct.summing_junction(names, 'F_hm'))
+    return parts
+
+
 def build_design_model(case, weights: Weights = PAPER_LIKE,
                        shape: UncertaintyShape = UncertaintyShape(),
-                       stroke_loop: bool = True) -> DesignModel:
+                       stroke_loop: bool = True, higher_modes: bool = False) -> DesignModel:
     """The uncertain loop of ``case``. ``stroke_loop``: include the graph's outer stroke loop
     (``slosh_controller.stroke_loop`` defaults, omega0 / 10, critically damped) between the
     controller's command ``u`` and the applied acceleration ``u_app``, which the estimator and
-    the drive see; the controller is then designed for the loop it runs in."""
+    the drive see; the controller is then designed for the loop it runs in.
+
+    ``higher_modes``: put the case's slosh modes n >= 2 into the loop (:func:`higher_mode_parts`),
+    for analysis (does a controller keep them decaying?) and for trying designs over them. They
+    have no performance output; a controller only has to keep them stable over the k range, by
+    its phase at 1.9-2.5 omega0 (their loop gain at the ~5e-4 damped peak is far above 1)."""
     blocks, W_a, W_s = uncertain_blocks(case)
     rig = case.rig
     m_s, c = case.m_s, case.c
@@ -196,7 +230,8 @@ def build_design_model(case, weights: Weights = PAPER_LIKE,
 
     # force measurement and estimator
     rigid = ureal(blocks['m_r'], 'a_h', 'F_rig')
-    f_true = ct.summing_junction(['F_rig', '-F_slosh'], 'F_s')
+    hm = higher_mode_parts(case, blocks['k']) if higher_modes else []
+    f_true = ct.summing_junction(['F_rig', '-F_slosh'] + (['-F_hm'] if hm else []), 'F_s')
     sensor = ((1 + ws * ucomplex(blocks['sensor'])) *
               _lp(rig.sensor_bandwidth_hz, 'F_s', 'F_lp')).relabel(inputs=['F_s'], outputs=['F_lp'])
     noise = _gain(weights.noise, 'n', 'n_N')
@@ -210,11 +245,12 @@ def build_design_model(case, weights: Weights = PAPER_LIKE,
     wc = ct.ss(weights.W_c(m_s, case.omega0), inputs=['u'], outputs=['e_c'])
 
     parts = outer + [lp_drive, act, delay, delay0, deq, spring, damper, f_slosh, rigid, f_true,
-                     sensor, noise, f_meas, model, estimate]
+                     sensor, noise, f_meas, model, estimate] + hm
     inputs = PERF_INPUTS + ['u']
     generalized = uconnect(parts + [wd, wc], inputs, PERF_OUTPUTS + ['y'])
     physical = uconnect(parts, inputs, PHYSICAL_OUTPUTS + (['x_c'] if stroke_loop else []))
-    return DesignModel(case, weights, generalized, physical, blocks, stroke_loop=stroke_loop)
+    return DesignModel(case, weights, generalized, physical, blocks, stroke_loop=stroke_loop,
+                       higher_modes=tuple(case.modes[1:]) if hm else ())
 
 
 def _lp_coeffs(hz):

@@ -747,7 +747,7 @@ def _stable(sys) -> bool:
 def dk_iteration(P: ct.StateSpace, structure: MuStructure, nmeas: int, ncon: int, omega,
                  max_iter: int = 8, max_dscale_order: int = 4, min_improvement: float = 0.005,
                  dscales: str = 'complex', refine: str | bool = False,
-                 progress: Callable[[str], None] | None = print) -> DKResult:
+                 progress: Callable[[str], None] | None = print, patience: int = 0) -> DKResult:
     """D-K iteration on the partitioned plant ``P`` (inputs ``[w (structure.n), u]``,
     outputs ``[z (structure.n), y]``). Stops when the peak mu no longer falls by
     ``min_improvement`` (relative) or after ``max_iter``; returns the best controller.
@@ -759,13 +759,18 @@ def dk_iteration(P: ct.StateSpace, structure: MuStructure, nmeas: int, ncon: int
     ``refine`` is passed to :func:`mu_sweep` for the progress decision (the split bound by
     default: cheaper, and close to the refined one for this design's geometric delay map);
     ``dscales='dg'`` uses them with the G turned into a shrinking scaling of the real channels
-    (see :func:`fit_dscales`)."""
+    (see :func:`fit_dscales`).
+
+    ``patience``: iterations without improvement to go on with before stopping (the next K step
+    uses the scalings of the worse controller; a D-K path can rise once and fall below its
+    earlier best after). The best controller seen is returned."""
     omega = np.asarray(omega, dtype=float)
     t0 = time.perf_counter()
     K, gam = hinf_synthesis(P, nmeas, ncon)
     history = []
     best = None
     it = 0
+    stale = 0
     while True:
         N = closed_loop(P, K, nmeas, ncon)
         if not _stable(N):
@@ -780,12 +785,11 @@ def dk_iteration(P: ct.StateSpace, structure: MuStructure, nmeas: int, ncon: int
             progress(f'  D-K iteration {it}: peak mu {sweep.peak:.4f} at {sweep.peak_omega:.3g} '
                      f'rad/s, gamma {gam:.4f}, controller order {K.nstates}, D-scale orders '
                      f'{rec.dscale_orders}, {rec.seconds:.1f} s')
+        improved = best is None or sweep.peak < best[1].peak * (1 - min_improvement)
         if best is None or sweep.peak < best[1].peak:
-            improved = best is None or sweep.peak < best[1].peak * (1 - min_improvement)
             best = (K, sweep, it)
-            if not improved:
-                break
-        else:
+        stale = 0 if improved else stale + 1
+        if stale > patience:
             break
         if it >= max_iter:
             break

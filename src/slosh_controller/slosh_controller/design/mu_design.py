@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from . import mu
+from . import analysis, mu
 from .lft_model import DesignModel, build_design_model
 from .weights import PAPER_LIKE, Weights
 
@@ -32,6 +32,7 @@ class MuDesign:
     history: list = field(default_factory=list)
     reduction: list = field(default_factory=list)
     seconds: float = 0.0
+    higher_modes: dict | None = None   # analysis.higher_mode_decay of the reduced controller
 
     @property
     def mu_peak(self) -> float:
@@ -52,6 +53,9 @@ class MuDesign:
                             for k, v in dm.case.uncertainty.items()},
             'structure': list(dm.structure_rp.labels),
             'stroke_loop_in_design': dm.stroke_loop,
+            'higher_modes_in_design': [{'n': m.n, 'omega_rad_s': m.omega, 'mass_kg': m.mass,
+                                        'zeta': m.zeta} for m in dm.higher_modes],
+            'higher_modes_check': self.higher_modes,
             'mu_peak_full': self.sweep_full.peak,
             'mu_peak': self.sweep.peak,
             'mu_lower': self.sweep.lower_peak,
@@ -71,10 +75,16 @@ class MuDesign:
 
 
 def design_mu(case, weights: Weights = PAPER_LIKE, max_iter: int = 6, max_rise: float = 0.10,
-              progress=print, omega=None) -> MuDesign:
+              progress=print, omega=None, higher_modes: bool = False) -> MuDesign:
+    """``higher_modes``: design over the case's slosh modes n >= 2 too (``lft_model``). Off by
+    default: with them (real k repeated at peaks damped 5e-4) D-K does not get below 1 here
+    (600 l: 2.05 -> 1.40, or 1.33 after rises, at 9-11 rad/s; the K step minimises the bound
+    with k taken as complex, which is far off at a lightly damped mode), and the design and
+    its reduction take minutes instead of seconds. The result reports whether the controller
+    keeps the higher modes decaying (:func:`analysis.higher_mode_decay`)."""
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
-    dm = build_design_model(case, weights)
+    dm = build_design_model(case, weights, higher_modes=higher_modes)
     omega = dm.omega_grid() if omega is None else np.asarray(omega)
     say(f'mu design {case.name}: omega0 {case.omega0:.3f} rad/s, plant order '
         f'{dm.P().nstates}, structure {dm.structure_rp.labels}')
@@ -93,10 +103,17 @@ def design_mu(case, weights: Weights = PAPER_LIKE, max_iter: int = 6, max_rise: 
                                          max_peak=1.0 if res.sweep.peak < 1 else None)
     R = mu.freqresp(mu.closed_loop(P, Kr, 1, 1), omega)
     rs = mu.mu_sweep(R[:n, :n], dm.structure, omega, lower_at=3)
+    hm = analysis.higher_mode_decay(case, Kr)
     d = MuDesign(dm, res.K, ct.ss(Kr), full, sw, rs, res.history, table,
-                 time.perf_counter() - t0)
+                 time.perf_counter() - t0, hm)
     say(f'mu {case.name}: peak {sw.peak:.4f} (lower bound {sw.lower_peak:.4f}) at '
         f'{sw.peak_omega:.3g} rad/s, full order {res.K.nstates}: {full.peak:.4f}; robust '
         f'stability mu {rs.peak:.4f} (margin {1 / rs.peak:.2f}); order {Kr.nstates}; '
         f'{d.seconds:.1f} s')
+    if hm is not None:
+        grows = hm['closed_loop_1_s'] < 0
+        say(f'{"WARNING: " if grows else ""}higher slosh modes (n >= 2, '
+            f'{"" if dm.higher_modes else "not "}in the design model): slowest closed-loop '
+            f'decay {hm["closed_loop_1_s"]:.4f} 1/s (open loop {hm["open_loop_1_s"]:.4f}) at '
+            f'{hm["at"]}{": they grow with this controller" if grows else ""}')
     return d
