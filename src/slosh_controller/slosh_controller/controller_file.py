@@ -116,6 +116,18 @@ class ControllerFile:
             f'{self._where()}: no discretisation for dt={dt!r} s ({_rate_text(dt)}); the file '
             f'has {", ".join(f"{r:g} Hz" for r in self.rates_hz) or "none"}')
 
+    def higher_mode_warning(self):
+        """A warning text if the design's check says the tank's higher slosh modes (n >= 2)
+        grow with this controller (``design.higher_modes.closed_loop_slowest_decay_1_s < 0``),
+        else None (decaying, or no check in the file)."""
+        hm = self.design.get('higher_modes') if isinstance(self.design, dict) else None
+        rate = hm.get('closed_loop_slowest_decay_1_s') if isinstance(hm, dict) else None
+        if not _is_number(rate) or not rate < 0:
+            return None
+        return (f'the design check says the higher slosh modes (n >= 2) grow with {self.name} '
+                f'(up to {-rate:.3g} 1/s over the uncertainty box): watch the force near twice '
+                f'the slosh frequency in long runs')
+
     def sys_c(self):
         """The continuous controller as a python-control StateSpace."""
         import control

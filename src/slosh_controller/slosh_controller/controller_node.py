@@ -124,10 +124,7 @@ class ControllerNode(Node):
         ros_qos.service(self, topics.LOAD_CONTROLLER, self._on_load)
 
         ok, message = self._load(controller or f'first_{self.case_name}')
-        if ok:
-            self.get_logger().info(message)
-        else:
-            self.get_logger().error(message)
+        self._log_load(ok, message, self.get_logger().error)
         self.create_timer(1.0 / status_rate, self._publish_status)
         self.create_timer(diag_period, self._publish_diagnostics)
         self.create_timer(min(self.estimate_timeout / 2.0, 0.02), self._watchdog)
@@ -176,6 +173,8 @@ class ControllerNode(Node):
         note = ''
         if cf.case_name != self.case_name:
             note = f' (warning: designed for case {cf.case_name}, the run is {self.case_name})'
+        if cf.higher_mode_warning():
+            note += f' (warning: {cf.higher_mode_warning()})'
         self.load_message = (f'loaded {cf.name} ({cf.structure}, order {cf.order}, dt '
                              f'{self.dt * 1000:g} ms, peak gain {peak:.3g} (m/s^2)/N) from '
                              f'{path}{note}')
@@ -351,11 +350,17 @@ class ControllerNode(Node):
         response.success, response.message = ok, message
         if self.cf is not None:   # the controller in force (the new one if loaded)
             response.controller_name, response.order = self.cf.name, int(self.cf.order)
-        if ok:
-            self.get_logger().info(message)
-        else:
-            self.get_logger().warning(message)
+        self._log_load(ok, message, self.get_logger().warning)
         return response
+
+    def _log_load(self, ok, message, on_failure):
+        # a controller loaded with a warning (other case, growing higher modes) is logged as one
+        if not ok:
+            on_failure(message)
+        elif '(warning: ' in message:
+            self.get_logger().warning(message)
+        else:
+            self.get_logger().info(message)
 
     # --- status --------------------------------------------------------------------------------
     def _publish_status(self):

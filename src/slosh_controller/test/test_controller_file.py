@@ -171,3 +171,24 @@ def test_peak_gain_of_first_order_lowpass_and_resonance():
     dz = cfm.tustin(ss.A, ss.B, ss.C, ss.D, 0.005)
     assert dz.peak_gain(points=4000) == pytest.approx(1 / (2 * zeta * math.sqrt(1 - zeta ** 2)),
                                                       rel=2e-3)
+
+
+@pytest.mark.parametrize('record, warns', [
+    ({'closed_loop_slowest_decay_1_s': -0.09, 'open_loop_decay_1_s': 0.0048}, True),
+    ({'closed_loop_slowest_decay_1_s': 0.004, 'open_loop_decay_1_s': 0.0048}, False),
+    ({'closed_loop_slowest_decay_1_s': 'fast'}, False),
+    (None, False),
+])
+def test_higher_mode_warning_follows_the_design_check(record, warns):
+    design = {} if record is None else {'higher_modes': record}
+    cf = cfm.from_document(doc_first_order(design=design))
+    text = cf.higher_mode_warning()
+    assert (text is not None) == warns
+    if warns:
+        assert '0.09 1/s' in text and 'test_first' in text
+
+
+def test_shipped_fixed_controllers_keep_the_higher_modes_decaying():
+    # the shipped files' own records; the check itself is tested in test_design_analysis
+    for name in ('fixed_600L', 'fixed_1100L'):
+        assert cfm.load(cfm.find(name)).higher_mode_warning() is None

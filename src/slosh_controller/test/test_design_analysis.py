@@ -111,8 +111,8 @@ def test_higher_modes_without_control_decay_at_their_open_loop_rate():
     case = load_case('600L')
     hm = analysis.higher_mode_decay(case, ZERO, k_points=3)
     expected = min(m.zeta * m.omega for m in case.modes[1:])
-    assert hm['open_loop_1_s'] == pytest.approx(expected)
-    assert hm['closed_loop_1_s'] == pytest.approx(expected, rel=1e-6)
+    assert hm['open_loop_decay_1_s'] == pytest.approx(expected)
+    assert hm['closed_loop_slowest_decay_1_s'] == pytest.approx(expected, rel=1e-6)
 
 
 def test_a_controller_that_destabilises_the_second_mode_is_reported(first):
@@ -123,4 +123,4 @@ def test_a_controller_that_destabilises_the_second_mode_is_reported(first):
     g = 4.0 * min(m.zeta * m.omega for m in case.modes[1:]) / (case.modes[1].mass
                                                                  * case.modes[1].omega / 2)
     hm = analysis.higher_mode_decay(case, ct.ss([], [], [], [[g]]), k_points=3)
-    assert hm['closed_loop_1_s'] < 0
+    assert hm['closed_loop_slowest_decay_1_s'] < 0

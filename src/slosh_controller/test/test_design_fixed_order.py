@@ -277,3 +277,19 @@ def test_tuned_worst_case_holds_on_a_grid_of_the_box(tuned):
     assert d.worst_case <= max(d.set_norms) * (1 + goals.significant) + 1e-9
     assert d.rounds[-1]['worst_found'] <= d.rounds[-1]['set_requirement'] * (1 + goals.significant)
     assert d.converged
+
+
+def test_higher_modes_loop_agrees_with_the_lft_that_holds_the_modes():
+    """Two constructions of the same loop: the tuner adds the modes' share to the first-mode
+    loop, the LFT has them as masses on springs. At the nominal k they must be the same system
+    (off it they differ on purpose by the damping convention: the tuner keeps zeta_n, the LFT
+    keeps the damper c_n)."""
+    case = load_case('600L')
+    vals = dict(k=case.k, m_r=case.m_r * 1.12, delay=0.03)
+    L = fo.higher_modes_loop(build_design_model(case), vals)
+    G = build_design_model(case, higher_modes=True).plant_sample(vals)
+    Guy = G[G.output_labels.index('y'), G.input_labels.index('u')]
+    w = np.concatenate([np.logspace(-1, 2.5, 60), [m.omega for m in case.modes],
+                        [m.omega * 1.001 for m in case.modes[1:]]])
+    assert np.asarray(Guy(1j * w)).ravel() == pytest.approx(np.asarray(L(1j * w)).ravel(),
+                                                            rel=1e-6)

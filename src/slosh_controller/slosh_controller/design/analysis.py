@@ -33,7 +33,7 @@ from .lft_model import DesignModel, PERF_INPUTS
 __all__ = ['closed_loop', 'engage_response', 'worst_case_gain', 'EngageMetrics', 'random_values',
            'robustness', 'Robustness', 'disturbance_responses', 'noise_to_command', 'impulse',
            'figures', 'figure_mu_design', 'figure_impulse', 'figure_time', 'batch_linear',
-           'run_statistics', 'higher_mode_decay']
+           'run_statistics', 'higher_mode_decay', 'describe_higher_modes']
 
 
 def _integrators():
@@ -189,8 +189,9 @@ def higher_mode_decay(case, K, k_points: int = 9) -> dict | None:
     a lightly damped mode's growth is not monotonic in k), m_r and delay at their ends and
     nominal. Negative: a mode grows. None if the case has one mode.
 
-    Returns ``{'open_loop_1_s', 'closed_loop_1_s', 'at': values, 'band_rad_s'}``; the band is
-    where poles count as the higher modes' (0.85 w_2 .. 1.15 w_last sqrt(1 + k range))."""
+    Returns ``{'open_loop_decay_1_s', 'closed_loop_slowest_decay_1_s', 'at': values,
+    'band_rad_s'}`` (the keys of a fixed design's ``higher_modes`` record); the band is where
+    poles count as the higher modes' (0.85 w_2 .. 1.15 w_last sqrt(1 + k range))."""
     from .lft_model import build_design_model
     if len(case.modes) < 2:
         return None
@@ -211,8 +212,18 @@ def higher_mode_decay(case, K, k_points: int = 9) -> dict | None:
                 sel = p[(np.abs(p) >= lo) & (np.abs(p) <= hi)]
                 if len(sel) and -np.max(sel.real) < worst[0]:
                     worst = (float(-np.max(sel.real)), vals)
-    return {'open_loop_1_s': float(min(m.zeta * m.omega for m in case.modes[1:])),
-            'closed_loop_1_s': worst[0], 'at': worst[1], 'band_rad_s': [float(lo), float(hi)]}
+    return {'open_loop_decay_1_s': float(min(m.zeta * m.omega for m in case.modes[1:])),
+            'closed_loop_slowest_decay_1_s': worst[0], 'at': worst[1], 'band_rad_s': [float(lo), float(hi)]}
+
+
+def describe_higher_modes(hm: dict) -> str:
+    """One line for a :func:`higher_mode_decay` result, with a WARNING when the modes grow."""
+    grows = hm['closed_loop_slowest_decay_1_s'] < 0
+    at = ', '.join(f'{k}={v:.4g}' for k, v in (hm.get('at') or {}).items())
+    return (f'{"WARNING: " if grows else ""}higher slosh modes (n >= 2): slowest closed-loop '
+            f'decay {hm["closed_loop_slowest_decay_1_s"]:.4f} 1/s (open loop '
+            f'{hm["open_loop_decay_1_s"]:.4f}){f" at {at}" if at else ""}'
+            f'{": they grow with this controller" if grows else ""}')
 
 
 def worst_case_gain(dm: DesignModel, K, starts: int = 6, seed: int = 0) -> dict:

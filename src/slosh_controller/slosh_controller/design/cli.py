@@ -289,10 +289,7 @@ def cmd_analyze(args):
               f'gain {s["nominal_performance_peak"]:.4f}')
         hm = analysis.higher_mode_decay(case, K)
         if hm is not None:
-            grows = hm['closed_loop_1_s'] < 0
-            print(f'  higher slosh modes (n >= 2): slowest closed-loop decay '
-                  f'{hm["closed_loop_1_s"]:.4f} 1/s (open loop {hm["open_loop_1_s"]:.4f}) at '
-                  f'{hm["at"]}{": WARNING, they grow with this controller" if grows else ""}')
+            print('  ' + analysis.describe_higher_modes(hm))
         wc = {'gain': float('nan')}
         if not args.no_worst_case:
             wc = analysis.worst_case_gain(dm, K)

@@ -55,7 +55,7 @@ class MuDesign:
             'stroke_loop_in_design': dm.stroke_loop,
             'higher_modes_in_design': [{'n': m.n, 'omega_rad_s': m.omega, 'mass_kg': m.mass,
                                         'zeta': m.zeta} for m in dm.higher_modes],
-            'higher_modes_check': self.higher_modes,
+            'higher_modes': {**(self.higher_modes or {}), 'constrained': False},
             'mu_peak_full': self.sweep_full.peak,
             'mu_peak': self.sweep.peak,
             'mu_lower': self.sweep.lower_peak,
@@ -111,9 +111,6 @@ def design_mu(case, weights: Weights = PAPER_LIKE, max_iter: int = 6, max_rise: 
         f'stability mu {rs.peak:.4f} (margin {1 / rs.peak:.2f}); order {Kr.nstates}; '
         f'{d.seconds:.1f} s')
     if hm is not None:
-        grows = hm['closed_loop_1_s'] < 0
-        say(f'{"WARNING: " if grows else ""}higher slosh modes (n >= 2, '
-            f'{"" if dm.higher_modes else "not "}in the design model): slowest closed-loop '
-            f'decay {hm["closed_loop_1_s"]:.4f} 1/s (open loop {hm["open_loop_1_s"]:.4f}) at '
-            f'{hm["at"]}{": they grow with this controller" if grows else ""}')
+        say(analysis.describe_higher_modes(hm) + ('' if dm.higher_modes else
+                                                  ' (they are not in the design model)'))
     return d
