@@ -36,7 +36,8 @@ def cmd_demo(args):
     s = evaluate.series(evaluate.read_run(mcap_path))
     m = evaluate.metrics(s, bridge_limits())
     m.update(case=args.case, scenario=args.scenario, controller=args.controller, seed=args.seed,
-             fluid_model=args.fluid or 'default', run_dir=str(run_dir))
+             fluid_model=args.fluid or 'default', run_dir=str(run_dir),
+             host_cpu_steal=evaluate.host_steal(run_dir))
     evaluate.plot(s, run_dir / 'test_figure.png',
                   f'{args.case}, {args.scenario}, controller {args.controller}')
     figures = ['test_figure.png']

@@ -55,6 +55,27 @@ def series(run):
     return s
 
 
+GAP_S = 0.1    # s: where the estimator calls a wrench gap (MAX_GAP_STEPS = 20 periods of 5 ms)
+
+
+def wrench_gaps(stamps, gap_s=GAP_S):
+    """Gaps of at least ``gap_s`` between consecutive wrench stamps of the recording: samples
+    the graph did not deliver (a starved host, or a node that hogs the CPU)."""
+    stamps = np.asarray(stamps, dtype=float)
+    return int(np.sum(np.diff(stamps) >= gap_s)) if len(stamps) > 1 else 0
+
+
+def host_steal(run_dir):
+    """The CPU steal share of the run (``host.json`` written by ``runs.run_experiment``), or
+    None."""
+    import json
+    from pathlib import Path
+    try:
+        return json.loads((Path(run_dir) / 'host.json').read_text()).get('cpu_steal_fraction')
+    except (OSError, ValueError):
+        return None
+
+
 def metrics(s, limits=None):
     """The run's figures. limits: dict stroke/velocity/acceleration of the bridge, for checks."""
     ev = {phase: (t, d) for t, phase, d in s['events']}
@@ -89,6 +110,7 @@ def metrics(s, limits=None):
         'setpoints_received_by_rig': s['setpoints_received'],
         'setpoints_published': int(len(s['sp_t'])),
         't_engage_s': t_engage - t[0],
+        'wrench_gaps': wrench_gaps(s['wrench_t']),
     }
     if limits:
         tol = 1e-9

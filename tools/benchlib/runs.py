@@ -1,5 +1,6 @@
 """One experiment run through the whole graph: start every node and the recorder, play the
 scenario with the sequencer, stop everything by pid. Shared by ./bench demo and the tests."""
+import json
 import sys
 import time
 
@@ -7,6 +8,7 @@ import yaml
 
 from benchlib import env as benv
 from benchlib.graph import ProcessGroup, config_path, merge_overrides, node_specs, wire_overrides
+from benchlib.host import CpuSteal
 
 
 def default_controller(case):
@@ -59,7 +61,7 @@ def run_experiment(run_dir, case='600L', scenario='standard', controller=None, s
     specs = node_specs(use_sim=True, experiment=True, overrides=overrides)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     logs = run_dir / 'logs'
-    with ProcessGroup(domain, logs) as group:
+    with CpuSteal() as steal, ProcessGroup(domain, logs) as group:
         group.start('recorder', [sys.executable, '-m', 'benchlib.recorder', str(mcap_path)])
         rest = [s for s in specs if s.name != 'sequencer']
         group.start_nodes(rest)
@@ -85,4 +87,5 @@ def run_experiment(run_dir, case='600L', scenario='standard', controller=None, s
         group.stop('recorder', timeout=10.0)
         if code != 0:
             raise RuntimeError(f'the sequencer failed (exit {code}); see {logs / "sequencer.log"}')
+    (run_dir / 'host.json').write_text(json.dumps({'cpu_steal_fraction': steal.fraction}) + '\n')
     return mcap_path
