@@ -213,7 +213,8 @@ def higher_mode_decay(case, K, k_points: int = 9) -> dict | None:
                 if len(sel) and -np.max(sel.real) < worst[0]:
                     worst = (float(-np.max(sel.real)), vals)
     return {'open_loop_decay_1_s': float(min(m.zeta * m.omega for m in case.modes[1:])),
-            'closed_loop_slowest_decay_1_s': worst[0], 'at': worst[1], 'band_rad_s': [float(lo), float(hi)]}
+            'closed_loop_slowest_decay_1_s': worst[0], 'at': worst[1],
+            'band_rad_s': [float(lo), float(hi)]}
 
 
 def describe_higher_modes(hm: dict) -> str:

@@ -703,7 +703,8 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
               'open_loop_decay_1_s': float(higher_modes_decay(case)),
               'closed_loop_slowest_decay_1_s': float(-max(hm_abs))}
         say(f'  higher slosh modes {", ".join(f"{m.omega:.2f}" for m in case.modes[1:])} rad/s: '
-            f'in the loop, its slowest pole on the set and the corners decays at {-max(hm_abs):.4f} 1/s '
+            f'in the loop, its slowest pole on the set and the corners decays at '
+            f'{-max(hm_abs):.4f} 1/s '
             f'(their open loop {higher_modes_decay(case):.4f})')
     rp = rs = float('nan')
     if mu_check:
