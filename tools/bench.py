@@ -147,11 +147,15 @@ def cmd_inspect(args):
 
 # --- test ---------------------------------------------------------------------------------------
 
-def cmd_test(args):
-    env = benv.ros_env(benv.pick_domain_id())
-    # the design tests' matrices are small too: one BLAS thread, as for `./bench design`
+def one_blas_thread(env):
+    """One OpenBLAS / OpenMP thread in ``env`` unless set already (see cmd_design)."""
     for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS'):
         env.setdefault(var, '1')
+
+
+def cmd_test(args):
+    env = benv.ros_env(benv.pick_domain_id())
+    one_blas_thread(env)     # the design tests' matrices are small too
     cmd = [sys.executable, '-m', 'pytest', '-q'] + args.pytest_args
     return subprocess.call(cmd, env=env, cwd=str(ROOT))
 
@@ -173,8 +177,7 @@ def cmd_design(args):
     # ~50 states), where OpenBLAS threads only spin against each other and against whatever
     # else runs on the machine (sb10ad took 1 s instead of 0.03 s per call on the loaded 2-core
     # host). Set before numpy, scipy and slycot load their (three separate) OpenBLAS copies.
-    for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS'):
-        os.environ.setdefault(var, '1')
+    one_blas_thread(os.environ)
     try:
         from slosh_controller.design import cli
     except ImportError as err:

@@ -68,7 +68,6 @@ def wrench_gaps(stamps, gap_s=GAP_S):
 def host_steal(run_dir):
     """The CPU steal share of the run (``host.json`` written by ``runs.run_experiment``), or
     None."""
-    import json
     from pathlib import Path
     try:
         return json.loads((Path(run_dir) / 'host.json').read_text()).get('cpu_steal_fraction')

@@ -96,6 +96,7 @@ class ControllerNode(Node):
         self.cf = None
         self.ctl = None
         self.load_message = ''
+        self.load_warned = False     # the controller in force was loaded with a warning
         self.engaged_since = 0.0
         self.last_estimate_rx = None
         self.last_estimate_stamp = None    # rig sample time of the newest estimate
@@ -170,11 +171,14 @@ class ControllerNode(Node):
             return False, self.last_refusal
         self.cf, self.ctl = cf, ctl
         self.counts['loads'] += 1
-        note = ''
+        warnings = []
         if cf.case_name != self.case_name:
-            note = f' (warning: designed for case {cf.case_name}, the run is {self.case_name})'
-        if cf.higher_mode_warning():
-            note += f' (warning: {cf.higher_mode_warning()})'
+            warnings.append(f'designed for case {cf.case_name}, the run is {self.case_name}')
+        higher_modes = cf.higher_mode_warning()
+        if higher_modes:
+            warnings.append(higher_modes)
+        self.load_warned = bool(warnings)
+        note = ''.join(f' (warning: {w})' for w in warnings)
         self.load_message = (f'loaded {cf.name} ({cf.structure}, order {cf.order}, dt '
                              f'{self.dt * 1000:g} ms, peak gain {peak:.3g} (m/s^2)/N) from '
                              f'{path}{note}')
@@ -357,7 +361,7 @@ class ControllerNode(Node):
         # a controller loaded with a warning (other case, growing higher modes) is logged as one
         if not ok:
             on_failure(message)
-        elif '(warning: ' in message:
+        elif self.load_warned:
             self.get_logger().warning(message)
         else:
             self.get_logger().info(message)
