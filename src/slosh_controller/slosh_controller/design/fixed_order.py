@@ -580,21 +580,17 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     soft = _Soft(dm, reference, goals, omega)
     names = wc.real_block_names(dm)
     model_set = [wc.sample_plant(dm, {n: dm.blocks[n].nominal for n in names}, omega)]
+    blocks = [dm.blocks[n] for n in names]
+    corners = [{b.name: b.value(d) for b, d in zip(blocks, corner)}
+               for corner in itertools.product((-1.0, 1.0), repeat=len(blocks))]
     if initial_set == 'corners':
-        blocks = [dm.blocks[n] for n in names]
-        for corner in itertools.product((-1.0, 1.0), repeat=len(blocks)):
-            model_set.append(wc.sample_plant(
-                dm, {b.name: b.value(d) for b, d in zip(blocks, corner)}, omega))
+        model_set += [wc.sample_plant(dm, vals, omega) for vals in corners]
     elif initial_set != 'nominal':
         raise ValueError(f"fixed design: initial_set must be 'nominal' or 'corners', got "
                          f"{initial_set!r}")
     hm_cache = {}
-    blocks = [dm.blocks[n] for n in names]
     hm_points = [sp.values for sp in model_set]
-    for corner in itertools.product((-1.0, 1.0), repeat=len(blocks)):
-        vals = {b.name: b.value(d) for b, d in zip(blocks, corner)}
-        if vals not in hm_points:
-            hm_points.append(vals)
+    hm_points += [vals for vals in corners if vals not in hm_points]
     problems = {s: _Problem(dm, soft, goals, model_set, s, hm_cache, hm_points)
                 for s in (1.0, -1.0)}
 
