@@ -44,7 +44,7 @@ def cmd_demo(args):
     if (args.fluid or '').startswith('multimodal'):
         # the rig's free surface: the multimodal model is deterministic, replayed on the
         # recorded tank acceleration (issue 5's picture: snapshots, wall wave beside the force)
-        from slosh_controller.plant_case import load_case
+        from slosh_model.plant_case import load_case
         from slosh_sim.fluid_multimodal import replay_surface_report
         import numpy as np
         t, first = np.unique(s['truth_t'], return_index=True)   # a repeated stamp now and then
@@ -179,7 +179,7 @@ def cmd_design(args):
     # host). Set before numpy, scipy and slycot load their (three separate) OpenBLAS copies.
     one_blas_thread(os.environ)
     try:
-        from slosh_controller.design import cli
+        from slosh_design import cli
     except ImportError as err:
         raise RuntimeError(f'the design command line is not available yet ({err})') from None
     return cli.main(args.design_args)

@@ -18,10 +18,10 @@ import sys
 import time
 
 ROOT = Path(__file__).resolve().parents[1]
-for pkg in ('slosh_controller', 'slosh_sim', 'hexapod_driver'):
+for pkg in ('slosh_common', 'slosh_model', 'hexapod_driver', 'slosh_controller', 'slosh_sim'):
     sys.path.insert(0, str(ROOT / 'src' / pkg))
 
-from slosh_controller.plant_case import load_case  # noqa: E402
+from slosh_model.plant_case import load_case  # noqa: E402
 from slosh_sim.fluid import make_fluid_model  # noqa: E402
 
 

@@ -3,13 +3,14 @@
 <package format="3">
   <name>slosh_controller</name>
   <version>0.1.0</version>
-  <description>Slosh estimator, robust slosh controllers, stroke loop, sequencer and the design toolchain</description>
+  <description>Slosh estimator, slosh controller (mu / fixed-order / first files), stroke loop and sequencer nodes</description>
   <maintainer email="bench@slosh-bench.org">Slosh bench team</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>slosh_model</exec_depend>
+  <exec_depend>slosh_common</exec_depend>
   <exec_depend>slosh_msgs</exec_depend>
-  <exec_depend>hexapod_driver</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>
@@ -18,6 +19,7 @@
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

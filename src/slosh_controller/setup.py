@@ -8,7 +8,7 @@ setup(
     name=package_name,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
-    package_data={package_name: ['cases/*.yaml', 'controllers/*.json', 'scenarios/*.yaml']},
+    package_data={package_name: ['controllers/*.json']},
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
@@ -19,7 +19,7 @@ setup(
     zip_safe=True,
     maintainer='Slosh bench team',
     maintainer_email='bench@slosh-bench.org',
-    description='Slosh estimator, robust slosh controllers, stroke loop, sequencer and the design toolchain',
+    description='Slosh estimator, slosh controller (mu / fixed-order / first files), stroke loop and sequencer nodes',
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -8,6 +8,8 @@
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
+  <exec_depend>slosh_model</exec_depend>
+  <exec_depend>slosh_common</exec_depend>
   <exec_depend>slosh_msgs</exec_depend>
   <exec_depend>hexapod_driver</exec_depend>
   <exec_depend>slosh_controller</exec_depend>
@@ -15,6 +17,10 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>builtin_interfaces</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
 
   <export>

@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from slosh_controller.experiment import cycles_to_fraction, period_from_crossings, settling_time
+from slosh_model.scenario import cycles_to_fraction, period_from_crossings, settling_time
 
 WANTED = ('/sim/truth', '/hexapod/setpoint', '/experiment/events', '/controller/status',
           '/force_sensor/wrench', '/slosh/estimate')

@@ -19,7 +19,7 @@ SPEC (JSON): {"fault": kind, "fault_at": s after engage, "observe": s after the 
 - ``bad_file``: /controller/load with ``files[0]`` while engaged, and after the run (controller
   disengaged) every file of ``files``: each must be refused and the controller stay.
 
-Relay and fault topics are derived from ``hexapod_driver.topics`` (RELAY_* below); nothing else
+Relay and fault topics are derived from ``slosh_common.topics`` (RELAY_* below); nothing else
 names a topic here. Times are ROS time (= wall clock here).
 """
 from collections import deque
@@ -41,7 +41,8 @@ from rclpy.node import Node
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
-from hexapod_driver import ros_qos, topics, wire
+from slosh_common import qos, topics
+from hexapod_driver import wire
 
 
 def relay_topic(topic):
@@ -113,25 +114,25 @@ class Injector(Node):
         self.relayed = 0
         self.dropped = 0
         self._lock = threading.Lock()
-        ros_qos.subscription(self, topics.CONTROLLER_STATUS, self._on_status)
-        ros_qos.subscription(self, topics.EXPERIMENT_EVENTS, self._on_event)
+        qos.subscription(self, topics.CONTROLLER_STATUS, self._on_status)
+        qos.subscription(self, topics.EXPERIMENT_EVENTS, self._on_event)
         self.failed_event = None
         self.hexapod_state = None
         self.rearmed = 0
         try:
-            ros_qos.subscription(self, topics.HEXAPOD_STATE, self._on_hexapod_state)
+            qos.subscription(self, topics.HEXAPOD_STATE, self._on_hexapod_state)
         except (ImportError, AttributeError):
             pass
-        self.estop_pub = ros_qos.publisher(self, topics.EMERGENCY_STOP)
+        self.estop_pub = qos.publisher(self, topics.EMERGENCY_STOP)
         if self.kind == 'drop':
             self.rng = random.Random(int(spec.get('seed', 1)))
-            self.relay_pub = ros_qos.publisher(self, RELAY_WRENCH)
-            ros_qos.subscription(self, topics.WRENCH, self._on_wrench)
+            self.relay_pub = qos.publisher(self, RELAY_WRENCH)
+            qos.subscription(self, topics.WRENCH, self._on_wrench)
         if self.kind == 'delay':
-            self.relay_pub = ros_qos.publisher(self, topics.ACCELERATION_COMMAND)
+            self.relay_pub = qos.publisher(self, topics.ACCELERATION_COMMAND)
             self._queue = deque()
             self._cv = threading.Condition()
-            ros_qos.subscription(self, RELAY_COMMAND, self._on_command)
+            qos.subscription(self, RELAY_COMMAND, self._on_command)
             threading.Thread(target=self._delay_loop, daemon=True).start()
 
     # --- helpers -------------------------------------------------------------------------------
@@ -289,7 +290,7 @@ class Injector(Node):
             from std_msgs.msg import Bool
             from std_srvs.srv import Trigger
             self.estop_pub.publish(Bool(data=True))
-            answer = self.call(ros_qos.client(self, topics.TRIGGER_EMERGENCY_STOP), Trigger.Request(), 2.0)
+            answer = self.call(qos.client(self, topics.TRIGGER_EMERGENCY_STOP), Trigger.Request(), 2.0)
             self.result['estop_service'] = answer.message if answer else 'no service'
             self.note(f'emergency stop: topic data=true; service: {self.result["estop_service"]}')
         elif kind == 'flood':
@@ -322,7 +323,7 @@ class Injector(Node):
 
     def _load(self, path):
         from slosh_msgs.srv import LoadController
-        client = getattr(self, '_load_client', None) or ros_qos.client(self, topics.LOAD_CONTROLLER)
+        client = getattr(self, '_load_client', None) or qos.client(self, topics.LOAD_CONTROLLER)
         self._load_client = client
         answer = self.call(client, LoadController.Request(path=str(path)))
         if answer is None:

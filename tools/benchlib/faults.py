@@ -42,7 +42,7 @@ from benchlib import env as benv
 from benchlib.fault_injector import RELAY_COMMAND, RELAY_WRENCH
 from benchlib.graph import ProcessGroup, free_udp_ports, merge_overrides, node_specs, wire_overrides
 from benchlib.runs import default_controller, graph_overrides
-from hexapod_driver import topics
+from slosh_common import topics
 
 REST_VELOCITY = 0.01       # m/s: the platform is at rest below this (the stroke loop recentres
                            # slower: from the 45 mm limit at most 45 mm * omega / e = 7 mm/s)
@@ -173,7 +173,7 @@ def bad_controller_files(directory, controller):
 # --- one run -------------------------------------------------------------------------------------
 
 def scenario_file(path, free_motion, control, cycles=None):
-    from slosh_controller.experiment import SCENARIO_DIR
+    from slosh_model.scenario import SCENARIO_DIR
     sc = yaml.safe_load((SCENARIO_DIR / 'standard.yaml').read_text())
     sc.update(name='faults', free_motion=float(free_motion), control=float(control))
     if cycles:

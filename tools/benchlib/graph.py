@@ -1,4 +1,4 @@
-"""Starts the node graph of slosh_controller/config/graph.yaml as separate processes and stops
+"""Starts the node graph of slosh_bringup/config/graph.yaml as separate processes and stops
 them again, each by its pid."""
 from dataclasses import dataclass, field
 import os
@@ -21,7 +21,7 @@ def config_path(package, file):
 
 
 def load_graph():
-    return yaml.safe_load(config_path('slosh_controller', 'graph.yaml').read_text())
+    return yaml.safe_load(config_path('slosh_bringup', 'graph.yaml').read_text())
 
 
 def graph_environment():

@@ -13,15 +13,15 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
-from benchlib.msgdefs import definition
-from hexapod_driver import ros_qos, topics
+from slosh_common.msgdefs import definition
+from slosh_common import qos, topics
 
 
-def _deep(qos):
+def _deep(profile):
     # the recorder may lag behind a burst; a deep queue keeps it from dropping samples
-    qos = copy.copy(qos)
-    qos.depth = RECORD_DEPTH
-    return qos
+    profile = copy.copy(profile)
+    profile.depth = RECORD_DEPTH
+    return profile
 
 
 RECORD_DEPTH = 1000
@@ -33,7 +33,7 @@ class Recorder(Node):
         self.writer = writer
         self.channels, self.schemas, self.subs, self.counts = {}, {}, {}, {}
         for topic in topics.ALL_TOPICS:
-            self._subscribe(topic.name, topic.type, _deep(ros_qos.qos_profile(topic.qos)))
+            self._subscribe(topic.name, topic.type, _deep(qos.qos_profile(topic.qos)))
         self.create_timer(1.0, self._discover)
 
     def _discover(self):
@@ -42,9 +42,9 @@ class Recorder(Node):
                 # best effort, volatile: compatible with every publisher
                 self._subscribe(name, types[0], _deep(qos_profile_sensor_data))
 
-    def _subscribe(self, name, type_name, qos):
+    def _subscribe(self, name, type_name, profile):
         try:
-            cls = ros_qos.message_class(type_name)
+            cls = qos.message_class(type_name)
             if type_name not in self.schemas:
                 self.schemas[type_name] = self.writer.register_schema(
                     name=type_name, encoding='ros2msg', data=definition(type_name).encode())
@@ -63,7 +63,7 @@ class Recorder(Node):
                                     sequence=self.counts[name])
             self.counts[name] += 1
 
-        self.subs[name] = self.create_subscription(cls, name, on_message, qos, raw=True)
+        self.subs[name] = self.create_subscription(cls, name, on_message, profile, raw=True)
 
 
 def main(argv=None):

@@ -4,7 +4,7 @@ import time
 import rclpy
 from rclpy.qos import qos_profile_sensor_data
 
-from hexapod_driver import ros_qos, topics
+from slosh_common import qos, topics
 
 
 def to_dict(msg):
@@ -30,7 +30,7 @@ def _wait_for_graph(node, seconds=2.0):
 def _resolve(node, name):
     try:
         t = topics.topic_by_name(name)
-        return t.name, t.type, ros_qos.qos_profile(t.qos)
+        return t.name, t.type, qos.qos_profile(t.qos)
     except KeyError:
         _wait_for_graph(node)
         for n, types in node.get_topic_names_and_types():
@@ -53,7 +53,7 @@ def topics_list():
 
 def echo(name, count=0):
     node = _node('bench_echo')
-    name, type_name, qos = _resolve(node, name)
+    name, type_name, profile = _resolve(node, name)
     seen = [0]
 
     def cb(msg):
@@ -61,7 +61,7 @@ def echo(name, count=0):
         print('---')
         _print(to_dict(msg), 0)
 
-    node.create_subscription(ros_qos.message_class(type_name), name, cb, qos)
+    node.create_subscription(qos.message_class(type_name), name, cb, profile)
     try:
         while rclpy.ok() and (count == 0 or seen[0] < count):
             rclpy.spin_once(node, timeout_sec=0.1)
@@ -84,10 +84,10 @@ def _print(d, indent):
 
 def hz(name, window=2.0):
     node = _node('bench_hz')
-    name, type_name, qos = _resolve(node, name)
+    name, type_name, profile = _resolve(node, name)
     stamps = []
-    node.create_subscription(ros_qos.message_class(type_name), name,
-                             lambda _m: stamps.append(time.monotonic()), qos)
+    node.create_subscription(qos.message_class(type_name), name,
+                             lambda _m: stamps.append(time.monotonic()), profile)
     start = time.monotonic()
     try:
         while rclpy.ok():
@@ -113,7 +113,7 @@ def hz(name, window=2.0):
 def engage(on=True, now=False):
     from slosh_msgs.srv import Engage
     node = _node('bench_engage')
-    client = ros_qos.client(node, topics.ENGAGE)
+    client = qos.client(node, topics.ENGAGE)
     if not client.wait_for_service(timeout_sec=5.0):
         raise SystemExit(f'{topics.ENGAGE.name} is not available')
     req = Engage.Request(engage=on, mode=Engage.Request.MODE_IMMEDIATE if now
@@ -173,7 +173,7 @@ def emergency_stop(reset=False):
     from std_srvs.srv import Trigger
     node = _node('bench_estop')
     spec = topics.RESET_EMERGENCY_STOP if reset else topics.TRIGGER_EMERGENCY_STOP
-    client = ros_qos.client(node, spec)
+    client = qos.client(node, spec)
     if not client.wait_for_service(timeout_sec=5.0):
         raise SystemExit(f'{spec.name} is not available')
     f = client.call_async(Trigger.Request())

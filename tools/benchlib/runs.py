@@ -49,8 +49,8 @@ def run_experiment(run_dir, case='600L', scenario='standard', controller=None, s
                    rate=None, quiet=False, extra_overrides=None):
     """Run the scenario; returns the path of the MCAP recording. Raises RuntimeError naming what
     went wrong (a node that died, a sequencer that failed, a time-out)."""
-    from slosh_controller.experiment import load_scenario
-    from slosh_controller.plant_case import load_case
+    from slosh_model.scenario import load_scenario
+    from slosh_model.plant_case import load_case
     sc = load_scenario(scenario, load_case(case))
     budget = sc.excitation.duration + sc.free_motion + sc.control + 60.0
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -1,7 +1,7 @@
 # Hexapod command bridge (hexapod_driver/command_bridge), a managed (lifecycle) node: no motion
 # until armed. Arm: /command_bridge/change_state configure (sockets; it then holds the rig's
 # measured position), then activate (armed). control_rate_hz (fixed step dt = 1 / control_rate_hz;
-# default 200) and case come from the shared slosh_controller/config/bench.yaml (/**) and are
+# default 200) and case come from the shared slosh_bringup/config/bench.yaml (/**) and are
 # deliberately not repeated here, so that file (loaded first) stays in force.
 # The limits are the bridge's: it never sends a setpoint outside them.
 # Watchdog time-outs here are for the simulated bench on a shared, loaded machine (commands and

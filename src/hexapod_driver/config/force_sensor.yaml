@@ -1,7 +1,7 @@
 # Force-sensor driver (hexapod_driver/force_sensor), a managed (lifecycle) node: configure binds
 # the socket, activate publishes (/force_sensor/change_state). control_rate_hz (publish rate: blocks of
 # sample_rate_hz / control_rate_hz samples; default 200) and case come from the shared
-# slosh_controller/config/bench.yaml (/**) and are deliberately not repeated here, so that file
+# slosh_bringup/config/bench.yaml (/**) and are deliberately not repeated here, so that file
 # (loaded first) stays in force.
 force_sensor:
   ros__parameters:

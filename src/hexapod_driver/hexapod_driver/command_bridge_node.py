@@ -43,12 +43,16 @@ from lifecycle_msgs.msg import State as LifecycleStateMsg
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from slosh_msgs.msg import HexapodFeedback, HexapodSetpoint, HexapodState
 
-from hexapod_driver import ros_qos, ros_util, topics, wire
+from slosh_common import qos, topics
+from slosh_common.node_main import run_node
+from hexapod_driver import wire
 from hexapod_driver.bridge_core import (STATE_ARMED, STATE_EMERGENCY_STOP, STATE_HOLDING, STATE_NAMES,
                                         STATE_WAITING_FOR_RIG, BridgeCore, SafetyParameters)
 from hexapod_driver.command_shaper import ShaperParameters
-from hexapod_driver.ros_util import (Diagnostics, declare, declare_shared, stamp_ok, to_seconds,
-                                     to_time, udp_socket)
+from slosh_common.diagnostics import Diagnostics
+from slosh_common.params import declare, declare_shared
+from slosh_common.stamps import stamp_ok, to_seconds, to_time
+from slosh_common.udp import udp_socket
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
 _LIFECYCLE_LABELS = {LifecycleStateMsg.PRIMARY_STATE_UNCONFIGURED: 'unconfigured',
@@ -157,16 +161,16 @@ class CommandBridgeNode(LifecycleNode):
 
         # plain (not lifecycle-managed) publishers: state, setpoints and diagnostics are wanted
         # in every state
-        self.setpoint_pub = ros_qos.publisher(self, topics.HEXAPOD_SETPOINT)
-        self.feedback_pub = ros_qos.publisher(self, topics.HEXAPOD_FEEDBACK)
-        self.state_pub = ros_qos.publisher(self, topics.HEXAPOD_STATE)
+        self.setpoint_pub = qos.publisher(self, topics.HEXAPOD_SETPOINT)
+        self.feedback_pub = qos.publisher(self, topics.HEXAPOD_FEEDBACK)
+        self.state_pub = qos.publisher(self, topics.HEXAPOD_STATE)
         self.diagnostics = Diagnostics(self, 'command_bridge: hexapod setpoints',
                                        f'udp://{self.rig_address}:{self.rig_port}')
-        ros_qos.subscription(self, topics.ACCELERATION_COMMAND, self._on_command)
-        ros_qos.subscription(self, topics.EMERGENCY_STOP, self._on_estop_topic)
-        ros_qos.service(self, topics.TRIGGER_EMERGENCY_STOP, self._on_estop_service)
-        ros_qos.service(self, topics.RESET_EMERGENCY_STOP, self._on_reset_service)
-        ros_qos.service(self, topics.RETURN_TO_CENTRE, self._on_return_service)
+        qos.subscription(self, topics.ACCELERATION_COMMAND, self._on_command)
+        qos.subscription(self, topics.EMERGENCY_STOP, self._on_estop_topic)
+        qos.service(self, topics.TRIGGER_EMERGENCY_STOP, self._on_estop_service)
+        qos.service(self, topics.RESET_EMERGENCY_STOP, self._on_reset_service)
+        qos.service(self, topics.RETURN_TO_CENTRE, self._on_return_service)
         # the I/O thread asks the executor to deactivate after a watchdog stop
         self._disarm_gc = self.create_guard_condition(self._on_disarm_request)
         self.create_timer(diag_period, self._on_diagnostics)
@@ -589,7 +593,7 @@ class CommandBridgeNode(LifecycleNode):
 
 
 def main(args=None):
-    ros_util.run_node(CommandBridgeNode, args,
+    run_node(CommandBridgeNode, args,
                       start=lambda n: n.start_autostart() if n.autostart else None,
                       close=lambda n: n.close())
 

@@ -24,10 +24,14 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from geometry_msgs.msg import WrenchStamped
 from slosh_msgs.msg import LoadCellSample
 
-from hexapod_driver import ros_qos, ros_util, topics
+from slosh_common import qos, topics
+from slosh_common.node_main import run_node
 from hexapod_driver.load_cell_pipeline import LoadCellPipeline, block_size_for, tare_wrench_text
 from hexapod_driver.load_cells import LoadCellGeometry
-from hexapod_driver.ros_util import Diagnostics, declare, declare_shared, to_time, udp_socket
+from slosh_common.diagnostics import Diagnostics
+from slosh_common.params import declare, declare_shared
+from slosh_common.stamps import to_time
+from slosh_common.udp import udp_socket
 
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
@@ -72,9 +76,9 @@ class ForceSensorNode(LifecycleNode):
         block = block_size_for(self.sample_rate, self.control_rate)
         self.pipeline = LoadCellPipeline(self.geometry, block, 1.0 / self.sample_rate, cutoff,
                                          max_force, peer=(peer_address, peer_port))
-        self.wrench_pub = ros_qos.publisher(self, topics.WRENCH)
-        self.cells_pub = ros_qos.publisher(self, topics.LOAD_CELLS)
-        ros_qos.service(self, topics.TARE, self._on_tare)
+        self.wrench_pub = qos.publisher(self, topics.WRENCH)
+        self.cells_pub = qos.publisher(self, topics.LOAD_CELLS)
+        qos.service(self, topics.TARE, self._on_tare)
         self.diagnostics = Diagnostics(self, 'force_sensor: load cells',
                                        f'udp://{bind_address}:{bind_port} from {peer_address}')
         self._last_counters = {}
@@ -253,7 +257,7 @@ class ForceSensorNode(LifecycleNode):
 
 
 def main(args=None):
-    ros_util.run_node(ForceSensorNode, args,
+    run_node(ForceSensorNode, args,
                       start=lambda n: n.start_autostart() if n.autostart else None,
                       close=lambda n: n.close())
 

@@ -26,12 +26,12 @@ from slosh_msgs.msg import AccelerationCommand
 from std_msgs.msg import Bool
 from std_srvs.srv import Trigger
 
-from hexapod_driver import ros_qos, topics
+from slosh_common import qos, topics
 
 rclpy.init()
 node = Node('probe_nodes')
-pub = ros_qos.publisher(node, topics.ACCELERATION_COMMAND)
-estop_pub = ros_qos.publisher(node, topics.EMERGENCY_STOP)
+pub = qos.publisher(node, topics.ACCELERATION_COMMAND)
+estop_pub = qos.publisher(node, topics.EMERGENCY_STOP)
 seen = {'wrench': [], 'cells': 0, 'setpoint': [], 'feedback': 0, 'diagnostics': {}, 'states': [],
         'calls': [], 'phases': {}}
 t0 = time.time()
@@ -54,18 +54,18 @@ def on_state(m):
         seen['states'].append([time.time(), m.state_name, m.lifecycle_state, m.reason])
 
 
-ros_qos.subscription(node, topics.WRENCH, on_wrench)
-ros_qos.subscription(node, topics.LOAD_CELLS, lambda m: seen.__setitem__('cells', seen['cells'] + 1))
-ros_qos.subscription(node, topics.HEXAPOD_SETPOINT, lambda m: seen['setpoint'].append(
+qos.subscription(node, topics.WRENCH, on_wrench)
+qos.subscription(node, topics.LOAD_CELLS, lambda m: seen.__setitem__('cells', seen['cells'] + 1))
+qos.subscription(node, topics.HEXAPOD_SETPOINT, lambda m: seen['setpoint'].append(
     [m.position, m.velocity, m.acceleration, m.limits_active]))
-ros_qos.subscription(node, topics.HEXAPOD_FEEDBACK, lambda m: seen.__setitem__('feedback', seen['feedback'] + 1))
-ros_qos.subscription(node, topics.DIAGNOSTICS, on_diag)
-ros_qos.subscription(node, topics.HEXAPOD_STATE, on_state)
+qos.subscription(node, topics.HEXAPOD_FEEDBACK, lambda m: seen.__setitem__('feedback', seen['feedback'] + 1))
+qos.subscription(node, topics.DIAGNOSTICS, on_diag)
+qos.subscription(node, topics.HEXAPOD_STATE, on_state)
 change = {n: node.create_client(ChangeState, f'/{n}/change_state') for n in topics.MANAGED_NODES}
 get_state = {n: node.create_client(GetState, f'/{n}/get_state') for n in topics.MANAGED_NODES}
-tare = ros_qos.client(node, topics.TARE)
-reset = ros_qos.client(node, topics.RESET_EMERGENCY_STOP)
-centre = ros_qos.client(node, topics.RETURN_TO_CENTRE)
+tare = qos.client(node, topics.TARE)
+reset = qos.client(node, topics.RESET_EMERGENCY_STOP)
+centre = qos.client(node, topics.RETURN_TO_CENTRE)
 
 
 def call(client, request, what, timeout=10.0):

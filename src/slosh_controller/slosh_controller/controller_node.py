@@ -29,8 +29,11 @@ from rclpy.node import Node
 from slosh_msgs.msg import AccelerationCommand, ControllerStatus
 from slosh_msgs.srv import Engage
 
-from hexapod_driver import ros_qos, ros_util, topics
-from hexapod_driver.ros_util import Diagnostics, declare, to_seconds
+from slosh_common import qos, topics
+from slosh_common.node_main import run_node
+from slosh_common.diagnostics import Diagnostics
+from slosh_common.params import declare
+from slosh_common.stamps import to_seconds
 from slosh_controller import controller_file
 from slosh_controller.controller_file import ControllerFileError
 from slosh_controller.engage_logic import MODE_AT_MAXIMUM, MODE_IMMEDIATE, EngageLogic
@@ -111,18 +114,18 @@ class ControllerNode(Node):
         self.last_disengage_reason = ''
         self.last_refusal = ''
 
-        self.cmd_pub = ros_qos.publisher(self, topics.ACCELERATION_COMMAND)
-        self.status_pub = ros_qos.publisher(self, topics.CONTROLLER_STATUS)
+        self.cmd_pub = qos.publisher(self, topics.ACCELERATION_COMMAND)
+        self.status_pub = qos.publisher(self, topics.CONTROLLER_STATUS)
         self.diagnostics = Diagnostics(self, 'slosh_controller: controller', self.case_name)
-        ros_qos.subscription(self, topics.SLOSH_ESTIMATE, self._on_estimate)
-        ros_qos.subscription(self, topics.EMERGENCY_STOP, self._on_emergency_stop)
+        qos.subscription(self, topics.SLOSH_ESTIMATE, self._on_estimate)
+        qos.subscription(self, topics.EMERGENCY_STOP, self._on_emergency_stop)
         self.hexapod_state = None          # latest /hexapod/state (None: the bridge has none)
         try:
-            ros_qos.subscription(self, topics.HEXAPOD_STATE, self._on_hexapod_state)
+            qos.subscription(self, topics.HEXAPOD_STATE, self._on_hexapod_state)
         except (ImportError, AttributeError) as err:   # an older slosh_msgs without the type
             self.get_logger().warning(f'not following {topics.HEXAPOD_STATE.name}: {err}')
-        ros_qos.service(self, topics.ENGAGE, self._on_engage)
-        ros_qos.service(self, topics.LOAD_CONTROLLER, self._on_load)
+        qos.service(self, topics.ENGAGE, self._on_engage)
+        qos.service(self, topics.LOAD_CONTROLLER, self._on_load)
 
         ok, message = self._load(controller or f'first_{self.case_name}')
         self._log_load(ok, message, self.get_logger().error)
@@ -421,7 +424,7 @@ class ControllerNode(Node):
 
 
 def main(args=None):
-    ros_util.run_node(ControllerNode, args)
+    run_node(ControllerNode, args)
 
 
 if __name__ == '__main__':

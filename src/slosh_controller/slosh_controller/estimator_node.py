@@ -27,11 +27,14 @@ from rclpy.node import Node
 from rcl_interfaces.msg import SetParametersResult
 from slosh_msgs.msg import SloshEstimate
 
-from hexapod_driver import ros_qos, ros_util, topics
-from hexapod_driver.ros_util import Diagnostics, declare, to_seconds
+from slosh_common import qos, topics
+from slosh_common.node_main import run_node
+from slosh_common.diagnostics import Diagnostics
+from slosh_common.params import declare
+from slosh_common.stamps import to_seconds
 from slosh_controller.estimator import SloshEstimator
 from slosh_controller.loop_monitor import LoopMonitor
-from slosh_controller.plant_case import load_case
+from slosh_model.plant_case import load_case
 
 MAX_GAP_STEPS = 20    # periods the model is stepped across a gap in the wrench stream
 RUNTIME = ('max_age_s', 'setpoint_timeout_s', 'force_limit', 'frozen_samples')
@@ -95,9 +98,9 @@ class EstimatorNode(Node):
         self.last_reason = ''
         self.last_valid = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.pub = ros_qos.publisher(self, topics.SLOSH_ESTIMATE)
-        ros_qos.subscription(self, topics.WRENCH, self._on_wrench)
-        ros_qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
+        self.pub = qos.publisher(self, topics.SLOSH_ESTIMATE)
+        qos.subscription(self, topics.WRENCH, self._on_wrench)
+        qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
         self.diagnostics = Diagnostics(self, 'slosh_estimator: slosh force estimate', case.name)
         self.create_timer(diag_period, self._publish_diagnostics)
         self.get_logger().info(
@@ -235,7 +238,7 @@ class EstimatorNode(Node):
 
 
 def main(args=None):
-    ros_util.run_node(EstimatorNode, args)
+    run_node(EstimatorNode, args)
 
 
 if __name__ == '__main__':

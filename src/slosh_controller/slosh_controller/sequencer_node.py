@@ -14,9 +14,9 @@ from std_srvs.srv import Trigger
 from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 
-from hexapod_driver import ros_qos, topics
-from slosh_controller.experiment import load_scenario
-from slosh_controller.plant_case import load_case
+from slosh_common import qos, topics
+from slosh_model.scenario import load_scenario
+from slosh_model.plant_case import load_case
 
 
 class Sequencer(Node):
@@ -30,7 +30,7 @@ class Sequencer(Node):
             description='rate of the excitation command (Hz); the bridge holds the latest value',
             floating_point_range=[FloatingPointRange(from_value=10.0, to_value=1000.0)]))
         self.declare_parameter('scenario', 'standard', ParameterDescriptor(
-            description='scenario name (slosh_controller/scenarios) or path'))
+            description='scenario name (slosh_model/scenarios) or path'))
         self.declare_parameter('run_id', '', ParameterDescriptor(description='id written into events'))
         self.declare_parameter('startup_timeout', 30.0, ParameterDescriptor(
             description='s to wait for the graph (setpoints flowing, engage service up)',
@@ -43,16 +43,16 @@ class Sequencer(Node):
         self.run_id = self.get_parameter('run_id').value
         self.rate = self.get_parameter('excitation_rate_hz').value
 
-        self.events = ros_qos.publisher(self, topics.EXPERIMENT_EVENTS)
-        self.commands = ros_qos.publisher(self, topics.ACCELERATION_COMMAND)
-        self.engage_client = ros_qos.client(self, topics.ENGAGE)
-        self.tare_client = ros_qos.client(self, topics.TARE)
+        self.events = qos.publisher(self, topics.EXPERIMENT_EVENTS)
+        self.commands = qos.publisher(self, topics.ACCELERATION_COMMAND)
+        self.engage_client = qos.client(self, topics.ENGAGE)
+        self.tare_client = qos.client(self, topics.TARE)
         self.declare_parameter('tare', True, ParameterDescriptor(
             description='zero the load cells before the excitation (the liquid is at rest then)'))
         self.tare_future = None
         self.declare_parameter('arm', True, ParameterDescriptor(
             description='arm the managed drivers (lifecycle configure + activate) before the run'))
-        # arming: the drivers are managed nodes; ACTIVE = armed (hexapod_driver/topics.py)
+        # arming: the drivers are managed nodes; ACTIVE = armed (slosh_common/topics.py)
         self.lifecycle = {name: {'get': self.create_client(GetState, f'/{name}/get_state'),
                                  'change': self.create_client(ChangeState, f'/{name}/change_state'),
                                  'future': None, 'state': None}
@@ -60,8 +60,8 @@ class Sequencer(Node):
         self.setpoints_seen = 0
         self.status = None
         # only to see that the loop runs: dropped once it does (it is a 200 Hz stream)
-        self.setpoint_sub = ros_qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
-        ros_qos.subscription(self, topics.CONTROLLER_STATUS, self._on_status)
+        self.setpoint_sub = qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
+        qos.subscription(self, topics.CONTROLLER_STATUS, self._on_status)
 
         self.phase = 'arming' if self.get_parameter('arm').value else 'waiting'
         self.phase_start = self._now()

@@ -13,10 +13,13 @@ import time
 from rclpy.node import Node
 from slosh_msgs.msg import AccelerationCommand
 
-from hexapod_driver import ros_qos, ros_util, topics
-from hexapod_driver.ros_util import Diagnostics, declare, to_seconds
+from slosh_common import qos, topics
+from slosh_common.node_main import run_node
+from slosh_common.diagnostics import Diagnostics
+from slosh_common.params import declare
+from slosh_common.stamps import to_seconds
 from slosh_controller.loop_monitor import LoopMonitor
-from slosh_controller.plant_case import load_case
+from slosh_model.plant_case import load_case
 from slosh_controller.stroke_loop import DEFAULT_RATIO, DEFAULT_ZETA, StrokeLoop
 
 
@@ -60,8 +63,8 @@ class StrokeLoopNode(Node):
         self.setpoint_rx = None
         self.last_command = 0.0
         self.counts = dict(setpoints=0, commands=0, bad_setpoints=0, wrong_frame=0, saturated=0)
-        self.pub = ros_qos.publisher(self, topics.ACCELERATION_COMMAND)
-        ros_qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
+        self.pub = qos.publisher(self, topics.ACCELERATION_COMMAND)
+        qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
         if self.publish_on == 'timer':
             self.create_timer(1.0 / self.rate, self._on_timer)
         self.diagnostics = Diagnostics(self, 'stroke_loop: centring', case.name)
@@ -128,7 +131,7 @@ class StrokeLoopNode(Node):
 
 
 def main(args=None):
-    ros_util.run_node(StrokeLoopNode, args)
+    run_node(StrokeLoopNode, args)
 
 
 if __name__ == '__main__':

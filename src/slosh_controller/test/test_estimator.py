@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from slosh_controller.estimator import ActuationModel, EstimatorError, SloshEstimator
-from slosh_controller.plant_case import load_case
+from slosh_model.plant_case import load_case
 
 
 def true_acceleration(t, switch_times, levels, bandwidth_hz, delay, sensor_hz=0.0):

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from slosh_controller.plant_case import load_case
+from slosh_model.plant_case import load_case
 from slosh_controller.stroke_loop import StrokeLoop, StrokeLoopError
 
 DT = 0.005

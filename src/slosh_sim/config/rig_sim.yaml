@@ -1,5 +1,5 @@
 # rig_sim: the simulated rig at the wire. The shared parameters (case, control_rate_hz) come from
-# slosh_controller/config/bench.yaml. Going to hardware: do not start this node.
+# slosh_bringup/config/bench.yaml. Going to hardware: do not start this node.
 /**:
   ros__parameters:
     rate_hz: 1000.0               # Hz, rig loop and load-cell sample rate

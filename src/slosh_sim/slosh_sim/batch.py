@@ -1,7 +1,7 @@
 """Closed-loop batch simulation without ROS: the rig core and the graph's runtime cores, for N
 random uncertain plants and several fluid models; statistics of the damping.
 
-One run is the graph of ``slosh_controller/config/graph.yaml`` with every node replaced by its
+One run is the graph of ``slosh_bringup/config/graph.yaml`` with every node replaced by its
 core, stepped in the same order as the messages flow (event driven at the control rate):
 
     rig (1 kHz, ``rig.Rig``) --LCEL datagrams--> force sensor (``load_cell_pipeline``: block
@@ -50,7 +50,7 @@ from slosh_controller import controller_file
 from slosh_controller.engage_logic import MODE_AT_MAXIMUM, EngageLogic
 from slosh_controller.estimator import SloshEstimator
 from slosh_controller.linear_controller import LinearController
-from slosh_controller.plant_case import load_case
+from slosh_model.plant_case import load_case
 from slosh_controller.stroke_loop import StrokeLoop
 from slosh_sim.drive import DriveLimits
 from slosh_sim.rig import Rig, RigConfig

@@ -62,7 +62,7 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.special import jv
 
-from slosh_controller import dodge
+from slosh_model import dodge
 
 
 @dataclass(slots=True)

@@ -18,8 +18,9 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from slosh_msgs.msg import SimTruth
 
-from hexapod_driver import ros_qos, ros_util, topics
-from slosh_controller.plant_case import load_case
+from slosh_common import qos, topics
+from slosh_common.node_main import run_node
+from slosh_model.plant_case import load_case
 from slosh_sim.drive import DriveLimits
 from slosh_sim.fluid import FLUID_MODELS
 from slosh_sim.rig import Rig, RigConfig
@@ -130,8 +131,8 @@ class RigSim(Node):
             self.declare_parameter(name, 0.0, _float(0.0, MAX_FAULT_S, text))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._latency_since = time.time()
-        self.truth_pub = ros_qos.publisher(self, topics.SIM_TRUTH)
-        self.diag_pub = ros_qos.publisher(self, topics.DIAGNOSTICS)
+        self.truth_pub = qos.publisher(self, topics.SIM_TRUTH)
+        self.diag_pub = qos.publisher(self, topics.DIAGNOSTICS)
         self.create_timer(1.0 / p['truth_rate_hz'], self._publish_truth)
         self.create_timer(1.0, self._publish_diagnostics)
         self._cpu = (time.monotonic(), process_cpu_seconds(), 0.0)
@@ -246,7 +247,7 @@ class RigSim(Node):
 
 
 def main(args=None):
-    ros_util.run_node(RigSim, args, close=lambda n: n.shutdown())
+    run_node(RigSim, args, close=lambda n: n.shutdown())
 
 
 if __name__ == '__main__':

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from slosh_controller import controller_file
-from slosh_controller.plant_case import load_case
+from slosh_model.plant_case import load_case
 from slosh_sim.batch import LoopConfig, cycles_to_fraction, random_plants, simulate, summarise
 
 

@@ -7,7 +7,7 @@ import pytest
 from scipy import integrate
 from scipy.special import ellipk, jv
 
-from slosh_controller.plant_case import load_case
+from slosh_model.plant_case import load_case
 from slosh_sim.fluid import (FLUID_MODELS, FluidModelError, available_fluid_models,
                              make_fluid_model, wall_wave_height_per_displacement)
 
@@ -218,7 +218,7 @@ def test_wall_wave_height_from_momentum_quadrature(case):
 def test_rectangular_wave_height():
     """Rectangular tank: eta = A sin(pi x / L), m_1 Delta = rho W int x eta dx."""
     import yaml
-    from slosh_controller.plant_case import case_from_dict
+    from slosh_model.plant_case import case_from_dict
     data = yaml.safe_load(open(load_case('600L').source))
     data['tank'] = {'kind': 'rectangular', 'length': 1.2, 'width': 0.8, 'height': 1.2}
     rect = case_from_dict(data)

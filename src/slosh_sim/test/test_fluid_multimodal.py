@@ -12,7 +12,7 @@ from scipy.integrate import simpson
 from scipy.signal import lsim
 from scipy.special import jnp_zeros
 
-from slosh_controller.plant_case import load_case
+from slosh_model.plant_case import load_case
 from slosh_sim.fluid import FluidModelError as BaseFluidModelError, make_fluid_model
 from slosh_sim.fluid_multimodal import (FluidModelError, MultimodalCylinder,
                                         MultimodalRectangular2D, SurfaceRecorder,

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from hexapod_driver.load_cells import LoadCellGeometry
-from slosh_controller.plant_case import load_case
+from slosh_model.plant_case import load_case
 from slosh_sim.rig import Rig, RigConfig
 
 G = 9.80665

@@ -13,7 +13,7 @@ import pytest
 
 from hexapod_driver import wire
 from hexapod_driver.load_cells import LoadCellGeometry
-from slosh_controller.plant_case import load_case
+from slosh_model.plant_case import load_case
 from slosh_sim.drive import DriveLimits
 from slosh_sim import rig_server
 from slosh_sim.rig import Rig, RigConfig

@@ -1,0 +1,25 @@
+# The bench's node graph: the one description that drives both `ros2 launch slosh_bringup
+# bench.launch.py` (real Jazzy install) and the bench runner (tools/bench.py), which starts each
+# node as its own process from install/<package>/lib/<package>/<executable>.
+#
+# Every node loads the shared parameters (slosh_bringup/config/bench.yaml: control rate, case)
+# and then its own file <package>/config/<name>.yaml. `sim_only` nodes are left out on the rig;
+# going to hardware means not starting them and loading the drivers' hardware addresses
+# (slosh_bringup/config/rig_hardware.yaml) - nothing else changes.
+# Process environment of every node (launch file and runner; a value already set in the caller's
+# environment wins). UDPv4 only: with Fast DDS's default shared-memory transport (Jazzy, Fast DDS
+# 2.14) a SIGKILLed node stalled its peers' delivery for seconds - in the fault campaign the
+# bridge got no controller command for 3 s after the stroke loop was killed, and the hexapod
+# reached the stroke limit (eProsima/Fast-DDS#5469 describes kill -9 of one subscriber
+# affecting the others). Loopback UDP costs ~0.1 ms a hop here (./bench latency).
+environment: {FASTDDS_BUILTIN_TRANSPORTS: UDPv4}
+shared_params: {package: slosh_bringup, file: bench.yaml}
+hardware_params: {package: slosh_bringup, file: rig_hardware.yaml}
+nodes:
+  - {name: rig_sim, package: slosh_sim, executable: rig_sim, sim_only: true}
+  - {name: force_sensor, package: hexapod_driver, executable: force_sensor}
+  - {name: command_bridge, package: hexapod_driver, executable: command_bridge}
+  - {name: slosh_estimator, package: slosh_controller, executable: slosh_estimator}
+  - {name: slosh_controller, package: slosh_controller, executable: slosh_controller}
+  - {name: stroke_loop, package: slosh_controller, executable: stroke_loop}
+  - {name: sequencer, package: slosh_controller, executable: sequencer, experiment: true}

@@ -1,0 +1,58 @@
+"""ros2 launch slosh_bringup bench.launch.py [use_sim:=true] [case:=600L] [controller:=NAME]
+
+Starts the graph described in config/graph.yaml, one process per node. With use_sim:=false the
+rig simulator is left out and the drivers load slosh_bringup/config/rig_hardware.yaml (the
+rig's addresses). slosh_sim is only needed with use_sim:=true. The graph's ``environment``
+(DDS transport) is set for every node unless the caller's environment sets it already.
+"""
+import os
+
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, OpaqueFunction, SetEnvironmentVariable
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+import yaml
+
+
+def _config(package, file):
+    return os.path.join(get_package_share_directory(package), 'config', file)
+
+
+def _nodes(context):
+    use_sim = LaunchConfiguration('use_sim').perform(context).lower() in ('1', 'true', 'yes')
+    with_experiment = LaunchConfiguration('experiment').perform(context).lower() in ('1', 'true')
+    overrides = {'case': LaunchConfiguration('case').perform(context)}
+    controller = LaunchConfiguration('controller').perform(context)
+    with open(_config('slosh_bringup', 'graph.yaml')) as f:
+        graph = yaml.safe_load(f)
+    shared = _config(**graph['shared_params'])
+    hardware = _config(**graph['hardware_params'])
+    actions = [SetEnvironmentVariable(k, os.environ.get(k, str(v)))
+               for k, v in (graph.get('environment') or {}).items()]
+    for spec in graph['nodes']:
+        if spec.get('sim_only') and not use_sim:
+            continue
+        if spec.get('experiment') and not with_experiment:
+            continue
+        params = [shared, _config(spec['package'], spec['name'] + '.yaml'), overrides]
+        if not use_sim and spec['package'] == 'hexapod_driver':
+            params.insert(2, hardware)
+        if spec['name'] == 'slosh_controller' and controller:
+            params.append({'controller': controller})
+        actions.append(Node(package=spec['package'], executable=spec['executable'],
+                            name=spec['name'], parameters=params, output='screen'))
+    return actions
+
+
+def generate_launch_description():
+    return LaunchDescription([
+        DeclareLaunchArgument('use_sim', default_value='true',
+                              description='start the rig simulator instead of talking to the rig'),
+        DeclareLaunchArgument('case', default_value='600L', description='plant case name'),
+        DeclareLaunchArgument('controller', default_value='',
+                              description='controller file name or path (default: node config)'),
+        DeclareLaunchArgument('experiment', default_value='false',
+                              description='also start the experiment sequencer'),
+        OpaqueFunction(function=_nodes),
+    ])

@@ -1,0 +1,416 @@
+"""Command line of the design toolchain: ``./bench design <command> ...`` calls ``main(argv)``.
+
+    mu --case 600L -o FILE [--figures DIR]
+                                      mixed-mu D-K design, reduced; prints RESULT mu_peak=...
+    fixed --case 600L --reference MU_FILE -o FILE
+                                      fixed-structure robust tuning (paper's structure)
+    identify RUN [-o CASE_FILE] [--case 600L]
+                                      m_r, k, m_s, c from an acceleration-pulse record
+    analyze FILE [FILE ...] [--figures DIR]
+                                      robust stability margin, robust performance mu, worst-case
+                                      gain, time simulations on random plants, PNG figures
+    batch FILE [FILE ...] [--plants 50] [--fluids linear,pendulum]
+                                      closed-loop batch simulation (slosh_sim.batch, no ROS) on
+                                      random uncertain plants; RESULT cycles_p95=... stroke_p95=...
+    compare-dkpy [--case 600L]        dkpy's D-K (complex blocks only) next to ours, same problem
+
+FILE is a controller file path or the name of a shipped one (mu_600L, first_600L, ...).
+``batch`` and ``analyze --sim`` use the batch simulation of the slosh_sim package, which sits
+above slosh_controller: it is imported when those commands run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ['main']
+
+
+def _case(name):
+    from slosh_model.plant_case import load_case
+    return load_case(name)
+
+
+def _write_controller(name, structure, case, K, design, path, provenance=None):
+    """Through slosh_controller.controller_file (continuous + Tustin at 200 and 500 Hz)."""
+    from slosh_controller import controller_file
+    doc = controller_file.make_document(name, structure, case, K, design=design,
+                                        provenance={'tool': 'slosh_design.cli',
+                                                    **(provenance or {})})
+    controller_file.save(doc, path)
+    return doc
+
+
+def _weights(items):
+    """Weights from ``NAME=VALUE`` overrides of the defaults (weights.PAPER_LIKE)."""
+    from dataclasses import fields, replace
+    from .weights import PAPER_LIKE
+    known = {f.name: f.type for f in fields(PAPER_LIKE)}
+    kw = {}
+    for item in items or ():
+        name, sep, value = item.partition('=')
+        if not sep or name not in known:
+            raise ValueError(f'--weight {item!r}: expected NAME=VALUE with NAME one of '
+                             f'{sorted(known)}')
+        try:
+            kw[name] = int(value) if name == 'stroke_order' else float(value)
+        except ValueError:
+            raise ValueError(f'--weight {item!r}: {value!r} is not a number') from None
+    return replace(PAPER_LIKE, **kw)
+
+
+def _ss_dict(K):
+    import control as ct
+    K = ct.ss(K)
+    return {'A': K.A.tolist(), 'B': K.B.tolist(), 'C': K.C.tolist(), 'D': K.D.tolist()}
+
+
+def cmd_mu(args):
+    from .mu_design import design_mu
+    case = _case(args.case)
+    weights = _weights(args.weight)
+    t0 = time.perf_counter()
+    d = design_mu(case, weights=weights, max_iter=args.max_iter)
+    seconds = time.perf_counter() - t0
+    name = args.name or f'mu_{case.name}'
+    out = Path(args.output or f'{name}.json')
+    design = d.design_data()
+    design['seconds'] = seconds
+    # the full-order controller and the mu curve, for analyze (full vs reduced figures)
+    design['full_controller'] = _ss_dict(d.K_full)
+    sw = d.sweep
+    design['mu_curve'] = {'omega_rad_s': sw.omega, 'upper': sw.upper,
+                          'lower': sw.lower if sw.lower is not None else []}
+    cmd = f'design mu --case {args.case}' + ''.join(f' --weight {w}' for w in args.weight or ())
+    _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd})
+    print(f'wrote {out}')
+    if args.figures:
+        from . import analysis
+        for p in analysis.figures(d.model, {name: d.K}, args.figures, full=d.K_full):
+            print(f'figure {p}')
+    print(f'RESULT mu_peak={d.mu_peak:.4f} order={d.order} seconds={seconds:.1f}')
+    return 0
+
+
+def cmd_fixed(args):
+    from .fixed_order import Goals, design_fixed
+    from slosh_controller import controller_file
+    case = _case(args.case)
+    ref = None
+    if args.reference:
+        ref = controller_file.load(controller_file.find(args.reference))
+        if ref.case_name != case.name:
+            raise ValueError(f'reference {ref.name} was designed for case {ref.case_name}, not '
+                             f'{case.name}')
+    goals = Goals(**({'zeta_cl': args.zeta_cl} if args.zeta_cl is not None else {}),
+                  higher_modes=not args.no_higher_modes)
+    t0 = time.perf_counter()
+    res = design_fixed(case, reference=ref.sys_c() if ref else None, goals=goals,
+                       starts=args.starts, seed=args.seed, initial_set=args.initial_set)
+    seconds = time.perf_counter() - t0
+    name = args.name or f'fixed_{case.name}'
+    out = Path(args.output or f'{name}.json')
+    design = res.design_data()
+    design['seconds'] = seconds
+    if ref is not None:
+        design['reference'] = ref.name
+    command = f'design fixed --case {args.case}' + \
+        (f' --reference {args.reference}' if args.reference else '') + \
+        (f' --zeta-cl {args.zeta_cl}' if args.zeta_cl is not None else '') + \
+        (' --no-higher-modes' if args.no_higher_modes else '') + \
+        f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}'
+    _write_controller(name, 'fixed', case, res.K, design, out, provenance={'command': command})
+    print(f'wrote {out}')
+    print(f'RESULT worst_case_hinf={res.worst_case:.4f} mu_peak={res.mu_peak:.4f} '
+          f'params={json.dumps(res.params_dict())} seconds={seconds:.1f}')
+    return 0
+
+
+def _run_case_name(run: Path):
+    """The case a bench run was made with (its metrics.json), or None."""
+    d = run.parent if run.is_file() else run
+    try:
+        return json.loads((d / 'metrics.json').read_text()).get('case')
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
+def cmd_identify(args):
+    from . import identify
+    run = Path(args.run)
+    data = identify.load_record(run)
+    case_name = args.case or _run_case_name(run)
+    if not case_name:
+        raise ValueError(f'{run}: no --case given and no metrics.json naming one; the case file '
+                         'needs the tank, liquid and rig of a base case (--case 600L)')
+    case = _case(case_name)
+    fit = identify.identify_pulse(data.t, data.acceleration, data.force, case=case,
+                                  source=data.source)
+    print(fit.report())
+    out = Path(args.output) if args.output else (run.parent if run.is_file() else run) / \
+        'identified_case.yaml'
+    identify.write_case(fit, out, base=case)
+    print(f'wrote {out} (base case {case.name})')
+    print(f'RESULT m_r={fit.value("m_r"):.2f} k={fit.value("k"):.1f} m_s={fit.value("m_s"):.2f} '
+          f'c={fit.value("c"):.3f} omega0={fit.omega0:.4f} residual_rms={fit.residual_rms:.4g}')
+    return 0
+
+
+def _load_files(files, case_name=None):
+    """Controller files (paths or shipped names), all for one case; returns (case, [cf])."""
+    from slosh_controller import controller_file
+    cfs = [controller_file.load(controller_file.find(f)) for f in files]
+    names = {cf.case_name for cf in cfs}
+    if case_name is None and len(names) > 1:
+        raise ValueError(f'the controller files are for different cases {sorted(names)}; '
+                         'give --case')
+    case = _case(case_name or cfs[0].case_name)
+    return case, cfs
+
+
+def _batch():
+    try:
+        from slosh_sim import batch
+    except ImportError as err:
+        raise RuntimeError(f'the batch simulation needs the slosh_sim package ({err})') from None
+    return batch
+
+
+def _fluids(text):
+    fluids = tuple(f.strip() for f in text.split(',') if f.strip())
+    if not fluids:
+        raise ValueError(f'--fluids {text!r}: no fluid model named')
+    from slosh_sim.fluid import FLUID_MODELS
+    unknown = [f for f in fluids if f not in FLUID_MODELS]
+    if unknown:
+        raise ValueError(f'--fluids: unknown fluid models {unknown}; have {sorted(FLUID_MODELS)}')
+    return fluids
+
+
+def _fmt(x, digits=3):
+    return 'inf' if x == float('inf') else f'{x:.{digits}f}'
+
+
+def run_batches(case, files, plants, fluids, seed, amplitude, say=print, record=False):
+    """The batch simulation of each controller file on the same ``plants`` random plants
+    (same seed) and fluids; prints a table per controller and a RESULT line each. Returns
+    name -> (controller file, results, pooled statistics)."""
+    batch = _batch()
+    fluids = _fluids(fluids) if isinstance(fluids, str) else tuple(fluids)
+    loop = batch.LoopConfig(initial_amplitude=amplitude)
+    out = {}
+    for f in files:
+        t0 = time.perf_counter()
+        cf, results, summary = batch.run_batch(case.name, str(f), plants, fluids, seed, loop,
+                                               record=record)
+        st = batch.statistics(results)
+        say(f'{cf.name} ({cf.structure}, order {cf.order}) on {case.name}: {plants} random '
+            f'plants x {",".join(fluids)}, initial amplitude {amplitude} m, seed {seed}, '
+            f'{time.perf_counter() - t0:.0f} s')
+        rows = [(m, batch.statistics([r for r in results if r.fluid_model == m]))
+                for m in fluids] + [('all', st)]
+        for m, s in rows:
+            say(f'  {m:9s} cycles to 10 % p50 {_fmt(s["cycles_p50"], 2)} p95 '
+                f'{_fmt(s["cycles_p95"], 2)} max {_fmt(s["cycles_max"], 2)} | stroke p50 '
+                f'{s["stroke_p50"]:.4f} p95 {s["stroke_p95"]:.4f} max {s["stroke_max"]:.4f} m | '
+                f'settled {s["settled"]}/{s["runs"]}, engaged {s["engaged"]}, limit violations '
+                f'{s["limit_violations"]}')
+        say(f'RESULT controller={cf.name} runs={st["runs"]} cycles_p50={_fmt(st["cycles_p50"])} '
+            f'cycles_p95={_fmt(st["cycles_p95"])} cycles_max={_fmt(st["cycles_max"])} '
+            f'stroke_p50={st["stroke_p50"]:.4f} stroke_p95={st["stroke_p95"]:.4f} '
+            f'stroke_max={st["stroke_max"]:.4f} violations={st["limit_violations"]}')
+        out[cf.name] = (cf, results, st)
+    return out
+
+
+def _figure_runs(results):
+    """Batch results with traces as analysis.figure_time runs."""
+    runs = []
+    for r in results:
+        if not r.engaged:
+            continue
+        tr = np.asarray(r.trace)
+        runs.append({'t': tr[:, 0] - r.engage_time, 'amp': tr[:, 5] / r.amplitude_at_engage,
+                     'x': tr[:, 6], 'fluid': r.fluid_model, 'period': r.period,
+                     'cycles': r.cycles_to_10pct, 'stroke': r.max_stroke})
+    return runs
+
+
+def cmd_batch(args):
+    case, cfs = _load_files(args.files, args.case)
+    if args.plants < 1:
+        raise ValueError(f'--plants must be >= 1, got {args.plants}')
+    res = run_batches(case, [cf.path for cf in cfs], args.plants, args.fluids, args.seed,
+                      args.amplitude)
+    if args.json:
+        import dataclasses
+        import math
+
+        def clean(v):
+            return None if isinstance(v, float) and not math.isfinite(v) else v
+        doc = {'case': case.name, 'plants': args.plants, 'fluids': args.fluids, 'seed': args.seed,
+               'initial_amplitude': args.amplitude,
+               'controllers': {n: {'statistics': {k: clean(v) for k, v in st.items()},
+                                   'runs': [{k: clean(v) for k, v in dataclasses.asdict(r).items()
+                                             if k != 'trace'} for r in results]}
+                               for n, (cf, results, st) in res.items()}}
+        Path(args.json).write_text(json.dumps(doc, indent=1))
+        print(f'wrote {args.json}')
+    return 0
+
+
+def cmd_analyze(args):
+    from . import analysis
+    from .lft_model import build_design_model
+    case, cfs = _load_files(args.files, args.case)
+    dm = build_design_model(case)
+    controllers = {cf.name: cf.sys_c() for cf in cfs}
+    if len(controllers) != len(cfs):
+        raise ValueError('analyze: two controller files with the same name')
+    full = None
+    robust = {}
+    results = {}
+    for cf in cfs:
+        K = controllers[cf.name]
+        rb = analysis.robustness(dm, K, lower_at=3, lower_every=4 if args.figures else 0)
+        robust[cf.name] = rb
+        s = rb.summary()
+        print(f'{cf.name} ({cf.structure}, order {K.nstates}) on case {case.name}:')
+        print(f'  robust stability mu {s["mu_rs_peak"]:.4f} (lower bound {s["mu_rs_lower"]:.4f}) '
+              f'at {s["mu_rs_peak_omega"]:.3g} rad/s: stability margin '
+              f'{s["stability_margin"]:.3f} (the uncertainty set may grow by that factor)')
+        print(f'  robust performance mu {s["mu_rp_peak"]:.4f} (lower bound '
+              f'{s["mu_rp_lower"]:.4f}) at {s["mu_rp_peak_omega"]:.3g} rad/s; nominal weighted '
+              f'gain {s["nominal_performance_peak"]:.4f}')
+        hm = analysis.higher_mode_decay(case, K)
+        if hm is not None:
+            print('  ' + analysis.describe_higher_modes(hm))
+        wc = {'gain': float('nan')}
+        if not args.no_worst_case:
+            wc = analysis.worst_case_gain(dm, K)
+            print(f'  worst-case weighted H-infinity norm over the real parameters (searched, '
+                  f'exact norm at the worst point): {wc["gain"]:.4f} at {wc["values"]}')
+        results[cf.name] = (s, wc)
+        fc = (cf.design or {}).get('full_controller')
+        if fc and full is None:
+            import control as ct
+            full = ct.ss(np.array(fc['A'], dtype=float), np.array(fc['B'], dtype=float),
+                         np.array(fc['C'], dtype=float), np.array(fc['D'], dtype=float))
+    runs, source = None, ''
+    stats = {}
+    if args.sim > 0:
+        res = run_batches(case, [cf.path for cf in cfs], args.sim, args.fluids, args.seed,
+                          args.amplitude, record=bool(args.figures))
+        for name, (cf, rr, st) in res.items():
+            stats[name] = st
+        if args.figures:
+            runs = {name: _figure_runs(rr) for name, (cf, rr, st) in res.items()}
+            source = f'batch simulation, {args.sim} plants x {args.fluids}'
+    else:
+        for name, K in controllers.items():
+            ms = analysis.batch_linear(dm, K, analysis.random_values(dm, 20, seed=args.seed),
+                                       amplitude=args.amplitude)
+            st = analysis.run_statistics([m.cycles_to_10pct for m in ms], [m.stroke for m in ms])
+            print(f'  {name}: linear design model, 20 random plants (A0 {args.amplitude} m): '
+                  f'cycles to 10 % p50 {st["cycles_p50"]:.2f} p95 {st["cycles_p95"]:.2f} max '
+                  f'{st["cycles_max"]:.2f}; stroke p95 {st["stroke_p95"]:.4f} max '
+                  f'{st["stroke_max"]:.4f} m')
+            stats[name] = st
+    if args.figures:
+        for p in analysis.figures(dm, controllers, args.figures, full=full, runs=runs,
+                                  seed=args.seed, robust=robust, source=source):
+            print(f'figure {p}')
+    for name, (s, wc) in results.items():
+        st = stats[name]
+        print(f'RESULT controller={name} mu_rs={s["mu_rs_peak"]:.4f} '
+              f'stability_margin={s["stability_margin"]:.3f} mu_rp={s["mu_rp_peak"]:.4f} '
+              f'worst_case_gain={wc["gain"]:.4f} cycles_p95={_fmt(st["cycles_p95"], 2)} '
+              f'stroke_p95={st["stroke_p95"]:.4f}')
+    return 0
+
+
+def cmd_compare_dkpy(args):
+    from .compare import compare_dkpy
+    compare_dkpy(_case(args.case), print, iterations=args.iterations, fit_order=args.fit_order)
+    return 0
+
+
+def build_parser():
+    p = argparse.ArgumentParser(prog='bench design', description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest='command', required=True)
+    q = sub.add_parser('mu', help='mixed-mu D-K design with reduction')
+    q.add_argument('--case', default='600L')
+    q.add_argument('-o', '--output')
+    q.add_argument('--name')
+    q.add_argument('--max-iter', type=int, default=6)
+    q.add_argument('--figures', help='directory for PNG figures')
+    q.add_argument('--weight', action='append', metavar='NAME=VALUE',
+                   help='override a weight parameter of weights.py (repeatable)')
+    q.set_defaults(func=cmd_mu)
+    q = sub.add_parser('fixed', help='fixed-structure robust tuning')
+    q.add_argument('--case', default='600L')
+    q.add_argument('--reference', help='mu controller file (impulse-response goal)')
+    q.add_argument('-o', '--output')
+    q.add_argument('--name')
+    q.add_argument('--starts', type=int, default=4, help='tuned starting shapes (default 4)')
+    q.add_argument('--seed', type=int, default=0)
+    q.add_argument('--zeta-cl', type=float, default=None,
+                   help='closed-loop damping goal near omega0 (default: Goals.zeta_cl)')
+    q.add_argument('--no-higher-modes', action='store_true',
+                   help='drop the constraint that the slosh modes n >= 2 keep decaying')
+    q.add_argument('--initial-set', choices=('corners', 'nominal'), default='corners',
+                   help='model set of the first round (default: nominal and box corners)')
+    q.set_defaults(func=cmd_fixed)
+    q = sub.add_parser('identify', help='identify m_r, k, m_s, c from a pulse record')
+    q.add_argument('run', help='run directory (with an MCAP file), .mcap or .csv')
+    q.add_argument('-o', '--output', help='case file to write')
+    q.add_argument('--case', help='base case (tank, liquid, rig, uncertainty) of the written '
+                   'file; default: the case in the run\'s metrics.json')
+    q.set_defaults(func=cmd_identify)
+    q = sub.add_parser('analyze', help='analyse controller files (margins, mu, worst case, '
+                       'time simulations, figures)')
+    q.add_argument('files', nargs='+', metavar='FILE', help='controller files or shipped names')
+    q.add_argument('--case', help='case (default: the first file\'s)')
+    q.add_argument('--figures', help='directory for PNG figures')
+    q.add_argument('--sim', type=int, default=10, help='random plants for the batch time '
+                   'simulation (per fluid); 0: linear design model only')
+    q.add_argument('--fluids', default='linear,pendulum')
+    q.add_argument('--amplitude', type=float, default=0.06, help='initial slosh amplitude (m)')
+    q.add_argument('--seed', type=int, default=1)
+    q.add_argument('--no-worst-case', action='store_true', help='skip the worst-case search')
+    q.set_defaults(func=cmd_analyze)
+    q = sub.add_parser('batch', help='batch closed-loop simulation on random uncertain plants')
+    q.add_argument('files', nargs='+', metavar='FILE', help='controller files or shipped names')
+    q.add_argument('--case', help='case (default: the first file\'s)')
+    q.add_argument('--plants', type=int, default=50)
+    q.add_argument('--fluids', default='linear,pendulum')
+    q.add_argument('--seed', type=int, default=0)
+    q.add_argument('--amplitude', type=float, default=0.06, help='initial slosh amplitude (m); '
+                   'the controller engages at the next force maximum after 0.5 s')
+    q.add_argument('--json', help='write statistics and runs here')
+    q.set_defaults(func=cmd_batch)
+    q = sub.add_parser('compare-dkpy', help='dkpy next to ours on the same problem')
+    q.add_argument('--case', default='600L')
+    q.add_argument('--iterations', type=int, default=3, help="dkpy's D-K iterations")
+    q.add_argument('--fit-order', type=int, default=4, help='D-scale fit order (both)')
+    q.set_defaults(func=cmd_compare_dkpy)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (ValueError, FileNotFoundError, RuntimeError) as err:
+        print(f'design {args.command}: {err}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,27 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'slosh_model'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    package_data={package_name: ['cases/*.yaml', 'scenarios/*.yaml']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='Slosh bench team',
+    maintainer_email='bench@slosh-bench.org',
+    description="Plant cases with Dodge's formulas, experiment scenarios and the run metrics (no rclpy)",
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [],
+    },
+)
