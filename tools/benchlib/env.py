@@ -10,6 +10,22 @@ INSTALL = ROOT / 'install'
 VENV = ROOT / '.venv'
 DOMAIN_RANGE = (1, 101)   # ids whose Fast DDS ports stay below the ephemeral range
 
+
+def domain_range():
+    """The ids this process may pick from: BENCH_DOMAIN_RANGE='a-b' (inclusive) narrows it, so
+    that people sharing a machine keep their runs apart; else DOMAIN_RANGE."""
+    spec = os.environ.get('BENCH_DOMAIN_RANGE', '')
+    if not spec:
+        return DOMAIN_RANGE
+    try:
+        low, high = (int(v) for v in spec.split('-'))
+    except ValueError:
+        raise RuntimeError(f'BENCH_DOMAIN_RANGE={spec!r}: expected two ids like 10-19') from None
+    if not DOMAIN_RANGE[0] <= low <= high < DOMAIN_RANGE[1]:
+        raise RuntimeError(f'BENCH_DOMAIN_RANGE={spec!r}: ids must lie in {DOMAIN_RANGE[0]}..'
+                           f'{DOMAIN_RANGE[1] - 1}')
+    return low, high + 1
+
 _install_env = None
 
 
@@ -33,7 +49,7 @@ def install_env():
 def pick_domain_id(seed=None):
     """A domain id for one run; parallel runs pick different ones with high probability."""
     rng = random.Random(seed if seed is not None else os.getpid() ^ int.from_bytes(os.urandom(4), 'little'))
-    return rng.randrange(*DOMAIN_RANGE)
+    return rng.randrange(*domain_range())
 
 
 def ros_env(domain_id, extra=None):
