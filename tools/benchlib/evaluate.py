@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 
-from slosh_model.scenario import cycles_to_fraction, period_from_crossings, settling_time
+from slosh_model.metrics import period_from_crossings, settling_time
 
 WANTED = ('/sim/truth', '/hexapod/setpoint', '/experiment/events', '/controller/status',
           '/force_sensor/wrench', '/slosh/estimate')
@@ -90,16 +90,16 @@ def metrics(s, limits=None):
     period = period_from_crossings(t[free], disp[free])
     a_free_start = float(np.interp(t_free + 0.5, t, amp))
     a_engage = float(np.interp(t_engage, t, amp))
-    cycles = cycles_to_fraction(t, amp, t_engage, period)
-    settle, _ = settling_time(t, amp, t_engage)
+    settling = settling_time(t, amp, t_engage)    # inf when still above 10 % at the end
     control = t >= t_engage
     m = {
         'open_loop_period_s': period,
         'slosh_amplitude_after_excitation_m': a_free_start,
         'slosh_amplitude_at_engage_m': a_engage,
         'free_motion_decay': 1.0 - a_engage / a_free_start if a_free_start > 0 else float('nan'),
-        'cycles_to_10pct': cycles,
-        'time_to_10pct_s': settle,
+        'cycles_to_10pct': settling.time / period,
+        'time_to_10pct_s': settling.time,
+        'settled_to_10pct': settling.settled,
         'residual_amplitude_m': float(amp[control][-1]) if control.any() else float('nan'),
         'max_stroke_m': float(np.max(np.abs(s['sp_position']))) if len(s['sp_position']) else float('nan'),
         'max_stroke_true_m': float(np.max(np.abs(s['truth_hexapod_position']))),

@@ -23,9 +23,12 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 import control as ct
 import numpy as np
+
+from slosh_model.metrics import cycles_to_fraction
 
 from . import mu as mu_mod
 from .lft_model import DesignModel, PERF_INPUTS
@@ -97,10 +100,7 @@ def engage_response(dm: DesignModel, K, values=None, amplitude: float = 0.055,
     y = np.asarray(r.outputs).reshape(len(cl.output_labels), -1)
     sig = dict(zip(cl.output_labels, y))
     amp = np.sqrt(sig['Delta'] ** 2 + (sig['Delta_dot'] / omega) ** 2) / amplitude
-    above = np.nonzero(amp > 0.1)[0]
-    cycles = float(t[above[-1]] / case.period) if len(above) else 0.0
-    if not stable or (len(above) and above[-1] == len(t) - 1):
-        cycles = float('inf')
+    cycles = cycles_to_fraction(t, amp, 0.0, case.period, reference=1.0) if stable else math.inf
     m = EngageMetrics(cycles, float(np.max(np.abs(sig['x_h']))),
                       float(np.max(np.abs(sig['u']))), float(sig['v_h'][-1]), stable)
     sig['amplitude'] = amp

@@ -44,6 +44,7 @@ from scipy.linalg import expm
 from scipy.optimize import minimize
 
 from slosh_controller import controller_file
+from slosh_model.metrics import cycles_to_fraction
 from slosh_model.plant_case import load_case
 from slosh_controller.stroke_loop import DEFAULT_RATIO, DEFAULT_ZETA  # noqa: F401 (re-exported)
 
@@ -197,7 +198,7 @@ def engage_response(sys_ol, k_ss, truth, spec=DesignSpec(), dt_sim=0.005, simula
     y = xs @ ccl.T       # columns: F_hat, Delta, Delta_dot, x_h, u, a_h
     t = np.arange(n) * dt_sim
     amp = np.hypot(y[:, 1], y[:, 2] / truth.omega0)
-    cycles = cycles_to_fraction(t, amp, 0.1) / truth.period
+    cycles = cycles_to_fraction(t, amp, 0.0, truth.period)
     jerk = np.max(np.abs(np.diff(y[:, 4]))) / dt_sim
     m = Metrics(cycles, float(np.max(np.abs(y[:, 3]))), float(np.max(np.abs(y[:, 4]))), float(jerk),
                 stable, float(y[-1, 3]))
@@ -210,18 +211,6 @@ def is_stable(acl):
     eig = np.linalg.eigvals(acl)
     small = np.abs(eig) < 1e-5
     return bool(np.count_nonzero(small) <= 2 and np.all(eig[~small].real < -1e-9))
-
-
-def cycles_to_fraction(t, amp, fraction):
-    """Time after which amp stays below fraction * amp[0] (linear interpolation of the crossing)."""
-    level = fraction * amp[0]
-    above = np.nonzero(amp > level)[0]
-    if above.size == 0:
-        return 0.0
-    i = above[-1]
-    if i + 1 >= len(t):
-        return math.inf
-    return float(t[i] + (amp[i] - level) / (amp[i] - amp[i + 1]) * (t[i + 1] - t[i]))
 
 
 def corner_cases(case):

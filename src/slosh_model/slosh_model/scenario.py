@@ -1,13 +1,12 @@
-"""Experiment scenarios: excitation profiles, phase timing, and the run metrics.
+"""Experiment scenarios: excitation profiles and phase timing.
 
-Plain Python: the sequencer node plays a Scenario; the bench evaluates recordings with the
-metric functions here.
+Plain Python: the sequencer node plays a Scenario; the metrics of a run are in
+``slosh_model.metrics``.
 """
 from dataclasses import dataclass
 import math
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 SCENARIO_DIR = Path(__file__).resolve().parent / 'scenarios'
@@ -93,37 +92,3 @@ def load_scenario(name_or_path, case):
             raise ScenarioError(f'{path}: {field} must be >= 0 s')
     return scenario
 
-
-# --- metrics ------------------------------------------------------------------------------------
-
-def period_from_crossings(t, x):
-    """Mean period of an oscillation from its upward zero crossings (linear interpolation)."""
-    t, x = np.asarray(t, float), np.asarray(x, float)
-    x = x - np.mean(x)
-    idx = np.nonzero((x[:-1] < 0) & (x[1:] >= 0))[0]
-    if len(idx) < 2:
-        return float('nan')
-    tc = t[idx] - x[idx] * (t[idx + 1] - t[idx]) / (x[idx + 1] - x[idx])
-    return float((tc[-1] - tc[0]) / (len(tc) - 1))
-
-
-def settling_time(t, amplitude, t_start, fraction=0.1):
-    """Time after t_start until `amplitude` stays below fraction * amplitude(t_start).
-    nan if it never gets there within the record."""
-    t, a = np.asarray(t, float), np.asarray(amplitude, float)
-    after = t >= t_start
-    if not after.any():
-        return float('nan'), float('nan')
-    a0 = float(np.interp(t_start, t, a))
-    above = np.nonzero(after & (a >= fraction * a0))[0]
-    if len(above) == 0:
-        return 0.0, a0
-    last = above[-1]
-    if last == len(t) - 1:
-        return float('nan'), a0
-    return float(t[last + 1] - t_start), a0
-
-
-def cycles_to_fraction(t, amplitude, t_engage, period, fraction=0.1):
-    dt, _ = settling_time(t, amplitude, t_engage, fraction)
-    return dt / period

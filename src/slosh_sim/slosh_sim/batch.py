@@ -23,7 +23,7 @@ rest otherwise); after ``settle_s`` the controller is armed to engage at the nex
 
 - ``cycles_to_10pct``: time from engage until the slosh amplitude (energy-equivalent, ground
   truth) stays below 10 % of its value at engage, in open-loop periods of the simulated plant
-  (``inf`` if it is still above at the end);
+  (``slosh_model.metrics``: ``inf`` if it is still above at the end);
 - ``max_stroke``: max |platform position| (true); ``peak_accel``: max |platform acceleration|;
 - ``limit_violations``: setpoints outside the bridge limits (must be 0).
 
@@ -50,6 +50,7 @@ from slosh_controller import controller_file
 from slosh_controller.engage_logic import MODE_AT_MAXIMUM, EngageLogic
 from slosh_controller.estimator import SloshEstimator
 from slosh_controller.linear_controller import LinearController
+from slosh_model.metrics import cycles_to_fraction
 from slosh_model.plant_case import load_case
 from slosh_controller.stroke_loop import StrokeLoop
 from slosh_sim.drive import DriveLimits
@@ -114,20 +115,6 @@ def random_plants(case, n, rng):
         plants.append(({'k': fk, 'm_r': fm, 'drive_delay_s': delay},
                        case.scaled(k=fk, m_r=fm, drive_delay_s=delay)))
     return plants
-
-
-def cycles_to_fraction(times, amplitude, t_engage, a_engage, period, fraction=0.1):
-    """(time from engage until amplitude stays below fraction * a_engage) / period; inf if the
-    amplitude is above the bound at the last sample."""
-    times = np.asarray(times)
-    amplitude = np.asarray(amplitude)
-    after = times >= t_engage
-    above = np.flatnonzero(after & (amplitude >= fraction * a_engage))
-    if above.size == 0:
-        return 0.0
-    if above[-1] == len(times) - 1:
-        return math.inf
-    return (times[above[-1] + 1] - t_engage) / period
 
 
 def load_controller(name, dt):
@@ -216,8 +203,8 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
     result.final_amplitude = amps[-1]
     result.shaper_limit_counts = {str(k): v for k, v in shaper.limit_counts.items()}
     if result.engaged:
-        result.cycles_to_10pct = cycles_to_fraction(times, amps, result.engage_time,
-                                                    result.amplitude_at_engage, plant.period)
+        result.cycles_to_10pct = cycles_to_fraction(times, amps, result.engage_time, plant.period,
+                                                    reference=result.amplitude_at_engage)
     if record:
         result.trace = trace
     return result

@@ -1,5 +1,5 @@
-"""Closed-loop batch simulation: metric definition against a closed form, plant sampling within
-the case's ranges, and one closed loop through all runtime cores."""
+"""Closed-loop batch simulation: plant sampling within the case's ranges, and one closed loop
+through all runtime cores (the metric itself: slosh_model/test/test_metrics.py)."""
 import math
 
 import control as ct
@@ -8,7 +8,7 @@ import pytest
 
 from slosh_controller import controller_file
 from slosh_model.plant_case import load_case
-from slosh_sim.batch import LoopConfig, cycles_to_fraction, random_plants, simulate, summarise
+from slosh_sim.batch import LoopConfig, random_plants, simulate, summarise
 
 
 @pytest.fixture(scope='module')
@@ -23,16 +23,6 @@ def derivative_controller(case, zeta_n=0.3, w1=11.5, w2=20.4):
     sys_c = ct.ss(ct.tf([kd, 0.0], np.polymul([1 / w1, 1], [1 / w2, 1])))
     return controller_file.from_document(
         controller_file.make_document('test_derivative', 'first', case, sys_c, rates=(200.0,)))
-
-
-def test_cycles_to_fraction_closed_form():
-    """A(t) = A0 exp(-t / tau) after engage at t0 stays below 10 % from t0 + tau ln 10."""
-    t = np.arange(0.0, 20.0, 1e-3)
-    t0, tau, period = 2.0, 1.3, 1.4
-    amp = np.where(t < t0, 1.0, np.exp(-(t - t0) / tau))
-    assert cycles_to_fraction(t, amp, t0, 1.0, period) == pytest.approx(tau * math.log(10) / period,
-                                                                        abs=2e-3)
-    assert cycles_to_fraction(t, np.ones_like(t), t0, 1.0, period) == math.inf
 
 
 def test_random_plants_within_case_ranges(case):
