@@ -43,9 +43,9 @@ def cmd_demo(args):
     figures = ['test_figure.png']
     if (args.fluid or '').startswith('multimodal'):
         # the rig's free surface: the multimodal model is deterministic, replayed on the
-        # recorded tank acceleration (issue 5's picture: snapshots, wall wave beside the force)
+        # recorded tank acceleration (snapshots, wall wave beside the force)
         from slosh_model.plant_case import load_case
-        from slosh_sim.fluid_multimodal import replay_surface_report
+        from slosh_sim.fluid_multimodal_plots import replay_surface_report
         import numpy as np
         t, first = np.unique(s['truth_t'], return_index=True)   # a repeated stamp now and then
         try:
@@ -66,7 +66,8 @@ def cmd_demo(args):
         print(f'  {k:<{width}}  {v:.4g}' if isinstance(v, float) else f'  {k:<{width}}  {v}')
     print(f'\nrun directory: {run_dir} (metrics.json, {", ".join(figures)}, recording.mcap)')
     print(f'RESULT cycles_to_10pct={m["cycles_to_10pct"]:.3f} max_stroke_m={m["max_stroke_m"]:.4f} '
-          f'peak_accel_mps2={m["peak_accel_mps2"]:.3f} open_loop_period_s={m["open_loop_period_s"]:.4f}')
+          f'peak_accel_mps2={m["peak_accel_mps2"]:.3f} '
+          f'open_loop_period_s={m["open_loop_period_s"]:.4f}')
     return 0
 
 
@@ -83,8 +84,10 @@ def cmd_up(args):
     group.start_nodes(specs)
     UP_STATE.write_text(json.dumps({'domain_id': domain, 'pids': group.pids()}, indent=2))
     print(f'graph up in ROS_DOMAIN_ID={domain}: {", ".join(group.pids())}')
-    print('inspect: ./bench topics | ./bench echo /slosh/estimate | ./bench hz /force_sensor/wrench')
-    print('arm:     ./bench arm   engage: ./bench engage [--now]   e-stop: ./bench estop   stop: ./bench down')
+    print('inspect: ./bench topics | ./bench echo /slosh/estimate '
+          '| ./bench hz /force_sensor/wrench')
+    print('arm:     ./bench arm   engage: ./bench engage [--now]   e-stop: ./bench estop   '
+          'stop: ./bench down')
     return 0
 
 
@@ -175,8 +178,8 @@ def cmd_faults(args):
 def cmd_design(args):
     # one BLAS thread: the design's matrices are small (9x9 mu problems, H-infinity plants of
     # ~50 states), where OpenBLAS threads only spin against each other and against whatever
-    # else runs on the machine (sb10ad took 1 s instead of 0.03 s per call on the loaded 2-core
-    # host). Set before numpy, scipy and slycot load their (three separate) OpenBLAS copies.
+    # else runs on the machine (docs/history.md). Set before numpy, scipy and slycot load their
+    # (three separate) OpenBLAS copies.
     one_blas_thread(os.environ)
     try:
         from slosh_design import cli
@@ -193,14 +196,17 @@ def main(argv=None):
     def graph_options(q):
         q.add_argument('--case', default='600L', help='plant case (default 600L)')
         q.add_argument('--controller', default=None,
-                       help='controller file: shipped name (mu_600L, fixed_600L, first_600L) or path')
+                       help='controller file: shipped name (mu_600L, fixed_600L, first_600L) '
+                            'or path')
         q.add_argument('--fluid', default=None, help='fluid model of the rig simulator')
         q.add_argument('--seed', type=int, default=1, help='seed of the simulated noise')
-        q.add_argument('--rate', type=float, default=None, help='control rate in Hz (default: bench.yaml)')
+        q.add_argument('--rate', type=float, default=None,
+                       help='control rate in Hz (default: bench.yaml)')
 
     q = sub.add_parser('demo', help='the standard scenario through the whole graph')
     graph_options(q)
-    q.add_argument('--scenario', default='standard', help='scenario name or path (default standard)')
+    q.add_argument('--scenario', default='standard',
+                   help='scenario name or path (default standard)')
     q.add_argument('--json', default=None, help='also write the metrics to this file')
     q.set_defaults(func=cmd_demo)
 
@@ -217,7 +223,8 @@ def main(argv=None):
     q.add_argument('topic')
     q.add_argument('--window', type=float, default=2.0, help='s per printed rate')
     q.set_defaults(func=cmd_inspect)
-    q = sub.add_parser('engage', help='engage the controller of the running graph (at a force maximum)')
+    q = sub.add_parser('engage',
+                       help='engage the controller of the running graph (at a force maximum)')
     q.add_argument('--now', action='store_true', help='engage immediately')
     q.add_argument('--off', action='store_true', help='disengage')
     q.set_defaults(func=cmd_inspect)

@@ -90,8 +90,8 @@ def cmd_mu(args):
     _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd})
     print(f'wrote {out}')
     if args.figures:
-        from . import analysis
-        for p in analysis.figures(d.model, {name: d.K}, args.figures, full=d.K_full):
+        from . import analysis_plots
+        for p in analysis_plots.figures(d.model, {name: d.K}, args.figures, full=d.K_full):
             print(f'figure {p}')
     print(f'RESULT mu_peak={d.mu_peak:.4f} order={d.order} seconds={seconds:.1f}')
     return 0
@@ -229,7 +229,7 @@ def run_batches(case, files, plants, fluids, seed, amplitude, say=print, record=
 
 
 def _figure_runs(results):
-    """Batch results with traces as analysis.figure_time runs."""
+    """Batch results with traces as analysis_plots.figure_time runs."""
     runs = []
     for r in results:
         if not r.engaged:
@@ -322,8 +322,9 @@ def cmd_analyze(args):
                   f'{st["stroke_max"]:.4f} m')
             stats[name] = st
     if args.figures:
-        for p in analysis.figures(dm, controllers, args.figures, full=full, runs=runs,
-                                  seed=args.seed, robust=robust, source=source):
+        from . import analysis_plots
+        for p in analysis_plots.figures(dm, controllers, args.figures, full=full, runs=runs,
+                                        seed=args.seed, robust=robust, source=source):
             print(f'figure {p}')
     for name, (s, wc) in results.items():
         st = stats[name]

@@ -1,5 +1,5 @@
 """Analysis of a controller on the uncertain loop against closed forms: the free decay of a
-damped oscillator, percentiles, mu bounds in order; and the figures are written."""
+damped oscillator, percentiles, mu bounds in order."""
 import control as ct
 import numpy as np
 import pytest
@@ -85,24 +85,6 @@ def test_robustness_bounds_in_order(dm, first):
 def test_robustness_refuses_a_destabilising_controller(dm):
     with pytest.raises(ValueError, match='does not stabilise the nominal design loop'):
         analysis.robustness(dm, ct.ss([], [], [], [[0.5]]))
-
-
-def test_figures_are_written(dm, first, tmp_path):
-    om = dm.omega_grid(20, 5)
-    rb = analysis.robustness(dm, first, om, lower_at=1, lower_every=10)
-    assert np.sum(~np.isnan(rb.rp.lower)) >= 3            # at the maximum and every 10th point
-    robust = {'first': rb, 'mu full order': rb}
-    runs = {'first': [{'t': np.linspace(-1, 8, 50), 'amp': np.linspace(1, 0, 50),
-                       'x': np.zeros(50), 'fluid': f, 'period': 1.4, 'cycles': 1.5 + i,
-                       'stroke': 0.02} for i, f in enumerate(('linear', 'pendulum'))]}
-    paths = analysis.figures(dm, {'first': first}, tmp_path, full=first, runs=runs,
-                             robust=robust, plants=2, omega=om)
-    assert [p.name for p in paths] == ['600L_mu_design.png', '600L_controllers.png',
-                                       '600L_time.png']
-    for p in paths:
-        assert p.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and p.stat().st_size > 20000
-    with pytest.raises(ValueError, match='no controller'):
-        analysis.figures(dm, {}, tmp_path)
 
 
 def test_higher_modes_without_control_decay_at_their_open_loop_rate():

@@ -1,4 +1,4 @@
-"""Checks of the nonlinear multimodal fluid model (issue 5) against independent references:
+"""Checks of the nonlinear multimodal fluid model against independent references:
 SP-106 / Dodge closed forms, Tadjbakhsh & Keller's finite-depth standing-wave frequency,
 hydrostatics, conservation of volume and energy, and the paper's pulse identification.
 
@@ -15,8 +15,7 @@ from scipy.special import jnp_zeros
 from slosh_model.plant_case import load_case
 from slosh_sim.fluid import FluidModelError as BaseFluidModelError, make_fluid_model
 from slosh_sim.fluid_multimodal import (FluidModelError, MultimodalCylinder,
-                                        MultimodalRectangular2D, SurfaceRecorder,
-                                        plot_surface_report, replay_surface_report)
+                                        MultimodalRectangular2D)
 
 DT = 1e-3
 CASES = ('600L', '1100L')
@@ -345,39 +344,3 @@ def test_damping_takes_energy_at_the_first_mode_rate():
     run(model, lambda t: 0.0, seconds)
     expected = math.exp(-2 * 0.01 * model.omega1 * seconds)
     assert model.energy() / e0 == pytest.approx(expected, rel=0.02)
-
-
-# --- picture -----------------------------------------------------------------------------------
-
-def test_surface_report_png(tmp_path):
-    case = load_case('600L')
-    model = MultimodalCylinder(case)
-    recorder = SurfaceRecorder(model, snapshot_times=(0.5, 1.5, 2.5))
-    for i in range(2600):
-        model.step(DT, 1.0 if i < 1500 else 0.0)
-        recorder.sample((i + 1) * DT, acceleration=1.0 if i < 1500 else 0.0)
-    path = plot_surface_report(recorder, tmp_path / 'surface.png', title='600L pulse')
-    data = path.read_bytes()
-    assert data[:8] == b'\x89PNG\r\n\x1a\n' and len(data) > 20000
-    assert len(recorder.snapshots) == 3
-    highest = max(max(abs(w) for w in recorder.wall), max(abs(w) for w in recorder.wall_opposite))
-    assert highest == pytest.approx(model.max_wall_elevation, rel=0.02)
-    assert recorder.wall[-1] == pytest.approx(float(model.wall_elevation(0.0)), rel=1e-9)
-
-
-def test_replay_of_a_100_hz_acceleration_record_matches_the_direct_run(tmp_path):
-    """The drive's smooth acceleration recorded at 100 Hz and replayed at 1 kHz gives the wall
-    height of the direct run (a 2 s raised-cosine pulse) within 1 %."""
-    case = load_case('600L')
-
-    def accel(t):
-        return 0.8 * math.sin(math.pi * t / 2.0) ** 2 if t < 2.0 else 0.0
-    direct = MultimodalCylinder(case)
-    run(direct, lambda t: accel(t + 0.5 * DT), 3.0)
-    times = np.arange(0.0, 3.0 + 1e-9, 0.01)
-    path, rec = replay_surface_report(case, times, [accel(t) for t in times],
-                                      tmp_path / 'replay.png', snapshot_times=(1.0, 2.0))
-    assert path.read_bytes()[:4] == b'\x89PNG' and len(rec.snapshots) == 2
-    assert rec.wall[-1] == pytest.approx(float(direct.wall_elevation(0.0)), rel=0.01, abs=1e-4)
-    with pytest.raises(FluidModelError, match='increasing'):
-        replay_surface_report(case, [0.0, 0.0], [1.0, 1.0], tmp_path / 'x.png')
