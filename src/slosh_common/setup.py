@@ -19,7 +19,8 @@ setup(
     zip_safe=True,
     maintainer='Slosh bench team',
     maintainer_email='bench@slosh-bench.org',
-    description='Topic table, QoS kinds, parameter, diagnostics and node helpers shared by the bench nodes',
+    description=('Topic table, QoS kinds, parameter, diagnostics and node helpers shared by the '
+                 'bench nodes'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [],

@@ -19,7 +19,8 @@ setup(
     zip_safe=True,
     maintainer='Slosh bench team',
     maintainer_email='bench@slosh-bench.org',
-    description='Design toolchain of the slosh bench: design model, identification, LFT, weights, mu and fixed-order synthesis, analysis, export (no rclpy)',
+    description=('Design toolchain of the slosh bench: design model, identification, LFT, '
+                 'weights, mu and fixed-order synthesis, analysis, export (no rclpy)'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -19,7 +19,8 @@ setup(
     zip_safe=True,
     maintainer='Slosh bench team',
     maintainer_email='bench@slosh-bench.org',
-    description="Plant cases with Dodge's formulas, experiment scenarios and the run metrics (no rclpy)",
+    description=("Plant cases with Dodge's formulas, experiment scenarios and the run metrics "
+                 "(no rclpy)"),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [],

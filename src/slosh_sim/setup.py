@@ -19,7 +19,8 @@ setup(
     zip_safe=True,
     maintainer='Slosh bench team',
     maintainer_email='bench@slosh-bench.org',
-    description='Simulated slosh rig: hexapod drive, tank and fluid models, load cells, at the wire',
+    description=('Simulated slosh rig: hexapod drive, tank and fluid models, load cells, at the '
+                 'wire'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -48,7 +48,8 @@ def install_env():
 
 def pick_domain_id(seed=None):
     """A domain id for one run; parallel runs pick different ones with high probability."""
-    rng = random.Random(seed if seed is not None else os.getpid() ^ int.from_bytes(os.urandom(4), 'little'))
+    rng = random.Random(seed if seed is not None
+                        else os.getpid() ^ int.from_bytes(os.urandom(4), 'little'))
     return rng.randrange(*domain_range())
 
 
@@ -59,7 +60,8 @@ def ros_env(domain_id, extra=None):
     env.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
     env['PYTHONUNBUFFERED'] = '1'
     env['RCUTILS_COLORIZED_OUTPUT'] = '0'
-    env['PYTHONPATH'] = os.pathsep.join([str(ROOT / 'tools')] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
+    env['PYTHONPATH'] = os.pathsep.join(
+        [str(ROOT / 'tools')] + [p for p in env.get('PYTHONPATH', '').split(os.pathsep) if p])
     if extra:
         env.update(extra)
     return env

@@ -256,9 +256,10 @@ class Injector(Node):
                     transition = Transition.TRANSITION_ACTIVATE
                 else:
                     continue
-                answer = self.call(change, ChangeState.Request(transition=Transition(id=transition)), 3.0)
-                self.note(f'{name}: {"configure" if transition == Transition.TRANSITION_CONFIGURE else "activate"}'
-                          f' -> {"ok" if answer and answer.success else "not yet"}')
+                request = ChangeState.Request(transition=Transition(id=transition))
+                answer = self.call(change, request, 3.0)
+                step = 'configure' if transition == Transition.TRANSITION_CONFIGURE else 'activate'
+                self.note(f'{name}: {step} -> {"ok" if answer and answer.success else "not yet"}')
             time.sleep(0.3)
         self.note(f'arming failed within {timeout:.0f} s: lifecycle states {states}')
         return False
@@ -274,9 +275,11 @@ class Injector(Node):
             self.note(f'killed {spec["target"]} (pid {spec["pid"]}, SIGKILL)')
         elif kind in ('drop', 'delay'):
             self.fault_active = True
-            self.note(f'{kind} active: ' + (f'{spec.get("fraction", 0.2):.0%} of the wrenches dropped'
-                                           if kind == 'drop' else
-                                           f'controller commands delayed {spec.get("delay", 0.05) * 1e3:.0f} ms'))
+            if kind == 'drop':
+                what = f'{spec.get("fraction", 0.2):.0%} of the wrenches dropped'
+            else:
+                what = f'controller commands delayed {spec.get("delay", 0.05) * 1e3:.0f} ms'
+            self.note(f'{kind} active: {what}')
         elif kind == 'rig_fault':
             client = self.create_client(SetParameters, '/rig_sim/set_parameters')
             p = Parameter(name=spec['parameter'], value=ParameterValue(
@@ -284,13 +287,15 @@ class Injector(Node):
             answer = self.call(client, SetParameters.Request(parameters=[p]))
             ok = bool(answer and answer.results and answer.results[0].successful)
             self.result['parameter_set'] = ok
+            why = answer.results[0].reason if answer else 'no answer'
             self.note(f'rig_sim {spec["parameter"]} = {spec["value"]}: '
-                      f'{"set" if ok else "REFUSED " + (answer.results[0].reason if answer else "no answer")}')
+                      f'{"set" if ok else "REFUSED " + why}')
         elif kind == 'estop':
             from std_msgs.msg import Bool
             from std_srvs.srv import Trigger
             self.estop_pub.publish(Bool(data=True))
-            answer = self.call(qos.client(self, topics.TRIGGER_EMERGENCY_STOP), Trigger.Request(), 2.0)
+            answer = self.call(qos.client(self, topics.TRIGGER_EMERGENCY_STOP), Trigger.Request(),
+                               2.0)
             self.result['estop_service'] = answer.message if answer else 'no service'
             self.note(f'emergency stop: topic data=true; service: {self.result["estop_service"]}')
         elif kind == 'flood':
@@ -374,7 +379,8 @@ def main(argv=None):
                 last_check = time.monotonic()
                 node.rearm_if_dropped()
         if node.engaged_since is None:
-            node.note(f'the controller never engaged (sequencer: {node.failed_event or "no answer"})')
+            node.note(f'the controller never engaged '
+                      f'(sequencer: {node.failed_event or "no answer"})')
         else:
             node.result['engaged_since'] = node.engaged_since
             t_fault = node.engaged_since + float(spec.get('fault_at', 2.0))
@@ -394,8 +400,8 @@ def main(argv=None):
     except Exception as err:  # noqa: BLE001 - the campaign must get a result file whatever happens
         node.note(f'injector error: {err!r}')
     finally:
-        node.result.update(relayed=node.relayed, dropped=node.dropped, rearmed=node.rearmed, log=node.log,
-                           end_time=node.now())
+        node.result.update(relayed=node.relayed, dropped=node.dropped, rearmed=node.rearmed,
+                           log=node.log, end_time=node.now())
         tmp = Path(spec['result_file'] + '.tmp')
         tmp.write_text(json.dumps(node.result, indent=1))
         os.replace(tmp, spec['result_file'])

@@ -1,10 +1,10 @@
 """How much CPU the host left the machine during a run: steal time from /proc/stat.
 
 On a VM the hypervisor can take CPU away ("steal"); the graph then misses its real-time
-deadlines (wrench gaps of 0.1-0.2 s were seen at 40-65 % steal on a 2-core VM) and a damping
-figure measured in that window says more about the host than about the controller. Runs record
-the steal so that a figure can be judged, and the end-to-end tests can tell a slow host from a
-broken graph. Linux only; elsewhere the fraction is None.
+deadlines (wrench gaps, docs/history.md) and a damping figure measured in that window says more
+about the host than about the controller. Runs record the steal so that a figure can be judged,
+and the end-to-end tests can tell a slow host from a broken graph. Linux only; elsewhere the
+fraction is None.
 """
 from __future__ import annotations
 

@@ -52,7 +52,8 @@ def graph_latency(rate, seconds, work):
         raise RuntimeError(f'rig_sim wrote no latency log ({log}); see {work}')
     latencies = _load_latencies(log)
     if not latencies:
-        raise RuntimeError(f'rig_sim logged no loop latency at {rate:.0f} Hz (no setpoint came back); see {work}')
+        raise RuntimeError(f'rig_sim logged no loop latency at {rate:.0f} Hz (no setpoint came '
+                           f'back); see {work}')
     return _stats(latencies)
 
 
@@ -61,10 +62,12 @@ def relay_latency(rate, seconds, work):
     names = [f'/relay/hop{i}' for i in range(LOOP_HOPS + 1)]
     with ProcessGroup(benv.pick_domain_id(), work / f'relay_logs_{int(rate)}') as group:
         for i in range(LOOP_HOPS - 1):
-            group.start(f'relay{i}', [sys.executable, '-m', 'benchlib.relay', 'relay', names[i], names[i + 1]])
+            group.start(f'relay{i}', [sys.executable, '-m', 'benchlib.relay', 'relay', names[i],
+                                      names[i + 1]])
         time.sleep(2.0)
         probe = group.start('probe', [sys.executable, '-m', 'benchlib.relay', 'probe', names[0],
-                                      names[LOOP_HOPS - 1], str(rate), str(seconds + WARMUP_S), str(log)])
+                                      names[LOOP_HOPS - 1], str(rate), str(seconds + WARMUP_S),
+                                      str(log)])
         probe.wait(timeout=seconds + WARMUP_S + 30)
     return _stats(_load_latencies(log))
 
@@ -78,9 +81,12 @@ def main(args):
         g = graph_latency(rate, args.seconds, work)
         b = relay_latency(rate, args.seconds, work)
         rows.append((rate, g, b))
-        print(f'{rate:>6.0f} Hz  graph  p50 {g["p50_ms"]:6.2f}  p99 {g["p99_ms"]:6.2f}  max {g["max_ms"]:6.2f} ms  (n={g["n"]})', flush=True)
-        print(f'{"":>9} relay  p50 {b["p50_ms"]:6.2f}  p99 {b["p99_ms"]:6.2f}  max {b["max_ms"]:6.2f} ms  (n={b["n"]}, {LOOP_HOPS} hops)', flush=True)
+        print(f'{rate:>6.0f} Hz  graph  p50 {g["p50_ms"]:6.2f}  p99 {g["p99_ms"]:6.2f}  '
+              f'max {g["max_ms"]:6.2f} ms  (n={g["n"]})', flush=True)
+        print(f'{"":>9} relay  p50 {b["p50_ms"]:6.2f}  p99 {b["p99_ms"]:6.2f}  '
+              f'max {b["max_ms"]:6.2f} ms  (n={b["n"]}, {LOOP_HOPS} hops)', flush=True)
     worst_g = max(r[1]['p99_ms'] for r in rows)
     worst_b = max(r[2]['p99_ms'] for r in rows)
-    print(f'RESULT latency_p99_ms={worst_g:.2f} baseline_p99_ms={worst_b:.2f} ratio={worst_g / worst_b:.2f}')
+    print(f'RESULT latency_p99_ms={worst_g:.2f} baseline_p99_ms={worst_b:.2f} '
+          f'ratio={worst_g / worst_b:.2f}')
     return 0

@@ -18,10 +18,9 @@ last iteration (not the best one); its per-iteration peaks are reported as well.
 dkpy gets each frequency's matrix prebalanced: its LMI runs on ``S N S^-1`` with ``S`` the
 Osborne balancing of that matrix, constant within each block (mu is unchanged: ``S`` commutes
 with Delta), and the D scalings it returns are mapped back (``D S``), so D-K sees exactly the
-D of ``N``. dkpy needs it: on the raw matrices (channels in N, m, m/s^2, entries from 1e-10 to
-1e3) its LMI bound came out up to 125 times AB13MD's at the first iteration, and Clarabel
-panicked ('Eigval error') in the second. (Scaling the plant itself instead made the
-H-infinity steps of both tools ill-conditioned.) Where a frequency still fails, it is retried
+D of ``N``. dkpy needs it: the raw matrices (channels in N, m, m/s^2, entries from 1e-10 to
+1e3) make its LMI bound loose and its solver fail (docs/history.md); scaling the plant instead
+would make the H-infinity steps ill-conditioned. Where a frequency still fails, it is retried
 with ``lmi_strictness=1e-6``, then ``objective='minimize'`` (counted in the output). A dkpy
 failure beyond that is reported, not hidden.
 """

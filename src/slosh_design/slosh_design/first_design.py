@@ -1,4 +1,4 @@
-"""First controller, designed on the plant case (issue 2 section 5), not typed in.
+"""First controller, designed on the plant case, not typed in.
 
 Structure: a band-limited derivative of the slosh force,
 
@@ -219,7 +219,8 @@ def corner_cases(case):
     dk, dm = unc.get('k', 0.2), unc.get('m_r', 0.15)
     delays = unc.get('delay', [case.rig.drive_delay_s, case.rig.drive_delay_s])
     out = []
-    for fk, fm, td in itertools.product((1 - dk, 1 + dk), (1 - dm, 1 + dm), (delays[0], delays[-1])):
+    for fk, fm, td in itertools.product((1 - dk, 1 + dk), (1 - dm, 1 + dm),
+                                        (delays[0], delays[-1])):
         out.append((f'k{fk:.2f}_mr{fm:.2f}_delay{td * 1000:.0f}ms',
                     case.scaled(k=fk, m_r=fm, drive_delay_s=td)))
     out.append(('truth', case.truth()))
@@ -318,7 +319,8 @@ def main(argv=None):
     case = load_case(args.case)
     spec = DesignSpec(initial_amplitude=args.amplitude, stroke_max=args.stroke_max)
     result = design(case, spec, maxiter=args.maxiter)
-    out = Path(args.output) if args.output else controller_file.CONTROLLER_DIR / f'first_{case.name}.json'
+    out = (Path(args.output) if args.output
+           else controller_file.CONTROLLER_DIR / f'first_{case.name}.json')
     controller_file.save(to_document(result, case), out)
     print(format_report(result))
     print(f'wrote {out}')
@@ -326,12 +328,13 @@ def main(argv=None):
 
 
 def format_report(result):
-    lines = [f'case {result.case_name}: ' + ', '.join(f'{k}={v:.5g}' for k, v in result.params.items()),
+    params = ', '.join(f'{k}={v:.5g}' for k, v in result.params.items())
+    lines = [f'case {result.case_name}: ' + params,
              f'{"plant":32s} {"cycles":>7s} {"stroke_m":>9s} {"accel":>7s} {"jerk":>7s}']
     rows = [('nominal', result.nominal)] + list(result.corners.items()) + [('worst', result.worst)]
     for label, m in rows:
-        lines.append(f'{label:32s} {m.cycles_to_10pct:7.3f} {m.max_stroke:9.4f} {m.peak_accel:7.3f} '
-                     f'{m.peak_jerk:7.2f}')
+        lines.append(f'{label:32s} {m.cycles_to_10pct:7.3f} {m.max_stroke:9.4f} '
+                     f'{m.peak_accel:7.3f} {m.peak_jerk:7.2f}')
     return '\n'.join(lines)
 
 

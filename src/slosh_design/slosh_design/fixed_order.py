@@ -18,9 +18,8 @@ over ``(V, z1, z2, wn, w1, w2)``, after the paper's use of Apkarian's robust sys
 - the higher slosh modes (hard, constraints): the design model has the first mode only, the tank
   has more (Dodge n = 2, 3 at about 1.9 and 2.5 omega0, a few % of the first mode's mass, damped
   ~5e-4). With each member's loop closed over them (:func:`higher_modes_loop`) they must decay at
-  least at ``higher_mode_decay`` times their open-loop rate. Without this constraint the tuned
-  600 l controller (and the mu controller too) destabilised mode 2 (growth 0.10 and 0.024 1/s),
-  and the fixed one did not settle on the simulator's two-mode fluid;
+  least at ``higher_mode_decay`` times their open-loop rate: the H-infinity requirement on the
+  first-mode model does not see them, and a controller tuned without it can destabilise mode 2;
 - soft goals (penalties added to the objective): open-loop shape (the last 0 dB crossing of
   ``L = -C G`` in a band around the reference controller's, the slope there within 50 % of the
   reference's -- the crossing sits on the flank of the slosh resonance, where the slope is about
@@ -31,9 +30,7 @@ over ``(V, z1, z2, wn, w1, w2)``, after the paper's use of Apkarian's robust sys
   dB/decade line from omega_c without a reference), a soft match of the mu controller's impulse
   response, and a closed-loop damping goal on the model set (every closed-loop pole between
   omega0/2 and 2 omega0 damped at least ``zeta_cl``: the slosh must fall to 10 % within about
-  2.5 periods on every member. The weighted H-infinity requirement alone does not force that:
-  tuned without this goal, the 600 l controller met it at 0.995 but damped in 4 cycles (p95 of
-  the linear engage response on 20 random plants), with it 0.76 and 3.0);
+  2.5 periods on every member; the weighted H-infinity requirement alone does not force that);
 - several starts: the best of a coarse grid of shapes (both signs of V) and of a least-squares fit
   of the structure to the reference (z1 < 0 gives the structure right-half-plane zeros like the
   mu controller's, but only as a pair);
@@ -558,9 +555,8 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     dense points near omega0) of the design frequency grid. ``mu_check``: compute the mixed mu
     of the result (robust performance and stability) for the report. ``initial_set``:
     ``'corners'`` (nominal and the corners of the real parameter box, the default) or
-    ``'nominal'`` (the nominal plant alone: on 600 l the tuning on it ends in a brittle local
-    optimum, worst case 1.26, that the re-tunes on the growing set only bring to 1.08; from the
-    corners the same goals give 0.76)."""
+    ``'nominal'`` (the nominal plant alone; it can end in a brittle local optimum that the
+    re-tunes on the growing set do not leave, docs/history.md)."""
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
     if starts < 1:

@@ -183,7 +183,8 @@ class PulseFit:
             lines.append(f'  {n:6s} = {v:12.5g} +- {s:.3g} {units.get(n, "")}  '
                          f'(first estimate {self.initial.get(n, float("nan")):.5g})')
         lines.append(f'  omega0 = {self.omega0:.4f} rad/s, zeta = {self.zeta:.5f}')
-        lines.append(f'  residual rms {self.residual_rms:.4g} N ({100 * self.residual_relative:.2f} '
+        lines.append(f'  residual rms {self.residual_rms:.4g} N '
+                     f'({100 * self.residual_relative:.2f} '
                      '% of the force rms)')
         return '\n'.join(lines)
 

@@ -37,7 +37,8 @@ import numpy as np
 from .uncertain import MuStructure, UComplex, UReal, USys, ucomplex, uconnect, udelay, ureal
 from .weights import PAPER_LIKE, Weights
 
-__all__ = ['DesignModel', 'build_design_model', 'UncertaintyShape', 'multiplicative_weight', 'uncertain_blocks', 'PERF_INPUTS', 'PERF_OUTPUTS']
+__all__ = ['DesignModel', 'build_design_model', 'UncertaintyShape', 'multiplicative_weight',
+           'uncertain_blocks', 'PERF_INPUTS', 'PERF_OUTPUTS']
 
 PERF_INPUTS = ['n', 'F_d']
 PERF_OUTPUTS = ['e_d', 'e_c']
@@ -117,9 +118,8 @@ class DesignModel:
         quasi-static).
 
         Nothing between 1e-4 and 0.02 omega0: there mu is flat (the delay's real scalars sit
-        decoupled at their Moebius pole ``r``), and AB13MD needs seconds to a minute per point
-        in that band (1e-3 .. 5e-3 omega0 here), where those nearly real, nearly decoupled
-        scalars drive its G scaling towards infinity."""
+        decoupled at their Moebius pole ``r``), and AB13MD is very slow in that band, where
+        those nearly real, nearly decoupled scalars drive its G scaling towards infinity."""
         w0 = self.omega0
         base = np.logspace(np.log10(0.02 * w0), np.log10(200 * w0), n)
         near = [w0 * np.linspace(0.7, 1.4, dense)]
@@ -132,7 +132,8 @@ class DesignModel:
         return self.physical.sample(values or {})
 
 
-def multiplicative_weight(high: float, corner_rad_s: float, low_ratio: float) -> ct.TransferFunction:
+def multiplicative_weight(high: float, corner_rad_s: float,
+                          low_ratio: float) -> ct.TransferFunction:
     """``W(s) = high (s + low_ratio corner) / (s + corner)``: relative error ``low_ratio * high``
     at low frequency rising to ``high`` above ``corner`` (unmodelled dynamics of a chain of
     that bandwidth)."""

@@ -153,15 +153,15 @@ class MuStructure:
     def split(self) -> 'MuStructure':
         """Repeated real scalars as independent real scalars (AB13MD form; conservative)."""
         nb, it, lab = [], [], []
-        for n, t, l in zip(self.nblock, self.itype, self.labels):
+        for n, t, name in zip(self.nblock, self.itype, self.labels):
             if t == 1 and n > 1:
                 nb += [1] * n
                 it += [1] * n
-                lab += [f'{l}[{k}]' for k in range(n)]
+                lab += [f'{name}[{k}]' for k in range(n)]
             else:
                 nb.append(n)
                 it.append(t)
-                lab.append(l)
+                lab.append(name)
         return MuStructure(tuple(nb), tuple(it), tuple(lab))
 
     def as_complex(self) -> 'MuStructure':
@@ -243,7 +243,8 @@ class USys:
         for b, _ in self.blocks:
             if b.name == name:
                 return b
-        raise KeyError(f'no uncertain block named {name!r}; have {[b.name for b, _ in self.blocks]}')
+        raise KeyError(f'no uncertain block named {name!r}; '
+                       f'have {[b.name for b, _ in self.blocks]}')
 
     def __repr__(self):
         bl = ', '.join(f'{b.name}:{b.kind}{"x%d" % r if r > 1 else ""}' for b, r in self.blocks)
@@ -472,7 +473,8 @@ def as_usys(x, ninputs: int | None = None) -> USys:
     if D.ndim == 0:
         D = D * np.eye(ninputs or 1)
     s = _static(D)
-    return USys(s, (), [f'u[{j}]' for j in range(s.ninputs)], [f'y[{j}]' for j in range(s.noutputs)])
+    return USys(s, (), [f'u[{j}]' for j in range(s.ninputs)],
+                [f'y[{j}]' for j in range(s.noutputs)])
 
 
 def ureal(p: UReal, input: str = 'u', output: str = 'y') -> USys:

@@ -18,14 +18,9 @@ tank needs only a new case file.
   law), and a controller gain at low frequency only feeds the rigid-mass residual back
   (positive feedback on ``-m_s a``).
 
-  The defaults ``q = 2``, ``stroke_gain = 100``, ``omega_l = 0.8 omega0`` replace a first-order
-  rise (``q = 1``, gain 30, ``omega_l = 1.3 omega0``): with it D-K landed on controllers with a
-  DC gain (3.7e-4 m/s^2 per N) and slow poles (0.3-0.9 rad/s) whose cold-start transient at
-  engage drifts the hexapod one way (0.039 m of the 0.045 m stroke in the batch simulation), or,
-  along another D-K path with the same weights, on a slower controller (2.1 cycles to 10 %).
-  With the stroke law in the weight the 600 l designs of the neighbourhood (omega_l 0.6-0.8
-  omega0, gain 60-150) all gave mu 0.90-0.97, 1.5-1.9 cycles (p95, linear model) and
-  0.024-0.035 m stroke.
+  The defaults ``q = 2``, ``stroke_gain = 100``, ``omega_l = 0.8 omega0``: a weaker rise lets
+  D-K return controllers with a DC gain and slow poles, whose cold-start transient at engage
+  drifts the hexapod towards the end of its stroke (docs/history.md).
 - noise ``n`` in N, scaled by ``noise`` (load-cell noise after the sensor low-pass).
 """
 from __future__ import annotations

@@ -53,7 +53,7 @@ def test_hinf_norm_mimo_and_unstable():
     assert wc.hinf_norm(ct.tf([1.0], [1.0, -0.5])) == np.inf
 
 
-# --- the structure ---------------------------------------------------------------------------------
+# --- the structure -----------------------------------------------------------------------------
 P_TEST = np.array([-1.3e-3, 2.5, 0.4, 9.0, 30.0, 55.0])
 
 
@@ -215,7 +215,7 @@ def test_higher_modes_loop_against_the_parallel_connection():
     assert L.nstates == G.nstates + 2 * (len(case.modes) - 1) + 1
 
 
-# --- a small tuning problem ------------------------------------------------------------------------
+# --- a small tuning problem --------------------------------------------------------------------
 @pytest.fixture(scope='module')
 def tuned():
     case = load_case('600L')

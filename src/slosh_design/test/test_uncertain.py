@@ -59,7 +59,8 @@ def test_complex_block_sample_and_substitute():
     ref = resp(ct.tf([1.2 * 2.5], [1.0, 1.0]) * ct.tf(num, den))
     assert resp(H.sample({'k': 2.5, 'T': 0.03, 'd': 1.0})) == pytest.approx(ref)
     S = H.substitute({'k': 2.5})
-    assert [b.name for b, _ in S.blocks] == ['d', 'T'] or {b.name for b, _ in S.blocks} == {'d', 'T'}
+    names = [b.name for b, _ in S.blocks]
+    assert names == ['d', 'T'] or set(names) == {'d', 'T'}
     assert resp(S.sample({'T': 0.03, 'd': 1.0})) == pytest.approx(ref)
     # a dynamic sample of the complex block: a first-order low-pass of norm 1
     lp = ct.tf([5.0], [1.0, 5.0])

@@ -61,7 +61,8 @@ def cylinder_modes(radius, depth, liquid_mass, count=3, g=G0):
 
 
 def rectangular_modes(length, depth, liquid_mass, count=3, g=G0):
-    """Lateral slosh modes of a rectangular tank, excitation along its length (Dodge 2000, ch. 3)."""
+    """Lateral slosh modes of a rectangular tank, excitation along its length (Dodge 2000,
+    ch. 3)."""
     _check_positive(length=length, depth=depth, liquid_mass=liquid_mass, g=g)
     modes = []
     for n in range(1, count + 1):

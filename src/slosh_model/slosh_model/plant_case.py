@@ -170,7 +170,8 @@ class PlantCase:
     def summary(self):
         return {
             'name': self.name, 'volume_m3': self.volume, 'fill_height_m': self.fill_height,
-            'm_liquid_kg': self.m_liquid, 'm_s_kg': self.m_s, 'm_r_kg': self.m_r, 'k_N_per_m': self.k,
+            'm_liquid_kg': self.m_liquid, 'm_s_kg': self.m_s, 'm_r_kg': self.m_r,
+            'k_N_per_m': self.k,
             'c_N_s_per_m': self.c, 'omega0_rad_s': self.omega0, 'period_s': self.period,
             'zeta': self.zeta,
         }

@@ -12,7 +12,8 @@ def test_bessel_roots_match_the_published_table():
 
 
 def test_first_mode_frequency_and_mass_for_h_equal_r():
-    # h/R = 1, R = 1 m: omega^2 = g 1.8412 tanh(1.8412) ; m1/mL = 2 tanh(1.8412)/(1.8412 (1.8412^2-1))
+    # h/R = 1, R = 1 m: omega^2 = g 1.8412 tanh(1.8412);
+    # m1/mL = 2 tanh(1.8412) / (1.8412 (1.8412^2 - 1))
     modes = dodge.cylinder_modes(radius=1.0, depth=1.0, liquid_mass=1000.0, g=9.81)
     assert modes[0].omega == pytest.approx(math.sqrt(9.81 * 1.8412 * 0.95097), rel=1e-4)
     assert modes[0].mass / 1000.0 == pytest.approx(0.4320, abs=5e-4)   # SP-106 fig. 6.x: ~0.43

@@ -102,7 +102,8 @@ class HexapodDrive:
     def reset(self, position=0.0):
         position = float(position)
         if not (math.isfinite(position) and abs(position) <= self.limits.stroke):
-            raise DriveError(f'start position {position!r} m outside the stroke +-{self.limits.stroke}')
+            raise DriveError(f'start position {position!r} m outside the stroke '
+                             f'+-{self.limits.stroke}')
         self.time = 0.0
         self.position = position          # platform, m
         self.velocity = 0.0               # m/s
@@ -132,7 +133,8 @@ class HexapodDrive:
         duplicate or out of order."""
         values = (float(position), float(velocity), float(acceleration))
         if not all(math.isfinite(v) for v in values):
-            raise DriveError(f'setpoint not finite: x={position!r} v={velocity!r} a={acceleration!r}')
+            raise DriveError(f'setpoint not finite: x={position!r} v={velocity!r} '
+                             f'a={acceleration!r}')
         arrival = self.time if at is None else float(at)
         if not math.isfinite(arrival):
             raise DriveError(f'arrival time not finite: {at!r}')
@@ -231,7 +233,8 @@ class HexapodDrive:
             ref_new = self._brake_reference(dt)
         else:
             x_in, v_in, a_in = self._setpoint_at(t)
-            (p00, _, _, p03, p04, p05), (p11, _, _, p14, p15), (p22, _, _, p25) = self._transition(dt)
+            ((p00, _, _, p03, p04, p05), (p11, _, _, p14, p15),
+             (p22, _, _, p25)) = self._transition(dt)
             ref_new = (p00 * x_f + p03 * x_in + p04 * v_in + p05 * a_in,
                        p11 * v_f + p14 * v_in + p15 * a_in,
                        p22 * a_f + p25 * a_in)
@@ -270,7 +273,8 @@ class HexapodDrive:
         if v_new != 0.0:
             direction = math.copysign(1.0, v_new)
             remaining = lim.stroke - direction * (x + v * dt + 0.5 * a * dt * dt)
-            if v_new * v_new / (2.0 * lim.acceleration) >= remaining and direction * a > -lim.acceleration:
+            if (v_new * v_new / (2.0 * lim.acceleration) >= remaining
+                    and direction * a > -lim.acceleration):
                 a = -direction * lim.acceleration
                 limited = True
                 v_new = v + a * dt

@@ -49,7 +49,7 @@ evaluated with the slosh mass's horizontal displacement ``L sin(theta)``, so all
 small amplitude (the pendulum angle itself, the quasi-static tilt of a plane surface, is about
 1/0.84 of the first-mode wave angle for the cylinder; it is available as ``pendulum_angle``).
 
-Other fluid models (for example a CFD-class model of issue 5) register lazily in
+Other fluid models (e.g. the nonlinear multimodal model, ``fluid_multimodal``) register lazily in
 ``FLUID_MODELS`` as ``'module:function'``; the function is called as ``function(case)`` and
 returns an object with the interface above.
 """
@@ -66,7 +66,7 @@ from slosh_model import dodge
 
 
 @dataclass(slots=True)
-class FluidTruth:           # a snapshot (not frozen: built at 1 kHz, frozen costs 4x)
+class FluidTruth:           # a snapshot (not frozen: built at 1 kHz, a frozen one builds slower)
     displacement: float     # m, first-mode slosh mass relative to the tank (Delta)
     velocity: float         # m/s, d/dt Delta
     amplitude: float        # m, energy-equivalent first-mode amplitude sqrt(2 E / k1)
@@ -104,7 +104,8 @@ def rigid_liquid_height(case, slosh_modes):
     m0 = case.m_liquid - sum(md.mass for md in slosh_modes)
     if m0 <= 0:
         raise FluidModelError(f'case {case.name}: slosh masses exceed the liquid mass')
-    return (case.m_liquid * case.fill_height / 2.0 - sum(md.mass * md.height for md in slosh_modes)) / m0
+    return (case.m_liquid * case.fill_height / 2.0
+            - sum(md.mass * md.height for md in slosh_modes)) / m0
 
 
 def _finite(name, value):
@@ -301,7 +302,8 @@ class Pendulum:
 
     def energy(self):
         ln = self.length
-        return 0.5 * self.m * (ln * self.omega) ** 2 + self.m * self.g * ln * (1.0 - math.cos(self.theta))
+        return (0.5 * self.m * (ln * self.omega) ** 2
+                + self.m * self.g * ln * (1.0 - math.cos(self.theta)))
 
     def truth(self):
         energy = self.energy()
@@ -315,8 +317,8 @@ class Pendulum:
 
 def _rk4(theta_ddot, theta, omega, acc, h):
     """One classical Runge-Kutta step of theta'' = f(theta, theta', acc). Written out because it
-    runs once per 1 ms step inside the real-time loop: scipy's solve_ivp costs ~1 ms per call and
-    has no fixed-step method."""
+    runs once per 1 ms step inside the real-time loop, where scipy's solve_ivp costs about as
+    much as the step's whole budget and has no fixed-step method."""
     k1t, k1w = omega, theta_ddot(theta, omega, acc)
     k2t, k2w = omega + 0.5 * h * k1w, theta_ddot(theta + 0.5 * h * k1t, omega + 0.5 * h * k1w, acc)
     k3t, k3w = omega + 0.5 * h * k2w, theta_ddot(theta + 0.5 * h * k2t, omega + 0.5 * h * k2w, acc)
@@ -344,7 +346,7 @@ FLUID_MODELS = {
     'linear': _linear,
     'pendulum': _pendulum,
     'two_mode': _two_mode,
-    'multimodal': 'slosh_sim.fluid_multimodal:make_multimodal',   # issue 5, nonlinear multimodal
+    'multimodal': 'slosh_sim.fluid_multimodal:make_multimodal',   # nonlinear multimodal
 }
 
 

@@ -26,7 +26,7 @@ mass of the simulated plant is the one that reproduces its rigid mass:
 ``m_structure = plant.m_r - (plant.m_liquid - plant.m_s)`` (the case's deviation of m_r lands in
 the structure; the water's mass is known from its volume).
 """
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import math
 
 import numpy as np
@@ -100,7 +100,8 @@ class Rig:
             raise ValueError(f'plant {plant.name}: rigid mass {plant.m_r:.1f} kg leaves no '
                              f'structural mass')
         self.g = plant.g
-        self.geometry = geometry if geometry is not None else LoadCellGeometry.load(config.geometry_path)
+        self.geometry = (geometry if geometry is not None
+                         else LoadCellGeometry.load(config.geometry_path))
         self.fluid = make_fluid_model(config.fluid_model, plant)
         self.drive = HexapodDrive(delay_s=plant.rig.drive_delay_s,
                                   bandwidth_hz=plant.rig.drive_bandwidth_hz, limits=config.limits,
@@ -110,7 +111,8 @@ class Rig:
         if config.cell_offsets is not None:
             offsets = np.asarray(config.cell_offsets, dtype=float)
             if offsets.shape != (6,) or not np.all(np.isfinite(offsets)):
-                raise ValueError(f'cell_offsets must be six finite numbers, got {config.cell_offsets!r}')
+                raise ValueError(f'cell_offsets must be six finite numbers, '
+                                 f'got {config.cell_offsets!r}')
         else:
             offsets = self.rng.normal(0.0, config.cell_offset, 6)
         self.cell_offsets = offsets
@@ -124,7 +126,8 @@ class Rig:
         self.reset()
 
     def reset(self, initial_amplitude=None):
-        amp = self.config.initial_amplitude if initial_amplitude is None else float(initial_amplitude)
+        amp = (self.config.initial_amplitude if initial_amplitude is None
+               else float(initial_amplitude))
         self.drive.reset(0.0)
         self.fluid.reset(displacement=amp, velocity=0.0)
         self.steps = 0

@@ -59,7 +59,8 @@ def test_linear_free_oscillation_matches_closed_form(case):
     model = make_fluid_model('linear', case)
     model.reset(displacement=x0)
     t, d, _ = run(model, 20.0)
-    expected = x0 * np.exp(-z * w * t) * (np.cos(wd * t) + z / math.sqrt(1 - z ** 2) * np.sin(wd * t))
+    expected = x0 * np.exp(-z * w * t) * (np.cos(wd * t)
+                                          + z / math.sqrt(1 - z ** 2) * np.sin(wd * t))
     assert np.max(np.abs(d - expected)) < 1e-6 * x0
     crossings = upward_zero_crossings(t, d)
     period = np.mean(np.diff(crossings))
@@ -149,7 +150,8 @@ def test_two_mode_step_response_closed_form(case):
     assert np.max(np.abs(fx - expected)) < 1e-8 * c.m_liquid * a
     # second mode at the SP-106 frequency: w2^2 = g xi2/R tanh(xi2 h/R)
     r = c.tank.radius
-    assert w2 == pytest.approx(math.sqrt(G * XI2 / r * math.tanh(XI2 * c.fill_height / r)), rel=1e-6)
+    assert w2 == pytest.approx(math.sqrt(G * XI2 / r * math.tanh(XI2 * c.fill_height / r)),
+                               rel=1e-6)
 
 
 # --- pendulum -----------------------------------------------------------------------------------
@@ -210,7 +212,8 @@ def test_wall_wave_height_from_momentum_quadrature(case):
     assert wall_wave_height_per_displacement(case) == pytest.approx(eta_wall_per_delta, rel=1e-9)
     model = make_fluid_model('linear', case)
     model.reset(displacement=0.05)
-    assert model.truth().wave_angle == pytest.approx(math.atan(eta_wall_per_delta * 0.05 / r), rel=1e-9)
+    assert model.truth().wave_angle == pytest.approx(math.atan(eta_wall_per_delta * 0.05 / r),
+                                                     rel=1e-9)
     # order of magnitude: 5 cm of slosh-mass displacement is a ~6 cm wall wave in the 600 l case
     assert 0.05 < eta_wall_per_delta * 0.05 < 0.07
 
@@ -259,7 +262,8 @@ def test_quasi_static_tilt_moment(case, name):
     if name == 'linear':
         assert fz == pytest.approx(-case.m_liquid * G, rel=1e-12)
     else:   # the pendulum hangs along the apparent gravity: |F| = m_s sqrt(g^2 + a^2)
-        assert math.hypot(fx + (case.m_liquid - case.m_s) * a, fz + (case.m_liquid - case.m_s) * G) \
+        rigid = case.m_liquid - case.m_s
+        assert math.hypot(fx + rigid * a, fz + rigid * G) \
             == pytest.approx(case.m_s * math.hypot(G, a), rel=1e-6)
     h, r = case.fill_height, case.tank.radius
     assert my == pytest.approx(-case.m_liquid * a * (h / 2 + r ** 2 / (4 * h)), rel=0.02)

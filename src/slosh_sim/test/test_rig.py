@@ -1,5 +1,4 @@
 """Rig composition: load cells, the paper's eq. 3 at the cells, drive kinematics, determinism."""
-from dataclasses import replace
 import math
 
 import numpy as np
@@ -55,7 +54,8 @@ def test_cells_carry_eq3_force(case, geometry):
                      0.5 / w * (1 - math.cos(w * t)), 0.5 * math.sin(w * t))
         s = rig.step()
         fx_cells = float(np.asarray(s.cells_true) @ geometry.axes[:, 0])
-        eq3 = truth.m_r * s.acceleration - truth.k * s.fluid.displacement - truth.c * s.fluid.velocity
+        eq3 = (truth.m_r * s.acceleration - truth.k * s.fluid.displacement
+               - truth.c * s.fluid.velocity)
         worst = max(worst, abs(fx_cells - eq3))
     assert worst < 1e-6
     assert abs(s.acceleration) > 0.0
