@@ -1,4 +1,4 @@
-"""First controller, designed on the plant case (issue 2 section 5), not typed in.
+"""First controller, designed on the plant case, not typed in.
 
 Structure: a band-limited derivative of the slosh force,
 
@@ -44,6 +44,7 @@ from scipy.linalg import expm
 from scipy.optimize import minimize
 
 from slosh_controller import controller_file
+from slosh_model.metrics import cycles_to_fraction
 from slosh_model.plant_case import load_case
 from slosh_controller.stroke_loop import DEFAULT_RATIO, DEFAULT_ZETA  # noqa: F401 (re-exported)
 
@@ -197,7 +198,7 @@ def engage_response(sys_ol, k_ss, truth, spec=DesignSpec(), dt_sim=0.005, simula
     y = xs @ ccl.T       # columns: F_hat, Delta, Delta_dot, x_h, u, a_h
     t = np.arange(n) * dt_sim
     amp = np.hypot(y[:, 1], y[:, 2] / truth.omega0)
-    cycles = cycles_to_fraction(t, amp, 0.1) / truth.period
+    cycles = cycles_to_fraction(t, amp, 0.0, truth.period)
     jerk = np.max(np.abs(np.diff(y[:, 4]))) / dt_sim
     m = Metrics(cycles, float(np.max(np.abs(y[:, 3]))), float(np.max(np.abs(y[:, 4]))), float(jerk),
                 stable, float(y[-1, 3]))
@@ -212,25 +213,14 @@ def is_stable(acl):
     return bool(np.count_nonzero(small) <= 2 and np.all(eig[~small].real < -1e-9))
 
 
-def cycles_to_fraction(t, amp, fraction):
-    """Time after which amp stays below fraction * amp[0] (linear interpolation of the crossing)."""
-    level = fraction * amp[0]
-    above = np.nonzero(amp > level)[0]
-    if above.size == 0:
-        return 0.0
-    i = above[-1]
-    if i + 1 >= len(t):
-        return math.inf
-    return float(t[i] + (amp[i] - level) / (amp[i] - amp[i + 1]) * (t[i + 1] - t[i]))
-
-
 def corner_cases(case):
     """(label, plant) for the uncertainty corners: k, m_r relative half-ranges, delay range."""
     unc = case.uncertainty
     dk, dm = unc.get('k', 0.2), unc.get('m_r', 0.15)
     delays = unc.get('delay', [case.rig.drive_delay_s, case.rig.drive_delay_s])
     out = []
-    for fk, fm, td in itertools.product((1 - dk, 1 + dk), (1 - dm, 1 + dm), (delays[0], delays[-1])):
+    for fk, fm, td in itertools.product((1 - dk, 1 + dk), (1 - dm, 1 + dm),
+                                        (delays[0], delays[-1])):
         out.append((f'k{fk:.2f}_mr{fm:.2f}_delay{td * 1000:.0f}ms',
                     case.scaled(k=fk, m_r=fm, drive_delay_s=td)))
     out.append(('truth', case.truth()))
@@ -329,7 +319,8 @@ def main(argv=None):
     case = load_case(args.case)
     spec = DesignSpec(initial_amplitude=args.amplitude, stroke_max=args.stroke_max)
     result = design(case, spec, maxiter=args.maxiter)
-    out = Path(args.output) if args.output else controller_file.CONTROLLER_DIR / f'first_{case.name}.json'
+    out = (Path(args.output) if args.output
+           else controller_file.CONTROLLER_DIR / f'first_{case.name}.json')
     controller_file.save(to_document(result, case), out)
     print(format_report(result))
     print(f'wrote {out}')
@@ -337,12 +328,13 @@ def main(argv=None):
 
 
 def format_report(result):
-    lines = [f'case {result.case_name}: ' + ', '.join(f'{k}={v:.5g}' for k, v in result.params.items()),
+    params = ', '.join(f'{k}={v:.5g}' for k, v in result.params.items())
+    lines = [f'case {result.case_name}: ' + params,
              f'{"plant":32s} {"cycles":>7s} {"stroke_m":>9s} {"accel":>7s} {"jerk":>7s}']
     rows = [('nominal', result.nominal)] + list(result.corners.items()) + [('worst', result.worst)]
     for label, m in rows:
-        lines.append(f'{label:32s} {m.cycles_to_10pct:7.3f} {m.max_stroke:9.4f} {m.peak_accel:7.3f} '
-                     f'{m.peak_jerk:7.2f}')
+        lines.append(f'{label:32s} {m.cycles_to_10pct:7.3f} {m.max_stroke:9.4f} '
+                     f'{m.peak_accel:7.3f} {m.peak_jerk:7.2f}')
     return '\n'.join(lines)
 
 
