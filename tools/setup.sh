@@ -1,12 +1,20 @@
 #!/usr/bin/env bash
 # Idempotent set-up: venv with pinned wheels, fixups the ROS wheels need, colcon build.
+# --cfd: also OpenFOAM for the openfoam fluid model (tools/setup_cfd.sh; needs root or sudo).
 # Each step is skipped when its inputs have not changed since it last succeeded.
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 # one set-up at a time (parallel test runs, helpers): the venv and install/ are shared
 exec 9>"$root/.bench-setup.lock"; flock 9
-quiet=0; [ "${1:-}" = "--quiet" ] && quiet=1
+quiet=0; cfd=0
+for arg in "$@"; do
+  case "$arg" in
+    --quiet) quiet=1 ;;
+    --cfd) cfd=1 ;;     # also the OpenFOAM fluid model's tools (tools/setup_cfd.sh)
+    *) echo "setup: unknown option $arg (known: --quiet, --cfd)" >&2; exit 2 ;;
+  esac
+done
 say() { [ $quiet -eq 1 ] || echo "setup: $*"; }
 venv="$root/.venv"
 py="$venv/bin/python"
@@ -63,3 +71,7 @@ if [ "$(cat install/.bench-src 2>/dev/null)" != "$src_hash" ] || [ ! -f install/
   echo "$src_hash" > install/.bench-src
 fi
 say "ready"
+if [ $cfd -eq 1 ]; then
+  exec 9>&-      # the CFD set-up has its own lock; release the venv's
+  bash "$root/tools/setup_cfd.sh"
+fi

@@ -345,6 +345,7 @@ FLUID_MODELS = {
     'pendulum': _pendulum,
     'two_mode': _two_mode,
     'multimodal': 'slosh_sim.fluid_multimodal:make_multimodal',   # issue 5, nonlinear multimodal
+    'openfoam': 'slosh_sim.fluid_openfoam:make_openfoam',   # interFoam in lockstep (--cfd set-up)
 }
 
 

@@ -1,0 +1,920 @@
+"""The liquid as a volume-of-fluid CFD: OpenFOAM's interFoam in lockstep with the caller.
+
+The case is generated from the plant case: a 2-D x-z slice whose first mode has the cylinder's
+frequency (width ``pi R / xi_1``, the case's fill height; the fast option, ``geometry='slice2d'``)
+or the upright cylinder itself (an O-grid made by blockMesh, ``geometry='cylinder'``). interFoam
+runs on a static mesh in the tank frame: the tank's acceleration enters as the body force
+``g = (-a, 0, -g_z)``. A function object compiled once by ``./bench setup --cfd``
+(``tools/cfd/sloshFifoCouple``, loaded with ``libs``) sets it in memory before every solver step
+and writes the loads back, one text line each way over two named pipes per step, both sides
+blocking: the solver and this process advance together (lockstep).
+
+Coupling in time. The solver steps ``couple_dt`` (default 5 ms). ``step(dt, a)`` collects the
+caller's steps; when ``couple_dt`` is full, the solver advances over it with the time-weighted
+mean acceleration (the exact impulse) and returns the loads at its end, which is the caller's
+present time. Between exchanges (a caller at 1 kHz) the load is the last CFD load with its
+instantaneous part replaced: ``F = -m_L a + s F_rel``, where ``F_rel = F_cfd - F_rigid(a_cfd)``
+(the CFD load less that of the whole liquid moving rigidly, i.e. what the relative motion adds)
+is extrapolated linearly over the interval. So the rigid response to a is exact at every step and
+the slosh part lags by at most O(couple_dt^2).
+
+Loads: pressure on every wall, ``sum (p - p_ref) S_f`` and its moment about the bottom centre
+(wall shear of the laminar boundary layer, ~1e-3 of the slosh force, is left out). The 2-D slice
+gives loads per metre of depth; they are mapped to the cylinder with the same split:
+``F = F_rigid,case(a) + s F_rel`` with ``s = m_1(case) / m_1(slice)`` (Dodge's first-mode slosh
+masses), which maps the first mode exactly (same frequency, same slosh mass, same mode height:
+the vertical structure cosh k(z + h) is the same for both) and the higher modes approximately.
+
+Truth (first mode). ``S_x = rho int alpha x dV`` is the liquid's first moment: with the free
+surface zeta, ``S_x = rho int x zeta dA = sum_n m_n Delta_n`` (the momentum equivalence in
+``slosh_sim.fluid``), so ``Delta = S_x / m_1`` is the first-mode displacement up to the higher
+modes' share ``m_n Delta_n / m_1`` (m_2 / m_1 = 0.03 at 600 l), and ``Delta' = P_x / m_1`` with
+``P_x = rho int alpha u_x dV`` the liquid's momentum relative to the tank (the solver's velocity
+is the relative one). ``energy`` is the first-mode energy ``(k Delta^2 + m_s Delta'^2) / 2`` with
+the case's k and m_s, ``amplitude = sqrt(2 energy / k)``; the CFD's full energy (kinetic plus
+potential, zero at rest) is ``energy_cfd()``. ``wall_elevation()`` is the measured first azimuthal
+harmonic of the wall wave height (``sum alpha S_x`` over the wall / (pi R), or / 2 D in 2-D).
+
+The case's spring constant is followed like the multimodal model does (``follow_case_k``): the
+solver's vertical gravity is ``g k_case / k_geometry``, which puts the first mode at the case's
+frequency; the rigid loads use the true g. The case's damping is not followed (the CFD has its
+own viscous and numerical damping).
+
+Run directory (``run_dir``, default ``runs/cfd/<stamp>-<geometry>`` in the checkout): the
+OpenFOAM case, ``log.interFoam``, ``coupling.dat`` (every exchange), fields at
+``snapshot_times`` and ``free_surface.png`` (alpha = 0.5 isolines). Progress (simulated time,
+wall time, expected end when ``duration`` is given) goes to stderr and ``progress.log``.
+"""
+import atexit
+from datetime import datetime, timedelta
+import errno
+import fcntl
+import math
+import os
+from pathlib import Path
+import re
+import select
+import shutil
+import subprocess
+import sys
+import time
+import weakref
+
+import numpy as np
+from scipy.special import jv, jvp
+
+from slosh_model import dodge
+from slosh_sim.fluid import FluidModelError, FluidTruth, wall_wave_height_per_displacement
+
+SETUP_HINT = './bench setup --cfd'
+LIBRARY = 'libsloshFifoCouple.so'
+RHO_AIR = 1.0
+NU_AIR = 1.48e-5
+# cells: slice2d (nx, nz_water, nz_air); cylinder (n across the diameter, nz_water, nz_air)
+RESOLUTIONS = {
+    ('slice2d', 'coarse'): (30, 10, 10),
+    ('slice2d', 'default'): (60, 20, 24),
+    ('slice2d', 'fine'): (120, 40, 48),
+    ('cylinder', 'coarse'): (20, 8, 8),
+    ('cylinder', 'default'): (28, 12, 12),
+    ('cylinder', 'fine'): (40, 16, 18),
+}
+
+
+class OpenFOAMNotAvailable(FluidModelError):
+    """OpenFOAM or the project's coupling library is not installed here."""
+
+
+# --- where things are ---------------------------------------------------------------------------
+
+def cfd_home():
+    """The directory ``./bench setup --cfd`` filled (``$SLOSH_CFD_HOME`` or ``.cfd`` in the
+    checkout this module or the working directory is in), or None."""
+    env = os.environ.get('SLOSH_CFD_HOME')
+    if env:
+        return Path(env)
+    for start in (Path(__file__).resolve(), Path.cwd().resolve()):
+        for d in (start, *start.parents):
+            if (d / '.cfd' / 'lib' / LIBRARY).is_file():
+                return d / '.cfd'
+    return None
+
+
+def availability():
+    """(True, '') if the OpenFOAM fluid can run here, else (False, why)."""
+    if shutil.which('interFoam') is None or shutil.which('blockMesh') is None:
+        return False, f'OpenFOAM (interFoam) is not installed; run {SETUP_HINT}'
+    home = cfd_home()
+    if home is None:
+        return False, (f'the coupling library {LIBRARY} is not built (no .cfd/lib/{LIBRARY} '
+                       f'here, SLOSH_CFD_HOME unset); run {SETUP_HINT}')
+    return True, ''
+
+
+def solver_env():
+    """Environment for Debian's openfoam package (its etc/bashrc leaves these unset)."""
+    env = dict(os.environ)
+    env.update(WM_PROJECT_DIR='/usr/share/openfoam', WM_PROJECT='OpenFOAM',
+               FOAM_LIBBIN='/usr/lib', FOAM_APPBIN='/usr/bin', FOAM_SIGFPE='true',
+               OMP_NUM_THREADS='1')
+    return env
+
+
+def _checkout_root(home):
+    return home.parent if home is not None and home.name == '.cfd' else Path.cwd()
+
+
+# --- case generation ------------------------------------------------------------------------------
+
+_HEADER = 'FoamFile {{ version 2.0; format ascii; class {cls}; object {obj}; }}\n'
+
+
+def _foam(cls, obj, body):
+    return _HEADER.format(cls=cls, obj=obj) + body
+
+
+def _layers(h, height, nzw, nza, air_expansion):
+    """z of the cell faces: nzw uniform layers in the water, nza in the air growing by
+    ``air_expansion`` (last / first cell) towards the lid (blockMesh's simple grading)."""
+    zw = np.linspace(0.0, h, nzw + 1)
+    if nza == 1 or air_expansion == 1:
+        za = np.linspace(h, height, nza + 1)
+    else:
+        r = air_expansion ** (1.0 / (nza - 1))
+        sizes = r ** np.arange(nza)
+        za = h + (height - h) * np.concatenate(([0.0], np.cumsum(sizes) / sizes.sum()))
+    return np.concatenate((zw, za[1:]))
+
+
+class CaseGeometry:
+    """The CFD's tank: a 2-D slice (``slice2d``) or the cylinder (``cylinder``), its mesh and the
+    first-mode quantities of the CFD's own liquid (Dodge's formulas for that geometry)."""
+
+    def __init__(self, case, geometry='slice2d', resolution='default', air_expansion=None):
+        tank = case.tank
+        self.kind = geometry
+        self.h = case.fill_height
+        self.height = tank.height
+        self.rho = case.rho
+        if geometry not in ('slice2d', 'cylinder'):
+            raise FluidModelError(f"openfoam: geometry must be 'slice2d' or 'cylinder', "
+                                  f"got {geometry!r}")
+        if isinstance(resolution, str):
+            key = (geometry, resolution)
+            if key not in RESOLUTIONS:
+                raise FluidModelError(f'openfoam: resolution {resolution!r} unknown; known: '
+                                      f'coarse, default, fine, or a tuple of cell counts')
+            cells = RESOLUTIONS[key]
+        else:
+            cells = tuple(int(c) for c in resolution)
+        self.cells = cells
+        if geometry == 'slice2d':
+            if len(cells) != 3:
+                raise FluidModelError('openfoam slice2d: cells are (nx, nz_water, nz_air)')
+            if tank.kind == 'cylinder':
+                xi = dodge.cylinder_roots(1)[0]
+                self.width = math.pi * tank.radius / xi        # same first-mode k = xi / R
+                self.depth = 1.0                               # loads per metre
+            else:
+                self.width, self.depth = tank.length, tank.width
+            self.k1 = math.pi / self.width
+            self.m_water = self.rho * self.width * self.depth * self.h
+            mode = dodge.rectangular_modes(self.width, self.h, self.m_water, 1, case.g)[0]
+            self.air_expansion = 1.0 if air_expansion is None else air_expansion
+        else:
+            if tank.kind != 'cylinder':
+                raise FluidModelError('openfoam: geometry cylinder needs a cylinder case')
+            if len(cells) != 3:
+                raise FluidModelError('openfoam cylinder: cells are (n across the diameter, '
+                                      'nz_water, nz_air)')
+            self.radius = tank.radius
+            self.k1 = dodge.cylinder_roots(1)[0] / tank.radius
+            self.air_expansion = 1.0 if air_expansion is None else air_expansion
+            self.g = case.g
+            self.set_water_mass(case.m_liquid)
+            mode = None
+        if mode is not None:
+            self.m1 = mode.mass                 # first-mode slosh mass of the CFD's liquid
+            self.omega1 = mode.omega            # at the true g
+        nzw, nza = cells[-2], cells[-1]
+        self.z_faces = _layers(self.h, self.height, nzw, nza, self.air_expansion)
+
+    def set_water_mass(self, m_water):
+        """The cylinder's liquid mass as meshed (the staircase wall holds a little more or less
+        than pi R^2 h): Dodge's first mode for that mass."""
+        self.m_water = float(m_water)
+        mode = dodge.cylinder_modes(self.radius, self.h, self.m_water, 1, self.g)[0]
+        self.m1, self.omega1 = mode.mass, mode.omega
+
+    @property
+    def patches_2d(self):
+        return self.kind == 'slice2d'
+
+    def wall_elevation_from(self, wx):
+        """First azimuthal harmonic of the wall wave height from sum alpha S_x over the wall."""
+        if self.kind == 'slice2d':
+            return wx / (2.0 * self.depth)
+        return wx / (math.pi * self.radius)
+
+    def surface_amplitude(self, displacement):
+        """Wall wave height of the first mode with first-moment displacement ``displacement``
+        (m_1 Delta = rho int x eta dA for the CFD's own liquid)."""
+        if self.kind == 'slice2d':
+            return self.m1 * self.k1 ** 2 * displacement / (2.0 * self.rho * self.depth)
+        xi = self.k1 * self.radius
+        return self.m1 * xi * jv(1, xi) * displacement / (
+            self.rho * math.pi * self.radius ** 3 * jv(2, xi))
+
+    def mode_fields(self, c, displacement, velocity):
+        """Free-surface height above the still level and velocity (u, v, w) at cell centres
+        ``c`` (N x 3) of the first mode with first-moment displacement / velocity (linear
+        potential flow: zeta = A f, phi = A' f cosh(k z) / (k sinh(k h)), z from the bottom)."""
+        a, ad = self.surface_amplitude(displacement), self.surface_amplitude(velocity)
+        k, h = self.k1, self.h
+        x, y, z = c[:, 0], c[:, 1], c[:, 2]
+        ch = np.cosh(k * np.minimum(z, h)) / np.sinh(k * h)
+        sh = np.sinh(k * np.minimum(z, h)) / np.sinh(k * h)
+        if self.kind == 'slice2d':
+            f = np.sin(k * x)
+            u = ad * np.cos(k * x) * ch
+            v = np.zeros_like(x)
+            w = ad * f * sh
+        else:
+            r = np.hypot(x, y)
+            th = np.arctan2(y, x)
+            xi = k * self.radius
+            f = jv(1, k * r) / jv(1, xi) * np.cos(th)
+            ur = ad * jvp(1, k * r) / jv(1, xi) * np.cos(th) * ch
+            with np.errstate(invalid='ignore', divide='ignore'):
+                ut = np.where(r > 1e-9, -ad * jv(1, k * r) / (k * r) / jv(1, xi) * np.sin(th) * ch,
+                              0.0)
+            u = ur * np.cos(th) - ut * np.sin(th)
+            v = ur * np.sin(th) + ut * np.cos(th)
+            w = ad * f * sh
+        return a * f, np.column_stack((u, v, w))
+
+    # ---- dictionaries
+    def block_mesh_dict(self):
+        nzw, nza = self.cells[-2], self.cells[-1]
+        zg = f'(({self.h:.10g} {nzw} 1) ({self.height - self.h:.10g} {nza} {self.air_expansion:.6g}))'
+        H = self.height
+        if self.kind == 'slice2d':
+            nx = self.cells[0]
+            w2, d2 = self.width / 2.0, self.depth / 2.0
+            body = f"""scale 1;
+vertices
+(
+    ({-w2:.10g} {-d2:.10g} 0) ({w2:.10g} {-d2:.10g} 0) ({w2:.10g} {d2:.10g} 0) ({-w2:.10g} {d2:.10g} 0)
+    ({-w2:.10g} {-d2:.10g} {H:.10g}) ({w2:.10g} {-d2:.10g} {H:.10g}) ({w2:.10g} {d2:.10g} {H:.10g}) ({-w2:.10g} {d2:.10g} {H:.10g})
+);
+blocks ( hex (0 1 2 3 4 5 6 7) ({nx} 1 {nzw + nza}) simpleGrading (1 1 {zg}) );
+edges ();
+boundary
+(
+    walls {{ type wall; faces ((0 4 7 3) (1 2 6 5) (0 3 2 1) (4 5 6 7)); }}
+    frontBack {{ type empty; faces ((0 1 5 4) (3 7 6 2)); }}
+);
+"""
+            return _foam('dictionary', 'blockMeshDict', body)
+        # the cylinder: a Cartesian box cut to the cells whose centre is inside the circle
+        # (topoSet + subsetMesh, staircase wall). An O-grid made by blockMesh diverged in the air
+        # within a few steps under a tilted g, whatever the inner square, grading or time step.
+        n = self.cells[0]
+        R = self.radius
+        body = f"""scale 1;
+vertices
+(
+    ({-R:.10g} {-R:.10g} 0) ({R:.10g} {-R:.10g} 0) ({R:.10g} {R:.10g} 0) ({-R:.10g} {R:.10g} 0)
+    ({-R:.10g} {-R:.10g} {H:.10g}) ({R:.10g} {-R:.10g} {H:.10g}) ({R:.10g} {R:.10g} {H:.10g}) ({-R:.10g} {R:.10g} {H:.10g})
+);
+blocks ( hex (0 1 2 3 4 5 6 7) ({n} {n} {nzw + nza}) simpleGrading (1 1 {zg}) );
+edges ();
+defaultPatch {{ name walls; type wall; }}
+boundary ();
+"""
+        return _foam('dictionary', 'blockMeshDict', body)
+
+
+def _field(cls, obj, dims, internal, walls, empty):
+    bnd = f'    walls {{ {walls} }}\n'
+    if empty:
+        bnd += '    frontBack { type empty; }\n'
+    return _foam(cls, obj, f'dimensions {dims};\ninternalField {internal};\nboundaryField\n{{\n'
+                           f'{bnd}}}\n')
+
+
+def _write_case(run, geo, case, gz, couple_dt, substeps, end_time, lib):
+    """The OpenFOAM case in ``run`` (system, constant, 0.orig)."""
+    for d in ('system', 'constant', '0.orig'):
+        (run / d).mkdir(parents=True, exist_ok=True)
+    (run / 'system' / 'blockMeshDict').write_text(geo.block_mesh_dict())
+    if geo.kind == 'cylinder':
+        (run / 'system' / 'topoSetDict').write_text(_foam('dictionary', 'topoSetDict', f"""
+actions
+(
+    {{ name tank; type cellSet; action new; source cylinderToCell;
+       p1 (0 0 -1); p2 (0 0 {geo.height + 1:.10g}); radius {geo.radius:.10g}; }}
+);
+"""))
+    dt = couple_dt / substeps
+    ctrl = f"""application interFoam;
+startFrom startTime; startTime 0; stopAt endTime; endTime {end_time:.10g};
+deltaT {dt:.12g}; adjustTimeStep no; maxCo 1; maxAlphaCo 1; maxDeltaT {dt:.12g};
+writeControl timeStep; writeInterval 100000000; purgeWrite 0;
+writeFormat ascii; writePrecision 8; writeCompression off;
+timeFormat general; timePrecision 8;
+runTimeModifiable no;
+libs ("{lib}");
+functions
+{{
+    sloshCouple
+    {{
+        type sloshFifoCouple;
+        executeControl timeStep; executeInterval {substeps};
+        writeControl timeStep; writeInterval 100000000;
+        gz {gz:.12g};
+        rhoWater {case.rho:.10g};
+        pRef 1e5;
+        CofR (0 0 0);
+        alpha alpha.water;
+    }}
+}}
+"""
+    (run / 'system' / 'controlDict').write_text(_foam('dictionary', 'controlDict', ctrl))
+    (run / 'system' / 'fvSchemes').write_text(_foam('dictionary', 'fvSchemes', """
+ddtSchemes { default Euler; }
+gradSchemes { default Gauss linear; }
+divSchemes
+{
+    div(rhoPhi,U)  Gauss linearUpwind grad(U);
+    div(phi,alpha) Gauss vanLeer;
+    div(phirb,alpha) Gauss linear;
+    div(((rho*nuEff)*dev2(T(grad(U))))) Gauss linear;
+}
+laplacianSchemes { default Gauss linear corrected; }
+interpolationSchemes { default linear; }
+snGradSchemes { default corrected; }
+"""))
+    ncorr = 0 if geo.kind == 'slice2d' else 1
+    (run / 'system' / 'fvSolution').write_text(_foam('dictionary', 'fvSolution', f"""
+solvers
+{{
+    "alpha.water.*" {{ nAlphaCorr 1; nAlphaSubCycles 1; cAlpha 1; MULESCorr yes; nLimiterIter 3;
+                      solver smoothSolver; smoother symGaussSeidel; tolerance 1e-8; relTol 0; }}
+    "pcorr.*"  {{ solver PCG; preconditioner DIC; tolerance 1e-5; relTol 0; }}
+    p_rgh      {{ solver GAMG; smoother DIC; tolerance 1e-7; relTol 0.05; }}
+    p_rghFinal {{ $p_rgh; relTol 0; }}
+    "U.*"      {{ solver smoothSolver; smoother symGaussSeidel; tolerance 1e-7; relTol 0; }}
+}}
+PIMPLE
+{{
+    momentumPredictor no;
+    nOuterCorrectors 1;
+    nCorrectors 3;
+    nNonOrthogonalCorrectors {ncorr};
+    correctPhi no;
+    pRefPoint (0 0 {geo.height * 0.97:.10g});
+    pRefValue 1e5;
+}}
+relaxationFactors {{ equations {{ ".*" 1; }} }}
+"""))
+    (run / 'constant' / 'g').write_text(_foam(
+        'uniformDimensionedVectorField', 'g',
+        f'dimensions [0 1 -2 0 0 0 0];\nvalue (0 0 {-gz:.12g});\n'))
+    (run / 'constant' / 'transportProperties').write_text(_foam('dictionary', 'transportProperties', f"""
+phases (water air);
+water {{ transportModel Newtonian; nu {case_nu(case):.6g}; rho {case.rho:.10g}; }}
+air   {{ transportModel Newtonian; nu {NU_AIR:.6g}; rho {RHO_AIR:.6g}; }}
+sigma 0;   // capillarity is irrelevant at this scale and gives parasitic air currents
+"""))
+    (run / 'constant' / 'turbulenceProperties').write_text(
+        _foam('dictionary', 'turbulenceProperties', 'simulationType laminar;\n'))
+    empty = geo.patches_2d
+    z = '[0 0 0 0 0 0 0]'
+    fields = {
+        'U': _field('volVectorField', 'U', '[0 1 -1 0 0 0 0]', 'uniform (0 0 0)',
+                    'type noSlip;', empty),
+        'p': _field('volScalarField', 'p', '[1 -1 -2 0 0 0 0]', 'uniform 1e5',
+                    'type calculated; value $internalField;', empty),
+        'p_rgh': _field('volScalarField', 'p_rgh', '[1 -1 -2 0 0 0 0]', 'uniform 1e5',
+                        'type fixedFluxPressure; value $internalField;', empty),
+        'alpha.water': _field('volScalarField', 'alpha.water', z, 'uniform 0',
+                              'type zeroGradient;', empty),
+    }
+    for name, text in fields.items():
+        (run / '0.orig' / name).write_text(text)
+
+
+def case_nu(case):
+    """Kinematic viscosity of the case's liquid (the case file has it; PlantCase does not keep
+    it, so water's)."""
+    return getattr(case, 'nu', dodge.NU_WATER)
+
+
+def _read_vectors(path):
+    """internalField of an ascii volVectorField (nonuniform List<vector>)."""
+    text = Path(path).read_text()
+    m = re.search(r'internalField\s+nonuniform\s+List<vector>\s*(\d+)\s*\(', text)
+    if not m:
+        raise FluidModelError(f'openfoam: cannot read the cell centres in {path}')
+    n = int(m.group(1))
+    body = text[m.end():]
+    vals = np.array(body[:body.index(')\n)') + 1].replace('(', ' ').replace(')', ' ').split(),
+                    dtype=float)
+    return vals[:3 * n].reshape(n, 3)
+
+
+def read_scalar_field(path):
+    """internalField of an ascii volScalarField (uniform or nonuniform)."""
+    text = Path(path).read_text()
+    m = re.search(r'internalField\s+nonuniform\s+List<scalar>\s*(\d+)\s*\(', text)
+    if m:
+        n = int(m.group(1))
+        return np.array(text[m.end():].split(')', 1)[0].split(), dtype=float)[:n]
+    m = re.search(r'internalField\s+uniform\s+([-+0-9.eE]+)', text)
+    if m:
+        return float(m.group(1))
+    raise FluidModelError(f'openfoam: cannot read {path}')
+
+
+def _list_field(cls, obj, dims, values, empty, walls):
+    if values.ndim == 1:
+        items = '\n'.join(f'{v:.10g}' for v in values)
+        internal = f'nonuniform List<scalar>\n{len(values)}\n(\n{items}\n)'
+    else:
+        items = '\n'.join(f'({u:.10g} {v:.10g} {w:.10g})' for u, v, w in values)
+        internal = f'nonuniform List<vector>\n{len(values)}\n(\n{items}\n)'
+    return _field(cls, obj, dims, internal, walls, empty)
+
+
+# --- the model ------------------------------------------------------------------------------------
+
+_COLUMNS = ('k', 't', 'Fx', 'Fy', 'Fz', 'Mx', 'My', 'Mz', 'Sx', 'Px', 'Wx', 'KE', 'PE', 'Vw')
+
+
+class OpenFOAMFluid:
+    """interFoam in lockstep (module docstring). ``geometry`` 'slice2d' or 'cylinder';
+    ``resolution`` 'coarse' | 'default' | 'fine' or a tuple of cell counts (``RESOLUTIONS``);
+    ``couple_dt`` the solver step and exchange interval (s), ``substeps`` solver steps per
+    exchange; ``duration`` (s, optional) only for the progress line's expected end."""
+
+    name = 'openfoam'
+
+    def __init__(self, case, geometry='slice2d', resolution='default', couple_dt=0.005,
+                 substeps=1, run_dir=None, follow_case_k=True, snapshot_times=(),
+                 duration=None, progress=True, progress_every_s=15.0, end_time=1.0e5,
+                 air_expansion=None):
+        ok, why = availability()
+        if not ok:
+            raise OpenFOAMNotAvailable(f'fluid model openfoam: {why}')
+        for name, value in (('couple_dt', couple_dt), ('substeps', substeps)):
+            if not (math.isfinite(value) and value > 0):
+                raise FluidModelError(f'openfoam: {name} must be positive, got {value!r}')
+        self.case = case
+        self.geo = CaseGeometry(case, geometry, resolution, air_expansion)
+        self.couple_dt = float(couple_dt)
+        self.substeps = int(substeps)
+        self.g = case.g
+        k_geo = self._k_geometry(case)
+        self.gz = case.g * case.k / k_geo if follow_case_k else case.g
+        self.omega1 = self.geo.omega1 * math.sqrt(self.gz / case.g)   # of the CFD's liquid
+        self.scale = case.m_s / self.geo.m1 if geometry == 'slice2d' else case.m_liquid / self.geo.m_water
+        self.m_liquid = case.m_liquid
+        self.snapshot_times = tuple(sorted(float(t) for t in snapshot_times))
+        self.duration = duration
+        self.progress = progress
+        self.progress_every_s = float(progress_every_s)
+        self.end_time = float(end_time)
+        self._eta_per_delta = wall_wave_height_per_displacement(case, 0)
+        self._half_width = case.tank.radius if case.tank.kind == 'cylinder' else case.tank.length / 2
+        home = cfd_home()
+        self.library = home / 'lib' / LIBRARY
+        if run_dir is None:
+            stamp = datetime.now().strftime('%Y%m%d-%H%M%S-%f')
+            run_dir = _checkout_root(home) / 'runs' / 'cfd' / f'{stamp}-{geometry}'
+        self.run_dir = Path(run_dir).resolve()
+        self.proc = None
+        self._finalizer = None
+        self._prepare()
+        self.reset()
+
+    @staticmethod
+    def _k_geometry(case):
+        tank = case.tank
+        if tank.kind == 'cylinder':
+            mode = dodge.cylinder_modes(tank.radius, case.fill_height, case.m_liquid, 1, case.g)[0]
+        else:
+            mode = dodge.rectangular_modes(tank.length, case.fill_height, case.m_liquid, 1, case.g)[0]
+        return mode.k
+
+    # ---- set-up
+    def _run_tool(self, *cmd):
+        log = self.run_dir / f'log.{cmd[0]}'
+        with open(log, 'w') as f:
+            rc = subprocess.call(list(cmd) + ['-case', str(self.run_dir)], stdout=f,
+                                 stderr=subprocess.STDOUT, env=solver_env())
+        if rc != 0:
+            tail = log.read_text()[-2000:]
+            raise FluidModelError(f'openfoam: {cmd[0]} failed (rc {rc}), {log}:\n{tail}')
+
+    def _prepare(self):
+        run = self.run_dir
+        if run.exists():
+            shutil.rmtree(run)
+        run.mkdir(parents=True)
+        _write_case(run, self.geo, self.case, self.gz, self.couple_dt, self.substeps,
+                    self.end_time, self.library)
+        self._run_tool('blockMesh')
+        if self.geo.kind == 'cylinder':
+            self._run_tool('topoSet')
+            self._run_tool('subsetMesh', 'tank', '-patch', 'walls', '-overwrite')
+        shutil.rmtree(run / '0', ignore_errors=True)
+        shutil.copytree(run / '0.orig', run / '0')
+        self._run_tool('postProcess', '-funcs', '(writeCellCentres writeCellVolumes)', '-time', '0')
+        self.centres = _read_vectors(run / '0' / 'C')
+        volumes = read_scalar_field(run / '0' / 'V')
+        if self.geo.kind == 'cylinder':
+            self.geo.set_water_mass(self.case.rho * float(np.sum(volumes[self.centres[:, 2] < self.geo.h])))
+            self.scale = self.case.m_liquid / self.geo.m_water
+            self.omega1 = self.geo.omega1 * math.sqrt(self.gz / self.case.g)
+        for extra in ('C', 'Cx', 'Cy', 'Cz', 'V'):
+            (run / '0' / extra).unlink(missing_ok=True)
+        zf = self.geo.z_faces
+        layer = np.clip(np.searchsorted(zf, self.centres[:, 2]) - 1, 0, len(zf) - 2)
+        self._z_lo, self._z_hi = zf[layer], zf[layer + 1]
+        self.n_cells = len(self.centres)
+
+    def _initial_fields(self, displacement, velocity):
+        eta, vel = self.geo.mode_fields(self.centres, displacement, velocity)
+        level = self.geo.h + eta
+        alpha = np.clip((level - self._z_lo) / (self._z_hi - self._z_lo), 0.0, 1.0)
+        vel = vel * (self.centres[:, 2] < level)[:, None]
+        empty = self.geo.patches_2d
+        z0 = self.run_dir / '0'
+        (z0 / 'alpha.water').write_text(_list_field(
+            'volScalarField', 'alpha.water', '[0 0 0 0 0 0 0]', alpha, empty, 'type zeroGradient;'))
+        if velocity != 0.0:
+            (z0 / 'U').write_text(_list_field('volVectorField', 'U', '[0 1 -1 0 0 0 0]', vel,
+                                              empty, 'type noSlip;'))
+        else:
+            shutil.copy(self.run_dir / '0.orig' / 'U', z0 / 'U')
+
+    # ---- solver process and pipes
+    def _start(self):
+        run = self.run_dir
+        for name in ('fifo_out', 'fifo_in'):
+            p = run / name
+            if p.exists():
+                p.unlink()
+            os.mkfifo(p, 0o600)
+        self._log = open(run / 'log.interFoam', 'w')
+        self.proc = subprocess.Popen(['interFoam', '-case', str(run)], stdout=self._log,
+                                     stderr=subprocess.STDOUT, env=solver_env(),
+                                     start_new_session=True)
+        self._finalizer = weakref.finalize(self, _kill, self.proc)
+        self._rfd = os.open(run / 'fifo_out', os.O_RDONLY | os.O_NONBLOCK)
+        t0 = time.monotonic()
+        while True:     # the solver opens fifo_out, then fifo_in (as the function object does)
+            try:
+                self._wfd = os.open(run / 'fifo_in', os.O_WRONLY | os.O_NONBLOCK)
+                break
+            except OSError as err:
+                if err.errno != errno.ENXIO:
+                    raise
+            if self.proc.poll() is not None:
+                raise FluidModelError(f'openfoam: interFoam ended before the coupling started '
+                                      f'(rc {self.proc.returncode}):\n{self._log_tail()}')
+            if time.monotonic() - t0 > 600:
+                raise FluidModelError('openfoam: interFoam did not open the pipes in 600 s')
+            time.sleep(0.02)
+        for fd in (self._rfd, self._wfd):
+            fcntl.fcntl(fd, fcntl.F_SETFL, fcntl.fcntl(fd, fcntl.F_GETFL) & ~os.O_NONBLOCK)
+        self._buf = b''
+        self._dat = open(run / 'coupling.dat', 'w')
+        self._dat.write('# ' + ' '.join(_COLUMNS) + ' a_next wall_s\n')
+
+    def _log_tail(self, n=3000):
+        try:
+            self._log.flush()
+            return (self.run_dir / 'log.interFoam').read_text()[-n:]
+        except OSError:
+            return ''
+
+    def _recv(self):
+        while b'\n' not in self._buf:
+            ready, _, _ = select.select([self._rfd], [], [], 2.0)
+            if not ready:
+                if self.proc.poll() is not None:
+                    raise FluidModelError(f'openfoam: interFoam ended (rc {self.proc.returncode})'
+                                          f':\n{self._log_tail()}')
+                continue
+            chunk = os.read(self._rfd, 65536)
+            if not chunk:
+                self.proc.wait(timeout=30)
+                raise FluidModelError(f'openfoam: interFoam closed the pipe (rc '
+                                      f'{self.proc.returncode}):\n{self._log_tail()}')
+            self._buf += chunk
+        line, self._buf = self._buf.split(b'\n', 1)
+        vals = np.array(line.split(), dtype=float)
+        if len(vals) != len(_COLUMNS) or not np.all(np.isfinite(vals)):
+            raise FluidModelError(f'openfoam: bad line from the solver: {line!r} (diverged?)\n'
+                                  f'{self._log_tail()}')
+        return vals
+
+    def _send(self, cmd, a=0.0):
+        msg = f'{cmd} {a:.17g}\n' if cmd != 'Q' else 'Q\n'
+        try:
+            os.write(self._wfd, msg.encode())
+        except BrokenPipeError:
+            raise FluidModelError(f'openfoam: interFoam is gone:\n{self._log_tail()}') from None
+
+    def _stop(self):
+        if self.proc is None:
+            return
+        self._dat.write(' '.join(f'{v:.10g}' for v in self._rows[-1]) +
+                        f' nan {time.monotonic() - self._wall0:.3f}\n')
+        self._report(final=True)
+        if self.proc.poll() is None:
+            try:
+                self._send('Q')
+                self.proc.wait(timeout=60)
+            except (FluidModelError, subprocess.TimeoutExpired):
+                _kill(self.proc)
+        for fd in (self._rfd, self._wfd):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self._dat.close()
+        self._log.close()
+        if self._finalizer is not None:
+            self._finalizer.detach()
+        self.proc = None
+
+    def close(self):
+        """Stop the solver (cleanly: it ends after the current exchange) and draw the snapshots."""
+        self._stop()
+        if self.snapshot_times and not getattr(self, '_drawn', False):
+            self._drawn = True
+            try:
+                plot_snapshots(self, self.run_dir / 'free_surface.png')
+            except Exception as err:  # noqa: BLE001 - a picture must not cost the run
+                print(f'openfoam: free-surface picture not drawn: {err}', file=sys.stderr)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ---- the fluid model interface
+    def reset(self, displacement=0.0, velocity=0.0):
+        displacement, velocity = float(displacement), float(velocity)
+        if not (math.isfinite(displacement) and math.isfinite(velocity)):
+            raise FluidModelError('openfoam: displacement and velocity must be finite')
+        self._stop()
+        for d in self.run_dir.iterdir():        # fields written by an earlier run
+            if d.is_dir() and d.name not in ('0', '0.orig', 'constant', 'system'):
+                try:
+                    float(d.name)
+                    shutil.rmtree(d)
+                except ValueError:
+                    pass
+        self._initial_fields(displacement, velocity)
+        self._start()
+        self.time = 0.0                 # caller's time
+        self.t_cfd = 0.0                # solver's time (last exchange)
+        self._acc_t = 0.0               # caller's time since the last exchange
+        self._acc_int = 0.0             # int a dt since the last exchange
+        self.acceleration = 0.0
+        self._a_cfd = 0.0               # acceleration the solver used in its last interval
+        self._snap = list(self.snapshot_times)
+        self.snapshots = []             # (time, directory name)
+        self._wall0 = time.monotonic()
+        self._last_progress = self._wall0
+        row = self._recv()
+        self._first = row
+        self._pe_rest = row[_COLUMNS.index('PE')] - self._pe_offset(displacement)
+        self._rows = [row]
+        self.history = [row]
+        # the solver's pressure at the start time is not yet its solution (it has the initial
+        # p_rgh), so the loads at t = 0 are linear theory's for the initial first mode at rest
+        self._rel_now = self._rel_initial(displacement)
+        self._rel_prev = self._rel_now
+        self._truth_now = self._truth_parts(row)
+
+    def _pe_offset(self, displacement):
+        """Potential energy of the initial first-mode surface above rest (linear theory)."""
+        return 0.5 * self.geo.m1 * self.omega1 ** 2 * displacement ** 2
+
+    def _rel_initial(self, displacement):
+        """(Fx, Fz, My) of the first mode held at ``displacement`` (at rest), linear theory for
+        the CFD's liquid: k Delta and (H_1 k + m_1 g_z) Delta."""
+        geo = self.geo
+        k1 = geo.m1 * self.omega1 ** 2
+        h1 = geo.h * (1.0 - math.tanh(geo.k1 * geo.h / 2.0) / (geo.k1 * geo.h))
+        return np.array((k1 * displacement, 0.0, (h1 * k1 + geo.m1 * self.gz) * displacement))
+
+    def _rel(self, row, a):
+        """(Fx, Fz, My) of the CFD less those of its whole fluid moving rigidly under a."""
+        geo = self.geo
+        m_w = self.case.rho * row[_COLUMNS.index('Vw')]
+        m_air = RHO_AIR * row[_COLUMNS.index('Vw')] * (geo.height - geo.h) / geo.h
+        fx = row[2] + (m_w + m_air) * a
+        fz = row[4] + (m_w + m_air) * self.gz
+        my = row[6] + a * (m_w * geo.h / 2.0 + m_air * (geo.h + geo.height) / 2.0)
+        return np.array((fx, fz, my))
+
+    def _truth_parts(self, row):
+        m1 = self.geo.m1
+        return (row[_COLUMNS.index('Sx')] / m1, row[_COLUMNS.index('Px')] / m1)
+
+    def step(self, dt, tank_acceleration):
+        dt = float(dt)
+        a = float(tank_acceleration)
+        if not (math.isfinite(dt) and dt > 0):
+            raise FluidModelError(f'dt must be positive and finite, got {dt!r}')
+        if not math.isfinite(a):
+            raise FluidModelError(f'tank_acceleration must be finite, got {a!r}')
+        if self.proc is None:
+            raise FluidModelError('openfoam: the solver is stopped (closed); call reset()')
+        eps = 1e-9 * self.couple_dt
+        remaining = dt
+        while remaining > eps:
+            piece = min(self.couple_dt - self._acc_t, remaining)
+            self._acc_int += a * piece
+            self._acc_t += piece
+            remaining -= piece
+            if self._acc_t >= self.couple_dt - eps:
+                self._exchange(self._acc_int / self._acc_t)
+        self.time += dt
+        self.acceleration = a
+
+    def _exchange(self, a_mean):
+        cmd = 'A'
+        if self._snap and self.t_cfd >= self._snap[0] - 0.5 * self.couple_dt:
+            cmd = 'W'
+            self.snapshots.append((self.t_cfd, None))
+            self._snap.pop(0)
+        self._send(cmd, a_mean)
+        row = self._recv()
+        if cmd == 'W':
+            self.snapshots[-1] = (self.snapshots[-1][0], _time_dir_name(self.run_dir, self.snapshots[-1][0]))
+        self._dat.write(' '.join(f'{v:.10g}' for v in self._rows[-1]) +
+                        f' {a_mean:.10g} {time.monotonic() - self._wall0:.3f}\n')
+        self._rows = [row]
+        self.history.append(row)
+        self._a_cfd = a_mean
+        self.t_cfd = row[1]
+        self._rel_prev, self._rel_now = self._rel_now, self._rel(row, a_mean)
+        self._truth_now = self._truth_parts(row)
+        self._acc_t = 0.0
+        self._acc_int = 0.0
+        self._report()
+
+    def _report(self, final=False):
+        now = time.monotonic()
+        if not self.progress or (not final and now - self._last_progress < self.progress_every_s):
+            return
+        self._last_progress = now
+        wall = now - self._wall0
+        t = max(self.t_cfd, 1e-9)
+        line = (f'openfoam {self.geo.kind} {self.n_cells} cells: simulated {self.t_cfd:.2f} s, '
+                f'wall {wall:.0f} s ({wall / t:.1f} s per simulated s)')
+        if self.duration:
+            rest = max(self.duration - self.t_cfd, 0.0) * wall / t
+            end = datetime.now() + timedelta(seconds=rest)
+            line += f', expected end {end:%H:%M:%S} (of {self.duration:.1f} s)'
+        print(line, file=sys.stderr, flush=True)
+        with open(self.run_dir / 'progress.log', 'a') as f:
+            f.write(line + '\n')
+
+    def _rel_at(self):
+        tau = self._acc_t
+        return self._rel_now + (self._rel_now - self._rel_prev) * (tau / self.couple_dt)
+
+    def force(self):
+        """(Fx, Fz, My) of the liquid on the tank at the caller's time (module docstring)."""
+        a = self.acceleration
+        fx, fz, my = self.scale * self._rel_at()
+        return (-self.m_liquid * a + fx, -self.m_liquid * self.g + fz,
+                -self.m_liquid * a * self.geo.h / 2.0 + my)
+
+    def displacement_velocity(self):
+        d, v = self._truth_now
+        return d + v * self._acc_t, v
+
+    def truth(self):
+        d, v = self.displacement_velocity()
+        case = self.case
+        energy = 0.5 * case.k * d * d + 0.5 * case.m_s * v * v
+        return FluidTruth(displacement=d, velocity=v,
+                          amplitude=math.sqrt(2.0 * energy / case.k),
+                          wave_angle=math.atan(self._eta_per_delta * d / self._half_width),
+                          energy=energy)
+
+    # ---- more of the CFD
+    def wall_elevation(self):
+        """Measured first azimuthal harmonic of the wall wave height (m) at the last exchange."""
+        return self.geo.wall_elevation_from(self.history[-1][_COLUMNS.index('Wx')])
+
+    def energy_cfd(self):
+        """Kinetic + potential energy of the CFD's fluid above rest (J; per metre in 2-D)."""
+        row = self.history[-1]
+        return row[_COLUMNS.index('KE')] + row[_COLUMNS.index('PE')] - self._pe_rest
+
+    def history_array(self):
+        """Every exchange so far: columns ``_COLUMNS`` (raw CFD values), one row each."""
+        return np.array(self.history)
+
+    def relative_force_history(self):
+        """t, and Fx of the CFD less the rigid part -m a (raw, per metre in 2-D), per exchange."""
+        h = self.history_array()
+        return h[:, 1], h[:, 2]
+
+    def describe(self):
+        return (f'openfoam {self.geo.kind} {self.geo.cells} ({self.n_cells} cells), '
+                f'dt {self.couple_dt / self.substeps * 1e3:.2f} ms, exchange every '
+                f'{self.couple_dt * 1e3:.2f} ms, g_z {self.gz:.4f}, load scale {self.scale:.4f}, '
+                f'run {self.run_dir}')
+
+
+def _time_dir_name(run, t):
+    best = None
+    for d in run.iterdir():
+        try:
+            v = float(d.name)
+        except ValueError:
+            continue
+        if d.is_dir() and v > 0 and (best is None or abs(v - t) < abs(best[0] - t)):
+            best = (v, d.name)
+    return best[1] if best else None
+
+
+def _kill(proc):
+    if proc.poll() is None:
+        proc.kill()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass
+
+
+def plot_snapshots(model, path, slab=None):
+    """alpha = 0.5 isolines of the written snapshots in the x-z plane (cells within ``slab`` of
+    y = 0 for the cylinder), the tank outline, and the wall wave height over time."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    from matplotlib.tri import Triangulation
+
+    geo = model.geo
+    c = model.centres
+    half = geo.width / 2 if geo.kind == 'slice2d' else geo.radius
+    if geo.kind == 'slice2d':
+        sel = np.ones(len(c), bool)
+    else:
+        slab = slab or 0.6 * half / max(model.geo.cells[0], 1)
+        sel = np.abs(c[:, 1]) < slab
+    tri = Triangulation(c[sel, 0], c[sel, 2])
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={'width_ratios': [1.2, 1]})
+    ax.plot([-half, half, half, -half, -half], [geo.height, geo.height, 0, 0, geo.height], 'k-',
+            lw=1)
+    ax.axhline(geo.h, color='0.7', lw=0.8, ls='--')
+    colors = plt.cm.viridis(np.linspace(0, 0.9, max(len(model.snapshots), 1)))
+    for (t, name), col in zip(model.snapshots, colors):
+        if not name:
+            continue
+        alpha = read_scalar_field(model.run_dir / name / 'alpha.water')
+        if np.isscalar(alpha):
+            continue
+        ax.tricontour(tri, alpha[sel], levels=[0.5], colors=[col], linewidths=1.5)
+        ax.plot([], [], color=col, label=f't = {t:.2f} s')
+    ax.set_aspect('equal')
+    ax.set_xlabel('x (m)')
+    ax.set_ylabel('z (m)')
+    ax.set_title(f'free surface (alpha = 0.5), {geo.kind}')
+    ax.legend(fontsize=8, loc='upper right')
+    h = model.history_array()
+    ax2.plot(h[:, 1], geo.wall_elevation_from(h[:, _COLUMNS.index('Wx')]), 'b-', lw=1)
+    ax2.set_xlabel('t (s)')
+    ax2.set_ylabel('wall wave height, first harmonic (m)', color='b')
+    for t, _ in model.snapshots:
+        ax2.axvline(t, color='0.7', lw=0.6)
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def make_openfoam(case, **options):
+    """Factory of FLUID_MODELS['openfoam']: the 2-D slice at the default resolution. Options as
+    OpenFOAMFluid; ``SLOSH_CFD_GEOMETRY`` / ``SLOSH_CFD_RESOLUTION`` in the environment choose
+    geometry and resolution for callers that only pass the case (the rig simulator)."""
+    options.setdefault('geometry', os.environ.get('SLOSH_CFD_GEOMETRY', 'slice2d'))
+    options.setdefault('resolution', os.environ.get('SLOSH_CFD_RESOLUTION', 'default'))
+    return OpenFOAMFluid(case, **options)
+
+
+atexit.register(lambda: None)     # weakref.finalize runs the kills at exit
