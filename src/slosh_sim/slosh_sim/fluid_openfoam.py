@@ -45,7 +45,6 @@ OpenFOAM case, ``log.interFoam``, ``coupling.dat`` (every exchange), fields at
 ``snapshot_times`` and ``free_surface.png`` (alpha = 0.5 isolines). Progress (simulated time,
 wall time, expected end when ``duration`` is given) goes to stderr and ``progress.log``.
 """
-import atexit
 from datetime import datetime, timedelta
 import errno
 import fcntl
@@ -491,7 +490,8 @@ class OpenFOAMFluid:
         self.library = home / 'lib' / LIBRARY
         if run_dir is None:
             stamp = datetime.now().strftime('%Y%m%d-%H%M%S-%f')
-            run_dir = _checkout_root(home) / 'runs' / 'cfd' / f'{stamp}-{geometry}'
+            base = os.environ.get('SLOSH_CFD_RUNS') or _checkout_root(home) / 'runs' / 'cfd'
+            run_dir = Path(base) / f'{stamp}-{geometry}'
         self.run_dir = Path(run_dir).resolve()
         self.proc = None
         self._finalizer = None
@@ -911,10 +911,268 @@ def plot_snapshots(model, path, slab=None):
 def make_openfoam(case, **options):
     """Factory of FLUID_MODELS['openfoam']: the 2-D slice at the default resolution. Options as
     OpenFOAMFluid; ``SLOSH_CFD_GEOMETRY`` / ``SLOSH_CFD_RESOLUTION`` in the environment choose
-    geometry and resolution for callers that only pass the case (the rig simulator)."""
+    geometry and resolution for callers that only pass the case (the rig simulator), and
+    ``SLOSH_CFD_RUNS`` the directory the run directories go to."""
     options.setdefault('geometry', os.environ.get('SLOSH_CFD_GEOMETRY', 'slice2d'))
     options.setdefault('resolution', os.environ.get('SLOSH_CFD_RESOLUTION', 'default'))
     return OpenFOAMFluid(case, **options)
 
+# --- checks against what the project trusts (./bench cfd-check) -----------------------------------
 
-atexit.register(lambda: None)     # weakref.finalize runs the kills at exit
+def pulse_run(case, geometry='slice2d', resolution='default', accel=0.2, pulse_s=1.5,
+              seconds=6.0, run_dir=None, couple_dt=0.005, snapshot_times=(), progress=True):
+    """The paper's pulse test on the CFD: ``accel`` for ``pulse_s``, then free, to ``seconds``;
+    solver and case at the nominal geometry (``follow_case_k=False``). Returns a dict of arrays
+    per exchange: t, a (over the interval ending at t), Fx (liquid on tank, the case's scale),
+    F_rel (raw CFD: Fx_cfd + m_cfd a, per metre in 2-D), displacement, wall (wall elevation),
+    and the model's description and timings."""
+    model = OpenFOAMFluid(case, geometry, resolution, couple_dt, run_dir=run_dir,
+                          follow_case_k=False, snapshot_times=snapshot_times, duration=seconds,
+                          progress=progress)
+    n = int(round(seconds / couple_dt))
+    out = {k: np.zeros(n + 1) for k in ('t', 'a', 'Fx', 'F_rel', 'displacement', 'wall')}
+    wall0 = time.monotonic()
+
+    def record(i, a):
+        out['t'][i] = model.t_cfd
+        out['a'][i] = a
+        out['Fx'][i] = model.force()[0]
+        out['F_rel'][i] = model._rel_now[0]
+        out['displacement'][i] = model.truth().displacement
+        out['wall'][i] = model.wall_elevation()
+
+    record(0, 0.0)
+    try:
+        for i in range(n):
+            a = accel if (i + 0.5) * couple_dt < pulse_s else 0.0
+            model.step(couple_dt, a)
+            record(i + 1, a)
+    finally:
+        model.close()
+    out.update(describe=model.describe(), wall_s=time.monotonic() - wall0, geo=model.geo,
+               run_dir=model.run_dir, accel=accel, pulse_s=pulse_s, n_cells=model.n_cells)
+    return out
+
+
+def fit_free_oscillation(t, y, t_from, omega_guess):
+    """Damped sine plus offset fitted to y(t) for t >= t_from: (omega, zeta, amplitude at
+    t_from, fit curve on those t)."""
+    from scipy.optimize import curve_fit
+    sel = t >= t_from
+    tt, yy = t[sel] - t_from, y[sel]
+
+    def f(x, amp, om, zeta, ph, c):
+        return amp * np.exp(-zeta * om * x) * np.cos(om * np.sqrt(max(1 - zeta ** 2, 0)) * x + ph) + c
+
+    amp0 = 0.5 * (yy.max() - yy.min())
+    best = None
+    for ph0 in np.linspace(-np.pi, np.pi, 8, endpoint=False):
+        try:
+            p, _ = curve_fit(f, tt, yy, p0=(amp0, omega_guess, 0.005, ph0, float(np.mean(yy))),
+                             maxfev=20000)
+        except RuntimeError:
+            continue
+        res = float(np.sum((f(tt, *p) - yy) ** 2))
+        if best is None or res < best[0]:
+            best = (res, p)
+    p = best[1]
+    amp, om, zeta = abs(p[0]), abs(p[1]), p[2]
+    return om, zeta, amp, (t[sel], f(tt, *p))
+
+
+def design_slosh_force(case, t, a):
+    """The paper's design model (eqs. 1-3) under the hexapod acceleration a (held over each
+    interval ending at t): slosh force k Delta + c Delta' at t (exact zero-order hold)."""
+    from scipy.signal import cont2discrete, dlsim
+    dt = float(t[1] - t[0])
+    A = np.array([[0.0, 1.0], [-case.k / case.m_s, -case.c / case.m_s]])
+    B = np.array([[0.0], [-1.0]])
+    C = np.array([[case.k, case.c]])
+    ad, bd, cd, dd, _ = cont2discrete((A, B, C, np.zeros((1, 1))), dt, method='zoh')
+    # input of the interval (t_{i-1}, t_i] is a[i]; dlsim applies u[i] over (t_i, t_{i+1}]
+    _, y, _ = dlsim((ad, bd, cd, dd, dt), np.append(a[1:], 0.0))
+    return np.concatenate(([0.0], y[:-1, 0]))
+
+
+def multimodal_slosh_force(case, t, a, substeps=5):
+    """The multimodal model under the same acceleration record: slosh force Fx + (m_L - m_s) a
+    at t (its force() is the mean over its last sub-step)."""
+    from slosh_sim.fluid_multimodal import make_multimodal
+    model = make_multimodal(case)
+    model.reset()
+    dt = float(t[1] - t[0]) / substeps
+    out = np.zeros(len(t))
+    for i in range(1, len(t)):
+        for _ in range(substeps):
+            model.step(dt, a[i])
+        out[i] = model.force()[0] + (case.m_liquid - case.m_s) * a[i]
+    return out
+
+
+def _zero_crossings(t, y):
+    s = np.sign(y)
+    idx = np.flatnonzero(s[:-1] * s[1:] < 0)
+    return t[idx] - y[idx] * (t[idx + 1] - t[idx]) / (y[idx + 1] - y[idx])
+
+
+def check_frequency_and_mass(run, case, path):
+    """First-mode frequency and slosh mass from the free force after a small pulse, against
+    Dodge (cylinder) and the rectangular-tank formula (slice). Returns the numbers; draws
+    ``path``."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    geo = run['geo']
+    t, y = run['t'], run['F_rel']
+    om_ref = geo.omega1
+    om, zeta, amp, (tf, yf) = fit_free_oscillation(t, y, run['pulse_s'] + 0.2, om_ref)
+    # amplitude of the free force at the end of the pulse: m1 a0 2 |sin(omega T / 2)|
+    amp_end = amp * math.exp(zeta * om * 0.2)
+    m1_cfd = amp_end / (run['accel'] * 2.0 * abs(math.sin(om * run['pulse_s'] / 2.0)))
+    tank = case.tank
+    om_cyl = dodge.cylinder_modes(tank.radius, case.fill_height, case.m_liquid, 1, case.g)[0].omega
+    res = {'geometry': geo.kind, 'cells': run['n_cells'], 'omega_cfd': om, 'zeta_cfd': zeta,
+           'omega_cylinder_dodge': om_cyl, 'omega_ref': om_ref, 'm1_cfd': m1_cfd,
+           'm1_ref': geo.m1, 'omega_err': om / om_ref - 1.0, 'm1_err': m1_cfd / geo.m1 - 1.0}
+    ref_name = ('rectangular formula, W = pi R / 1.8412' if geo.kind == 'slice2d'
+                else 'Dodge, cylinder')
+    unit = 'kg/m' if geo.kind == 'slice2d' else 'kg'
+    fig, ax = plt.subplots(figsize=(10, 4.2))
+    ax.plot(t, y, 'b-', lw=1, label='CFD: Fx + m a (relative motion)')
+    ax.plot(tf, yf, 'r--', lw=1, label='damped-sine fit (free part)')
+    ax.axvspan(0, run['pulse_s'], color='0.9', label=f'pulse {run["accel"]} m/s^2')
+    ax.set_xlabel('t (s)')
+    ax.set_ylabel('N/m' if geo.kind == 'slice2d' else 'N')
+    ax.set_title(f'{case.name} {geo.kind} ({run["n_cells"]} cells): omega {om:.4f} rad/s vs '
+                 f'{om_ref:.4f} ({ref_name}) {100 * res["omega_err"]:+.2f} %; cylinder (Dodge) '
+                 f'{om_cyl:.4f}\nslosh mass {m1_cfd:.1f} vs {geo.m1:.1f} {unit} '
+                 f'{100 * res["m1_err"]:+.1f} %, zeta {zeta:.4f}', fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return res
+
+
+def check_against(run, case, reference, label, path, cycles=3):
+    """CFD slosh force (Fx + (m_L - m_s) a, the case's scale) against ``reference`` (same
+    times): error over the first ``cycles`` periods and over the whole run, relative to the
+    CFD's peak, and the shift of the zero crossings per cycle. Draws ``path``."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    t = run['t']
+    cfd = run['Fx'] + (case.m_liquid - case.m_s) * run['a']
+    peak = float(np.max(np.abs(cfd)))
+    T = case.period
+    first = t <= cycles * T
+    err_first = float(np.max(np.abs(cfd - reference)[first]) / peak)
+    err_all = float(np.max(np.abs(cfd - reference)) / peak)
+    # each zero crossing of the reference against the nearest one of the CFD (within T/4),
+    # in degrees of the first mode: > 0, the CFD lags
+    zc_c = _zero_crossings(t, cfd)
+    zc_r = _zero_crossings(t, reference)
+    times, shift = [], []
+    for tr in zc_r:
+        if zc_c.size:
+            tc = zc_c[np.argmin(np.abs(zc_c - tr))]
+            if abs(tc - tr) < T / 4:
+                times.append(tr)
+                shift.append((tc - tr) / T * 360.0)
+    res = {'reference': label, 'err_first_cycles': err_first, 'err_all': err_all,
+           'peak': peak, 'phase_deg_at_crossings': shift, 'crossing_times': times}
+    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True,
+                                  gridspec_kw={'height_ratios': [2.2, 1]})
+    ax.plot(t, cfd, 'b-', lw=1.2, label=f'CFD ({run["geo"].kind}, {run["n_cells"]} cells)')
+    ax.plot(t, reference, 'r--', lw=1.2, label=label)
+    ax.axvspan(0, run['pulse_s'], color='0.92')
+    ax.axvline(cycles * T, color='k', lw=0.8, ls=':')
+    ax.set_ylabel('slosh force (N)')
+    ax.set_title(f'{case.name}: pulse {run["accel"]} m/s^2 for {run["pulse_s"]} s, then free. '
+                 f'max error / peak: first {cycles} cycles {100 * err_first:.1f} %, '
+                 f'whole run {100 * err_all:.1f} %', fontsize=9)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    ax2.plot(times, shift, 'ko-', ms=3)
+    ax2.set_ylabel('CFD lag at zero crossings (deg)', fontsize=8)
+    ax2.set_xlabel('t (s)')
+    ax2.axvline(cycles * T, color='k', lw=0.8, ls=':')
+    ax2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return res
+
+
+def cfd_check(case_name='600L', geometries=('slice2d',), resolution='default', out_dir=None,
+              small=0.2, large=1.0, pulse_s=1.5, seconds=6.0):
+    """The checks of docs/fluid_cfd.md on each geometry: (1) frequency and slosh mass after a
+    small pulse against Dodge / the rectangular formula, (2) the multimodal model against the
+    CFD on that small pulse, (3) the paper's pulse test, CFD against the design model over the
+    first three cycles, at ``large``. Figures and ``cfd_check.json`` go to ``out_dir``."""
+    import json
+    from slosh_model.plant_case import load_case
+    case = load_case(case_name)
+    home = cfd_home()
+    if out_dir is None:
+        out_dir = _checkout_root(home) / 'runs' / 'cfd' / (
+            'check-' + datetime.now().strftime('%Y%m%d-%H%M%S'))
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = {'case': case_name, 'resolution': resolution}
+    for geom in geometries:
+        r = {}
+        snaps = (0.75, 1.5, 1.5 + case.period / 4, 1.5 + case.period / 2)
+        run_s = pulse_run(case, geom, resolution, small, pulse_s, seconds,
+                          out_dir / f'{geom}-small')
+        r['small_run'] = {'describe': run_s['describe'], 'wall_s': run_s['wall_s'],
+                          'simulated_s': seconds}
+        r['frequency'] = check_frequency_and_mass(run_s, case, out_dir / f'frequency_{geom}.png')
+        mm = multimodal_slosh_force(case, run_s['t'], run_s['a'])
+        r['multimodal'] = check_against(run_s, case, mm, 'multimodal model',
+                                        out_dir / f'multimodal_vs_cfd_{geom}.png')
+        run_l = pulse_run(case, geom, resolution, large, pulse_s, seconds,
+                          out_dir / f'{geom}-large', snapshot_times=snaps)
+        r['large_run'] = {'describe': run_l['describe'], 'wall_s': run_l['wall_s'],
+                          'simulated_s': seconds}
+        ref = design_slosh_force(case, run_l['t'], run_l['a'])
+        r['design'] = check_against(run_l, case, ref, 'design model (Dodge parameters)',
+                                    out_dir / f'pulse_vs_design_{geom}.png')
+        mm_l = multimodal_slosh_force(case, run_l['t'], run_l['a'])
+        r['multimodal_large'] = check_against(run_l, case, mm_l, 'multimodal model',
+                                              out_dir / f'multimodal_vs_cfd_large_{geom}.png')
+        results[geom] = r
+        f = r['frequency']
+        print(f'RESULT cfd_check geometry={geom} cells={f["cells"]} omega_cfd={f["omega_cfd"]:.4f} '
+              f'omega_ref={f["omega_ref"]:.4f} omega_err={100 * f["omega_err"]:+.2f}% '
+              f'm1_err={100 * f["m1_err"]:+.1f}% zeta_cfd={f["zeta_cfd"]:.4f} '
+              f'multimodal_err3={100 * r["multimodal"]["err_first_cycles"]:.1f}% '
+              f'design_err3={100 * r["design"]["err_first_cycles"]:.1f}% '
+              f'design_err_all={100 * r["design"]["err_all"]:.1f}% '
+              f'wall_s={run_s["wall_s"] + run_l["wall_s"]:.0f}', flush=True)
+    (out_dir / 'cfd_check.json').write_text(json.dumps(results, indent=1, default=str) + '\n')
+    print(f'figures and cfd_check.json in {out_dir}')
+    return results
+
+
+def main(argv=None):
+    """``./bench cfd-check``: the checks above (docs/fluid_cfd.md)."""
+    import argparse
+    p = argparse.ArgumentParser(prog='./bench cfd-check', description=cfd_check.__doc__)
+    p.add_argument('--case', default='600L')
+    p.add_argument('--geometry', default='slice2d', help='slice2d, cylinder or both')
+    p.add_argument('--resolution', default='default', help='coarse, default, fine')
+    p.add_argument('--small', type=float, default=0.2, help='small pulse, m/s^2')
+    p.add_argument('--large', type=float, default=1.0, help='pulse of the design check, m/s^2')
+    p.add_argument('--seconds', type=float, default=6.0, help='simulated s per run')
+    p.add_argument('--out', default=None, help='output directory')
+    args = p.parse_args(argv)
+    geoms = ('slice2d', 'cylinder') if args.geometry == 'both' else (args.geometry,)
+    ok, why = availability()
+    if not ok:
+        print(f'cfd-check: {why}', file=sys.stderr)
+        return 1
+    cfd_check(args.case, geoms, args.resolution, args.out, args.small, args.large,
+              seconds=args.seconds)
+    return 0
