@@ -8,6 +8,7 @@
   latency                     loop latency at 200 and 500 Hz against a bare relay chain
   faults [...]                fault campaign through the whole graph (./bench faults --help)
   design ...                  the robust design toolchain (./bench design --help)
+  cfd-check [...]             the OpenFOAM fluid against Dodge, the design and multimodal models
 """
 import argparse
 import json
@@ -185,6 +186,12 @@ def cmd_design(args):
     return cli.main(args.design_args)
 
 
+def cmd_cfd_check(args):
+    one_blas_thread(os.environ)
+    from slosh_sim import fluid_openfoam
+    return fluid_openfoam.main(args.cfd_args)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(prog='./bench', description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -246,12 +253,19 @@ def main(argv=None):
     q.add_argument('design_args', nargs=argparse.REMAINDER)
     q.set_defaults(func=cmd_design)
 
+    q = sub.add_parser('cfd-check', help='OpenFOAM fluid checks (needs ./bench setup --cfd)',
+                       add_help=False)
+    q.add_argument('cfd_args', nargs=argparse.REMAINDER)
+    q.set_defaults(func=cmd_cfd_check)
+
     argv = sys.argv[1:] if argv is None else argv
-    passthrough = {'faults': cmd_faults, 'design': cmd_design, 'test': cmd_test}
+    passthrough = {'faults': cmd_faults, 'design': cmd_design, 'test': cmd_test,
+                   'cfd-check': cmd_cfd_check}
     if argv and argv[0] in passthrough:
         # their own command lines parse the rest (argparse's REMAINDER drops leading options)
         args = argparse.Namespace(command=argv[0], fault_args=argv[1:], design_args=argv[1:],
-                                  pytest_args=argv[1:], func=passthrough[argv[0]])
+                                  pytest_args=argv[1:], cfd_args=argv[1:],
+                                  func=passthrough[argv[0]])
     else:
         args = p.parse_args(argv)
     try:

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # ./bench setup --cfd: what the OpenFOAM fluid model (slosh_sim.fluid_openfoam) needs.
 #   1. Debian's openfoam package (v1912): apt-get update once, apt-get install -y openfoam
+#      (--no-install-recommends: the tutorials package is not needed)
 #   2. the matching source package (deb-src entry, apt-get source --download-only): the binary
 #      package ships neither wmake nor headers
 #   3. wmake and the lnInclude header dirs of the libraries the coupling links against
@@ -42,8 +43,8 @@ if [ $have_of = 0 ] || [ $need_src_entry = 1 ]; then
   step_done
 fi
 if [ $have_of = 0 ]; then
-  step_start "apt-get install -y openfoam (Debian's OpenFOAM v1912, ~100 MB)"
-  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq openfoam >"$home/apt-install.log" 2>&1 \
+  step_start "apt-get install -y --no-install-recommends openfoam (Debian's OpenFOAM v1912, 410 MB installed)"
+  DEBIAN_FRONTEND=noninteractive as_root apt-get install -y -qq --no-install-recommends openfoam >"$home/apt-install.log" 2>&1 \
     || { cat "$home/apt-install.log" >&2; exit 1; }
   step_done
 else

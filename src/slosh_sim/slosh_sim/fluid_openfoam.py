@@ -688,8 +688,8 @@ class OpenFOAMFluid:
         self._acc_int = 0.0             # int a dt since the last exchange
         self.acceleration = 0.0
         self._a_cfd = 0.0               # acceleration the solver used in its last interval
-        self._snap = list(self.snapshot_times)
-        self.snapshots = []             # (time, directory name)
+        self._snap = [t for t in self.snapshot_times if t > 0]
+        self.snapshots = [(0.0, '0')] if len(self._snap) < len(self.snapshot_times) else []
         self._wall0 = time.monotonic()
         self._last_progress = self._wall0
         row = self._recv()
@@ -915,7 +915,17 @@ def make_openfoam(case, **options):
     ``SLOSH_CFD_RUNS`` the directory the run directories go to."""
     options.setdefault('geometry', os.environ.get('SLOSH_CFD_GEOMETRY', 'slice2d'))
     options.setdefault('resolution', os.environ.get('SLOSH_CFD_RESOLUTION', 'default'))
-    return OpenFOAMFluid(case, **options)
+    if os.environ.get('SLOSH_CFD_DURATION'):
+        options.setdefault('duration', float(os.environ['SLOSH_CFD_DURATION']))
+    if os.environ.get('SLOSH_CFD_SNAPSHOTS'):
+        options.setdefault('snapshot_times',
+                           tuple(float(v) for v in os.environ['SLOSH_CFD_SNAPSHOTS'].split(',')))
+    model = OpenFOAMFluid(case, **options)
+    _MADE.append(model)
+    return model
+
+
+_MADE = []      # models made by the factory (closed_loop closes them; the solvers end at exit)
 
 # --- checks against what the project trusts (./bench cfd-check) -----------------------------------
 
@@ -980,6 +990,38 @@ def fit_free_oscillation(t, y, t_from, omega_guess):
     return om, zeta, amp, (t[sel], f(tt, *p))
 
 
+def _unit_mass_response(t, a, omega, zeta):
+    """F_rel / m_1 = a + omega^2 Delta + 2 zeta omega Delta' of one linear mode under a held
+    over each interval ending at t (Delta'' = -omega^2 Delta - 2 zeta omega Delta' - a)."""
+    from scipy.signal import cont2discrete, dlsim
+    dt = float(t[1] - t[0])
+    A = np.array([[0.0, 1.0], [-omega ** 2, -2 * zeta * omega]])
+    B = np.array([[0.0], [-1.0]])
+    C = np.array([[omega ** 2, 2 * zeta * omega]])
+    ad, bd, cd, dd, _ = cont2discrete((A, B, C, np.zeros((1, 1))), dt, method='zoh')
+    _, y, _ = dlsim((ad, bd, cd, dd, dt), np.append(a[1:], 0.0))
+    return a + np.concatenate(([0.0], y[:-1, 0]))
+
+
+def fit_linear_mode(t, a, f_rel, omega_guess, t_from=0.05):
+    """(m_1, omega, zeta) of the linear mode whose relative-motion force best fits f_rel over
+    the whole record (pulse and free part; least squares, m_1 solved linearly)."""
+    from scipy.optimize import least_squares
+    sel = t >= t_from
+
+    def shape(p):
+        return _unit_mass_response(t, a, p[0], p[1])[sel]
+
+    def resid(p):
+        g = shape(p)
+        m = float(g @ f_rel[sel] / (g @ g))
+        return m * g - f_rel[sel]
+
+    sol = least_squares(resid, x0=(omega_guess, 0.002), x_scale=(omega_guess, 0.01))
+    g = shape(sol.x)
+    return float(g @ f_rel[sel] / (g @ g)), float(sol.x[0]), float(sol.x[1])
+
+
 def design_slosh_force(case, t, a):
     """The paper's design model (eqs. 1-3) under the hexapod acceleration a (held over each
     interval ending at t): slosh force k Delta + c Delta' at t (exact zero-order hold)."""
@@ -1026,14 +1068,16 @@ def check_frequency_and_mass(run, case, path):
     t, y = run['t'], run['F_rel']
     om_ref = geo.omega1
     om, zeta, amp, (tf, yf) = fit_free_oscillation(t, y, run['pulse_s'] + 0.2, om_ref)
-    # amplitude of the free force at the end of the pulse: m1 a0 2 |sin(omega T / 2)|
-    amp_end = amp * math.exp(zeta * om * 0.2)
-    m1_cfd = amp_end / (run['accel'] * 2.0 * abs(math.sin(om * run['pulse_s'] / 2.0)))
+    # the slosh mass from the whole record (during the pulse F_rel = m_1 a cos(omega t)): the
+    # free amplitude alone, m_1 a 2 |sin(omega T / 2)|, is ill-conditioned when the pulse lasts
+    # about one period (600 l: T = 1.41 s)
+    m1_cfd, om_all, zeta_all = fit_linear_mode(t, run['a'], y, om_ref)
     tank = case.tank
     om_cyl = dodge.cylinder_modes(tank.radius, case.fill_height, case.m_liquid, 1, case.g)[0].omega
     res = {'geometry': geo.kind, 'cells': run['n_cells'], 'omega_cfd': om, 'zeta_cfd': zeta,
            'omega_cylinder_dodge': om_cyl, 'omega_ref': om_ref, 'm1_cfd': m1_cfd,
-           'm1_ref': geo.m1, 'omega_err': om / om_ref - 1.0, 'm1_err': m1_cfd / geo.m1 - 1.0}
+           'm1_ref': geo.m1, 'omega_err': om / om_ref - 1.0, 'm1_err': m1_cfd / geo.m1 - 1.0,
+           'omega_whole_fit': om_all, 'zeta_whole_fit': zeta_all}
     ref_name = ('rectangular formula, W = pi R / 1.8412' if geo.kind == 'slice2d'
                 else 'Dodge, cylinder')
     unit = 'kg/m' if geo.kind == 'slice2d' else 'kg'
@@ -1045,8 +1089,9 @@ def check_frequency_and_mass(run, case, path):
     ax.set_ylabel('N/m' if geo.kind == 'slice2d' else 'N')
     ax.set_title(f'{case.name} {geo.kind} ({run["n_cells"]} cells): omega {om:.4f} rad/s vs '
                  f'{om_ref:.4f} ({ref_name}) {100 * res["omega_err"]:+.2f} %; cylinder (Dodge) '
-                 f'{om_cyl:.4f}\nslosh mass {m1_cfd:.1f} vs {geo.m1:.1f} {unit} '
-                 f'{100 * res["m1_err"]:+.1f} %, zeta {zeta:.4f}', fontsize=9)
+                 f'{om_cyl:.4f}\nslosh mass (linear mode fitted to the whole record) '
+                 f'{m1_cfd:.1f} vs {geo.m1:.1f} {unit} {100 * res["m1_err"]:+.1f} %, zeta: free '
+                 f'part {zeta:.4f}, whole record {zeta_all:.4f}', fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -1156,6 +1201,50 @@ def cfd_check(case_name='600L', geometries=('slice2d',), resolution='default', o
     return results
 
 
+def closed_loop(case_name='600L', controller='fixed_600L', geometry='slice2d',
+                resolution='default', compare=('linear', 'multimodal')):
+    """The batch simulator's closed loop (``slosh_sim.batch.simulate``: the rig core with the
+    graph's driver and controller cores, no ROS) on the case's simulated truth with this fluid,
+    and with the ``compare`` fluids for reference. Prints a RESULT line per fluid."""
+    from dataclasses import asdict
+    from slosh_model.plant_case import load_case
+    from slosh_sim import batch
+    case = load_case(case_name)
+    loop = batch.LoopConfig()
+    cf = batch.load_controller(controller, 1.0 / loop.control_rate_hz)
+    plant = case.truth()
+    seconds = loop.settle_s + loop.engage_timeout_s + loop.control_s + 1.0
+    env = {'SLOSH_CFD_GEOMETRY': geometry, 'SLOSH_CFD_RESOLUTION': resolution,
+           'SLOSH_CFD_DURATION': str(seconds), 'SLOSH_CFD_SNAPSHOTS': '0.0,0.4,2.0,5.0,8.0'}
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    results = {}
+    try:
+        for fluid in ('openfoam',) + tuple(compare):
+            t0 = time.monotonic()
+            r = batch.simulate(case, plant, cf, fluid, seed=1, loop=loop)
+            wall = time.monotonic() - t0
+            run_dir = ''
+            while _MADE:
+                model = _MADE.pop()
+                run_dir = str(model.run_dir)
+                model.close()
+            results[fluid] = dict(asdict(r), wall_s=wall, run_dir=run_dir)
+            print(f'RESULT closed_loop fluid={fluid} controller={cf.name} case={case_name} '
+                  f'engaged={r.engaged} cycles_to_10pct={r.cycles_to_10pct:.3f} '
+                  f'max_stroke_m={r.max_stroke:.4f} peak_accel_mps2={r.peak_accel:.3f} '
+                  f'amplitude_at_engage_m={r.amplitude_at_engage:.4f} '
+                  f'final_amplitude_m={r.final_amplitude:.5f} violations={r.limit_violations} '
+                  f'wall_s={wall:.0f}' + (f' run_dir={run_dir}' if run_dir else ''), flush=True)
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+    return results
+
+
 def main(argv=None):
     """``./bench cfd-check``: the checks above (docs/fluid_cfd.md)."""
     import argparse
@@ -1167,12 +1256,17 @@ def main(argv=None):
     p.add_argument('--large', type=float, default=1.0, help='pulse of the design check, m/s^2')
     p.add_argument('--seconds', type=float, default=6.0, help='simulated s per run')
     p.add_argument('--out', default=None, help='output directory')
+    p.add_argument('--closed-loop', metavar='CONTROLLER', default=None,
+                   help='instead: the batch closed loop with this controller (e.g. fixed_600L)')
     args = p.parse_args(argv)
     geoms = ('slice2d', 'cylinder') if args.geometry == 'both' else (args.geometry,)
     ok, why = availability()
     if not ok:
         print(f'cfd-check: {why}', file=sys.stderr)
         return 1
+    if args.closed_loop:
+        closed_loop(args.case, args.closed_loop, geoms[0], args.resolution)
+        return 0
     cfd_check(args.case, geoms, args.resolution, args.out, args.small, args.large,
               seconds=args.seconds)
     return 0
