@@ -255,7 +255,8 @@ class CaseGeometry:
     # ---- dictionaries
     def block_mesh_dict(self):
         nzw, nza = self.cells[-2], self.cells[-1]
-        zg = f'(({self.h:.10g} {nzw} 1) ({self.height - self.h:.10g} {nza} {self.air_expansion:.6g}))'
+        zg = (f'(({self.h:.10g} {nzw} 1) '
+              f'({self.height - self.h:.10g} {nza} {self.air_expansion:.6g}))')
         H = self.height
         if self.kind == 'slice2d':
             nx = self.cells[0]
@@ -263,8 +264,7 @@ class CaseGeometry:
             body = f"""scale 1;
 vertices
 (
-    ({-w2:.10g} {-d2:.10g} 0) ({w2:.10g} {-d2:.10g} 0) ({w2:.10g} {d2:.10g} 0) ({-w2:.10g} {d2:.10g} 0)
-    ({-w2:.10g} {-d2:.10g} {H:.10g}) ({w2:.10g} {-d2:.10g} {H:.10g}) ({w2:.10g} {d2:.10g} {H:.10g}) ({-w2:.10g} {d2:.10g} {H:.10g})
+{_box_vertices(w2, d2, H)}
 );
 blocks ( hex (0 1 2 3 4 5 6 7) ({nx} 1 {nzw + nza}) simpleGrading (1 1 {zg}) );
 edges ();
@@ -283,8 +283,7 @@ boundary
         body = f"""scale 1;
 vertices
 (
-    ({-R:.10g} {-R:.10g} 0) ({R:.10g} {-R:.10g} 0) ({R:.10g} {R:.10g} 0) ({-R:.10g} {R:.10g} 0)
-    ({-R:.10g} {-R:.10g} {H:.10g}) ({R:.10g} {-R:.10g} {H:.10g}) ({R:.10g} {R:.10g} {H:.10g}) ({-R:.10g} {R:.10g} {H:.10g})
+{_box_vertices(R, R, H)}
 );
 blocks ( hex (0 1 2 3 4 5 6 7) ({n} {n} {nzw + nza}) simpleGrading (1 1 {zg}) );
 edges ();
@@ -292,6 +291,12 @@ defaultPatch {{ name walls; type wall; }}
 boundary ();
 """
         return _foam('dictionary', 'blockMeshDict', body)
+
+
+def _box_vertices(hx, hy, height):
+    """The eight corners of the box |x| <= hx, |y| <= hy, 0 <= z <= height, blockMesh order."""
+    corners = [(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy)]
+    return '\n'.join(f'    ({x:.10g} {y:.10g} {z:.10g})' for z in (0.0, height) for x, y in corners)
 
 
 def _field(cls, obj, dims, internal, walls, empty):
@@ -380,7 +385,8 @@ relaxationFactors {{ equations {{ ".*" 1; }} }}
     (run / 'constant' / 'g').write_text(_foam(
         'uniformDimensionedVectorField', 'g',
         f'dimensions [0 1 -2 0 0 0 0];\nvalue (0 0 {-gz:.12g});\n'))
-    (run / 'constant' / 'transportProperties').write_text(_foam('dictionary', 'transportProperties', f"""
+    (run / 'constant' / 'transportProperties').write_text(_foam(
+        'dictionary', 'transportProperties', f"""
 phases (water air);
 water {{ transportModel Newtonian; nu {case_nu(case):.6g}; rho {case.rho:.10g}; }}
 air   {{ transportModel Newtonian; nu {NU_AIR:.6g}; rho {RHO_AIR:.6g}; }}
@@ -477,7 +483,8 @@ class OpenFOAMFluid:
         k_geo = self._k_geometry(case)
         self.gz = case.g * case.k / k_geo if follow_case_k else case.g
         self.omega1 = self.geo.omega1 * math.sqrt(self.gz / case.g)   # of the CFD's liquid
-        self.scale = case.m_s / self.geo.m1 if geometry == 'slice2d' else case.m_liquid / self.geo.m_water
+        self.scale = (case.m_s / self.geo.m1 if geometry == 'slice2d'
+                      else case.m_liquid / self.geo.m_water)
         self.m_liquid = case.m_liquid
         self.snapshot_times = tuple(sorted(float(t) for t in snapshot_times))
         self.duration = duration
@@ -485,7 +492,8 @@ class OpenFOAMFluid:
         self.progress_every_s = float(progress_every_s)
         self.end_time = float(end_time)
         self._eta_per_delta = wall_wave_height_per_displacement(case, 0)
-        self._half_width = case.tank.radius if case.tank.kind == 'cylinder' else case.tank.length / 2
+        tank = case.tank
+        self._half_width = tank.radius if tank.kind == 'cylinder' else tank.length / 2
         home = cfd_home()
         self.library = home / 'lib' / LIBRARY
         if run_dir is None:
@@ -504,7 +512,8 @@ class OpenFOAMFluid:
         if tank.kind == 'cylinder':
             mode = dodge.cylinder_modes(tank.radius, case.fill_height, case.m_liquid, 1, case.g)[0]
         else:
-            mode = dodge.rectangular_modes(tank.length, case.fill_height, case.m_liquid, 1, case.g)[0]
+            mode = dodge.rectangular_modes(tank.length, case.fill_height, case.m_liquid, 1,
+                                           case.g)[0]
         return mode.k
 
     # ---- set-up
@@ -534,7 +543,8 @@ class OpenFOAMFluid:
         self.centres = _read_vectors(run / '0' / 'C')
         volumes = read_scalar_field(run / '0' / 'V')
         if self.geo.kind == 'cylinder':
-            self.geo.set_water_mass(self.case.rho * float(np.sum(volumes[self.centres[:, 2] < self.geo.h])))
+            water = volumes[self.centres[:, 2] < self.geo.h]
+            self.geo.set_water_mass(self.case.rho * float(np.sum(water)))
             self.scale = self.case.m_liquid / self.geo.m_water
             self.omega1 = self.geo.omega1 * math.sqrt(self.gz / self.case.g)
         for extra in ('C', 'Cx', 'Cy', 'Cz', 'V'):
@@ -759,7 +769,8 @@ class OpenFOAMFluid:
         self._send(cmd, a_mean)
         row = self._recv()
         if cmd == 'W':
-            self.snapshots[-1] = (self.snapshots[-1][0], _time_dir_name(self.run_dir, self.snapshots[-1][0]))
+            t_snap = self.snapshots[-1][0]
+            self.snapshots[-1] = (t_snap, _time_dir_name(self.run_dir, t_snap))
         self._dat.write(' '.join(f'{v:.10g}' for v in self._rows[-1]) +
                         f' {a_mean:.10g} {time.monotonic() - self._wall0:.3f}\n')
         self._rows = [row]
@@ -972,7 +983,8 @@ def fit_free_oscillation(t, y, t_from, omega_guess):
     tt, yy = t[sel] - t_from, y[sel]
 
     def f(x, amp, om, zeta, ph, c):
-        return amp * np.exp(-zeta * om * x) * np.cos(om * np.sqrt(max(1 - zeta ** 2, 0)) * x + ph) + c
+        wd = om * np.sqrt(max(1 - zeta ** 2, 0))
+        return amp * np.exp(-zeta * om * x) * np.cos(wd * x + ph) + c
 
     amp0 = 0.5 * (yy.max() - yy.min())
     best = None
@@ -1202,15 +1214,18 @@ def cfd_check(case_name='600L', geometries=('slice2d',), resolution='default', o
 
 
 def closed_loop(case_name='600L', controller='fixed_600L', geometry='slice2d',
-                resolution='default', compare=('linear', 'multimodal')):
+                resolution='default', compare=('linear', 'multimodal'), amplitude=None,
+                out_dir=None):
     """The batch simulator's closed loop (``slosh_sim.batch.simulate``: the rig core with the
     graph's driver and controller cores, no ROS) on the case's simulated truth with this fluid,
     and with the ``compare`` fluids for reference. Prints a RESULT line per fluid."""
-    from dataclasses import asdict
+    from dataclasses import asdict, replace
     from slosh_model.plant_case import load_case
     from slosh_sim import batch
     case = load_case(case_name)
     loop = batch.LoopConfig()
+    if amplitude is not None:
+        loop = replace(loop, initial_amplitude=float(amplitude))
     cf = batch.load_controller(controller, 1.0 / loop.control_rate_hz)
     plant = case.truth()
     seconds = loop.settle_s + loop.engage_timeout_s + loop.control_s + 1.0
@@ -1218,11 +1233,11 @@ def closed_loop(case_name='600L', controller='fixed_600L', geometry='slice2d',
            'SLOSH_CFD_DURATION': str(seconds), 'SLOSH_CFD_SNAPSHOTS': '0.0,0.4,2.0,5.0,8.0'}
     old = {k: os.environ.get(k) for k in env}
     os.environ.update(env)
-    results = {}
+    results, traces = {}, {}
     try:
         for fluid in ('openfoam',) + tuple(compare):
             t0 = time.monotonic()
-            r = batch.simulate(case, plant, cf, fluid, seed=1, loop=loop)
+            r = batch.simulate(case, plant, cf, fluid, seed=1, loop=loop, record=True)
             wall = time.monotonic() - t0
             run_dir = ''
             while _MADE:
@@ -1230,11 +1245,13 @@ def closed_loop(case_name='600L', controller='fixed_600L', geometry='slice2d',
                 run_dir = str(model.run_dir)
                 model.close()
             results[fluid] = dict(asdict(r), wall_s=wall, run_dir=run_dir)
+            traces[fluid] = np.array(r.trace, dtype=float)
             print(f'RESULT closed_loop fluid={fluid} controller={cf.name} case={case_name} '
                   f'engaged={r.engaged} cycles_to_10pct={r.cycles_to_10pct:.3f} '
                   f'max_stroke_m={r.max_stroke:.4f} peak_accel_mps2={r.peak_accel:.3f} '
                   f'amplitude_at_engage_m={r.amplitude_at_engage:.4f} '
                   f'final_amplitude_m={r.final_amplitude:.5f} violations={r.limit_violations} '
+                  f'initial_amplitude_m={loop.initial_amplitude:.3f} '
                   f'wall_s={wall:.0f}' + (f' run_dir={run_dir}' if run_dir else ''), flush=True)
     finally:
         for k, v in old.items():
@@ -1242,7 +1259,39 @@ def closed_loop(case_name='600L', controller='fixed_600L', geometry='slice2d',
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+    if out_dir is not None:
+        _plot_closed_loop(traces, results, Path(out_dir) / (
+            f'closed_loop_{controller}_{loop.initial_amplitude:.3f}m.png'),
+            f'{case_name}, controller {cf.name}, batch closed loop, initial amplitude '
+            f'{loop.initial_amplitude} m, CFD {geometry} {resolution}')
     return results
+
+
+def _plot_closed_loop(traces, results, path, title):
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(3, 1, figsize=(10, 7.5), sharex=True)
+    for fluid, tr in traces.items():
+        r = results[fluid]
+        lab = f'{fluid}: cycles_to_10pct {r["cycles_to_10pct"]:.2f}'
+        axes[0].plot(tr[:, 0], tr[:, 5], lw=1, label=lab)
+        axes[1].plot(tr[:, 0], tr[:, 1], lw=0.8, label=fluid)
+        axes[2].plot(tr[:, 0], tr[:, 6], lw=0.8, label=fluid)
+    engaged = next((tr[np.argmax(tr[:, 7] > 0), 0] for tr in traces.values() if tr[:, 7].any()),
+                   None)
+    for ax, lab in zip(axes, ('slosh amplitude (m)', 'estimated slosh force (N)',
+                              'platform position (m)')):
+        ax.set_ylabel(lab)
+        ax.grid(alpha=0.3)
+        if engaged is not None:
+            ax.axvline(engaged, color='k', lw=0.7, ls=':')
+    axes[0].legend(fontsize=8)
+    axes[0].set_title(title, fontsize=9)
+    axes[2].set_xlabel('t (s)')
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def main(argv=None):
@@ -1258,6 +1307,10 @@ def main(argv=None):
     p.add_argument('--out', default=None, help='output directory')
     p.add_argument('--closed-loop', metavar='CONTROLLER', default=None,
                    help='instead: the batch closed loop with this controller (e.g. fixed_600L)')
+    p.add_argument('--amplitude', type=float, default=None,
+                   help='closed loop: initial first-mode displacement, m (default the batch\'s)')
+    p.add_argument('--compare', default='linear,multimodal',
+                   help='closed loop: reference fluids run the same way')
     args = p.parse_args(argv)
     geoms = ('slice2d', 'cylinder') if args.geometry == 'both' else (args.geometry,)
     ok, why = availability()
@@ -1265,7 +1318,10 @@ def main(argv=None):
         print(f'cfd-check: {why}', file=sys.stderr)
         return 1
     if args.closed_loop:
-        closed_loop(args.case, args.closed_loop, geoms[0], args.resolution)
+        out = Path(args.out or _checkout_root(cfd_home()) / 'runs' / 'cfd')
+        out.mkdir(parents=True, exist_ok=True)
+        closed_loop(args.case, args.closed_loop, geoms[0], args.resolution,
+                    tuple(f for f in args.compare.split(',') if f), args.amplitude, out)
         return 0
     cfd_check(args.case, geoms, args.resolution, args.out, args.small, args.large,
               seconds=args.seconds)
