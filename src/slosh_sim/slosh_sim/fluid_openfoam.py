@@ -885,7 +885,7 @@ def plot_snapshots(model, path, slab=None):
     if geo.kind == 'slice2d':
         sel = np.ones(len(c), bool)
     else:
-        slab = slab or 0.6 * half / max(model.geo.cells[0], 1)
+        slab = slab or 1.2 * half / max(model.geo.cells[0], 1)     # the rows next to y = 0
         sel = np.abs(c[:, 1]) < slab
     tri = Triangulation(c[sel, 0], c[sel, 2])
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={'width_ratios': [1.2, 1]})
