@@ -664,6 +664,8 @@ class OpenFOAMFluid:
     def close(self):
         """Stop the solver (cleanly: it ends after the current exchange) and draw the snapshots."""
         self._stop()
+        if self in _MADE:
+            _MADE.remove(self)
         if self.snapshot_times and not getattr(self, '_drawn', False):
             self._drawn = True
             try:
