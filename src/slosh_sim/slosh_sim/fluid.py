@@ -345,8 +345,9 @@ FLUID_MODELS = {
     'pendulum': _pendulum,
     'two_mode': _two_mode,
     'multimodal': 'slosh_sim.fluid_multimodal:make_multimodal',   # issue 5, nonlinear multimodal
-    'openfoam': 'slosh_sim.fluid_openfoam:make_openfoam',   # interFoam in lockstep (--cfd set-up)
 }
+# optional: interFoam in lockstep, needs ./bench setup --cfd (else a FluidModelError naming it)
+FLUID_MODELS['openfoam'] = 'slosh_sim.fluid_openfoam:make_openfoam'
 
 
 def available_fluid_models():
