@@ -276,8 +276,8 @@ boundary
 """
             return _foam('dictionary', 'blockMeshDict', body)
         # the cylinder: a Cartesian box cut to the cells whose centre is inside the circle
-        # (topoSet + subsetMesh, staircase wall). An O-grid made by blockMesh diverged in the air
-        # within a few steps under a tilted g, whatever the inner square, grading or time step.
+        # (topoSet + subsetMesh, staircase wall); orthogonal hexahedra stay stable under a
+        # tilted g where a blockMesh O-grid did not (docs/fluid_cfd.md)
         n = self.cells[0]
         R = self.radius
         body = f"""scale 1;
