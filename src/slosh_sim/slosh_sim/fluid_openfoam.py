@@ -104,9 +104,9 @@ def availability():
     if shutil.which('interFoam') is None or shutil.which('blockMesh') is None:
         return False, f'OpenFOAM (interFoam) is not installed; run {SETUP_HINT}'
     home = cfd_home()
-    if home is None:
-        return False, (f'the coupling library {LIBRARY} is not built (no .cfd/lib/{LIBRARY} '
-                       f'here, SLOSH_CFD_HOME unset); run {SETUP_HINT}')
+    if home is None or not (home / 'lib' / LIBRARY).is_file():
+        where = home / 'lib' / LIBRARY if home is not None else f'.cfd/lib/{LIBRARY}'
+        return False, f'the coupling library is not built (no {where}); run {SETUP_HINT}'
     return True, ''
 
 
