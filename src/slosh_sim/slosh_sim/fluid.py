@@ -348,6 +348,8 @@ FLUID_MODELS = {
     'two_mode': _two_mode,
     'multimodal': 'slosh_sim.fluid_multimodal:make_multimodal',   # nonlinear multimodal
 }
+# optional: interFoam in lockstep, needs ./bench setup --cfd (else a FluidModelError naming it)
+FLUID_MODELS['openfoam'] = 'slosh_sim.fluid_openfoam:make_openfoam'
 
 
 def available_fluid_models():
