@@ -6,15 +6,15 @@ core, stepped in the same order as the messages flow (event driven at the contro
 
     rig (1 kHz, ``rig.Rig``) --LCEL datagrams--> force sensor (``load_cell_pipeline``: block
     average, 6x6 wrench) --Fx--> estimator (``SloshEstimator``: m_r * actuation model(applied
-    acceleration) - F_s) --> engage logic (``EngageLogic``, at a force maximum) + controller
-    (``LinearController`` on the controller file's discretisation) --> command bridge
+    acceleration) - F_s) --> controller (``ControllerCore``, the controller node's core:
+    engage at a force maximum, the controller file's discretisation) --> command bridge
     (``CommandShaper``: sum of sources, NL block, stroke-safe envelope) --HXSP, after
     ``loop_latency_s``--> rig drive; the stroke loop (``StrokeLoop``) answers every applied
     setpoint, its command enters the bridge's next step.
 
-Parameters follow the nodes' defaults (controller output limit 3 m/s^2, engage window 0.1 s,
-min force 20 N, rise threshold 100 N/s; stroke loop omega0/10, zeta 1, limit 0.5 m/s^2; bridge
-limits 0.045 m, 0.35 m/s, 3 m/s^2, 60 m/s^3). The design side (estimator, stroke loop) uses the
+Parameters follow the nodes' defaults (the controller's from its parameter table, ``loop``
+overrides a few; stroke loop omega0/10, zeta 1, limit 0.5 m/s^2; bridge limits 0.045 m,
+0.35 m/s, 3 m/s^2, 60 m/s^3). The design side (estimator, stroke loop) uses the
 nominal case; the rig simulates the drawn plant.
 
 Scenario of a run: the slosh starts with ``initial_amplitude`` of first-mode displacement (at
@@ -47,9 +47,9 @@ from hexapod_driver.command_shaper import (SOURCE_CONTROLLER, SOURCE_STROKE_LOOP
 from hexapod_driver.load_cell_pipeline import LoadCellPipeline, block_size_for
 from hexapod_driver.load_cells import default_geometry
 from slosh_controller import controller_file
-from slosh_controller.engage_logic import MODE_AT_MAXIMUM, EngageLogic
+from slosh_controller.controller_core import ControllerCore
+from slosh_controller.engage_logic import MODE_AT_MAXIMUM
 from slosh_controller.estimator import SloshEstimator
-from slosh_controller.linear_controller import LinearController
 from slosh_model.plant_case import load_case
 from slosh_controller.stroke_loop import StrokeLoop
 from slosh_sim.drive import DriveLimits
@@ -149,11 +149,14 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
     block = block_size_for(1.0 / dt, loop.control_rate_hz)
     pipeline = LoadCellPipeline(rig.geometry, block, dt, lowpass_cutoff_hz=loop.lowpass_cutoff_hz)
     estimator = SloshEstimator.from_case(case, dt_ctl)
-    logic = EngageLogic(dt_ctl, window_s=loop.engage_window_s, min_force=loop.engage_min_force,
-                        rise_threshold=loop.engage_rise_threshold,
-                        timeout_s=loop.engage_timeout_s)
-    ctl = LinearController.from_discretisation(controller.discrete(dt_ctl),
-                                               output_limit=loop.output_limit, fade_s=loop.fade_s)
+    core = ControllerCore(dict(
+        control_rate_hz=loop.control_rate_hz, case=case.name, output_limit=loop.output_limit,
+        engage_window_s=loop.engage_window_s, engage_min_force=loop.engage_min_force,
+        engage_rise_threshold=loop.engage_rise_threshold, engage_timeout_s=loop.engage_timeout_s,
+        fade_s=loop.fade_s))
+    ok, message = core.install(controller)
+    if not ok:
+        raise ValueError(f'batch: {message}')
     stroke = StrokeLoop.for_case(case, loop.stroke_ratio, loop.stroke_zeta, loop.stroke_limit)
     lim = loop.setpoint_limits
     shaper = CommandShaper(ShaperParameters.from_rate(
@@ -190,15 +193,15 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
         # --- one control period, in the order the graph's messages flow ---
         est = estimator.step(float(blk.wrench[0]), applied_a)
         if not armed and t >= loop.settle_s:
-            logic.arm(MODE_AT_MAXIMUM)
+            core.request(True, MODE_AT_MAXIMUM)
             armed = True
-        if logic.update(est.slosh_force, est.valid):
-            ctl.engage()
+        ctl_step = core.on_estimate(t, est.slosh_force, est.valid, t)
+        if ctl_step.engaged_now:
             result.engaged = True
             result.engage_time = t
             result.amplitude_at_engage = s.fluid.amplitude
             t_end = t + loop.control_s
-        command = ctl.step(est.slosh_force, est.valid)
+        command = ctl_step.command
         shaper.set_command(SOURCE_CONTROLLER, command, t)
         shaper.set_command(SOURCE_STROKE_LOOP, stroke_cmd, t)
         out = shaper.step(t)
@@ -210,7 +213,7 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
         pending.append((step + latency_steps, out.position, out.velocity, out.acceleration))
         if record:
             trace.append((t, est.slosh_force, command, out.position, out.acceleration,
-                          s.fluid.amplitude, s.position, ctl.engaged))
+                          s.fluid.amplitude, s.position, core.state() == 'engaged'))
         if t_end is not None and t >= t_end:
             break
     result.final_amplitude = amps[-1]
