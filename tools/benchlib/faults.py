@@ -45,7 +45,7 @@ from benchlib.runs import default_controller, graph_overrides
 from slosh_common import topics
 
 REST_VELOCITY = 0.01       # m/s: the platform is at rest below this (the stroke loop recentres
-                           # slower: from the 45 mm limit at most 45 mm * omega / e = 7 mm/s)
+                           # slower: from the 45 mm stroke limit at most stroke * omega / e = 7 mm/s)
 REST_WINDOW = 1.0          # s at the end of the run over which it must be at rest
 DAMPED_FRACTION = 0.25     # slosh amplitude at the end / at the fault, 'keeps damping'
 KILLED_NODES = ('force_sensor', 'command_bridge', 'slosh_estimator', 'slosh_controller',

@@ -97,7 +97,7 @@ def node_specs(use_sim=True, experiment=True, overrides=None, only=None, remaps=
     graph = load_graph()
     overrides = overrides or {}
     shared = config_path(**graph['shared_params'])
-    hardware = config_path(**graph['hardware_params'])
+    mode_file = config_path(**graph['sim_params' if use_sim else 'hardware_params'])
     specs = []
     for spec in graph['nodes']:
         if spec.get('sim_only') and not use_sim:
@@ -106,9 +106,8 @@ def node_specs(use_sim=True, experiment=True, overrides=None, only=None, remaps=
             continue
         if only is not None and spec['name'] not in only:
             continue
-        files = [shared, config_path(spec['package'], spec['name'] + '.yaml')]
-        if not use_sim and spec['package'] == 'hexapod_driver':
-            files.append(hardware)
+        # shared, the node's own file, the simulation or rig file; overrides come last
+        files = [shared, config_path(spec['package'], spec['name'] + '.yaml'), mode_file]
         params = dict(overrides.get('*', {}))
         params.update(overrides.get(spec['name'], {}))
         specs.append(NodeSpec(spec['name'], spec['package'], spec['executable'], files, params,

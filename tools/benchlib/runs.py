@@ -25,9 +25,13 @@ def default_controller(case):
 
 
 def bridge_limits():
-    """The command bridge's limits as its installed config states them."""
-    params = yaml.safe_load(config_path('hexapod_driver', 'command_bridge.yaml').read_text())
-    p = next(iter(params.values()))['ros__parameters']
+    """The command bridge's limits: its parameter table's defaults, with what its installed
+    config file sets."""
+    from hexapod_driver.bridge_params import PARAMETERS
+    p = {s.name: s.default for s in PARAMETERS}
+    doc = yaml.safe_load(config_path('hexapod_driver', 'command_bridge.yaml').read_text()) or {}
+    for body in doc.values():
+        p.update((body or {}).get('ros__parameters') or {})
     return {'stroke': p['stroke_limit'], 'velocity': p['velocity_limit'],
             'acceleration': p['acceleration_limit']}
 

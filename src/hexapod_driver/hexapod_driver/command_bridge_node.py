@@ -48,9 +48,10 @@ from slosh_common.node_main import run_node
 from hexapod_driver import wire
 from hexapod_driver.bridge_core import (STATE_ARMED, STATE_EMERGENCY_STOP, STATE_HOLDING, STATE_NAMES,
                                         STATE_WAITING_FOR_RIG, BridgeCore, SafetyParameters)
+from hexapod_driver.bridge_params import PARAMETERS
 from hexapod_driver.command_shaper import ShaperParameters
 from slosh_common.diagnostics import Diagnostics
-from slosh_common.params import declare, declare_shared
+from slosh_common.params import declare_all
 from slosh_common.stamps import stamp_ok, to_seconds, to_time
 from slosh_common.udp import udp_socket
 
@@ -64,77 +65,31 @@ _LIFECYCLE_LABELS = {LifecycleStateMsg.PRIMARY_STATE_UNCONFIGURED: 'unconfigured
 class CommandBridgeNode(LifecycleNode):
     def __init__(self):
         super().__init__('command_bridge')
-        self.control_rate, _ = declare_shared(self)
-        d = lambda *a, **k: declare(self, *a, **k)   # noqa: E731
-        self.autostart = d('autostart', False, 'configure at start and arm (activate) as soon as the '
-                           'rig is seen at rest; false: no motion until armed via change_state',
-                           read_only=True)
-        self.rig_address = d('rig_address', '127.0.0.1', 'address of the rig: HXSP goes there, HXFB '
-                             'is accepted only from there', read_only=True)
-        self.rig_port = d('rig_port', 25002, 'UDP port of the rig for HXSP setpoints', 1, 65535,
-                          read_only=True)
-        self.fb_address = d('feedback_bind_address', '127.0.0.1', 'local address for HXFB datagrams',
-                            read_only=True)
-        self.fb_port = d('feedback_port', 25003, 'local UDP port for HXFB datagrams', 1, 65535,
-                         read_only=True)
-        self.rig_source_port = d('rig_source_port', 0, 'accept HXFB only from this source port (0 = any)',
-                                 0, 65535, read_only=True)
-        limits = dict(
-            stroke=d('stroke_limit', 0.045, 'm, |position| limit about the centre of travel',
-                     0.001, 1.0, read_only=True),
-            velocity=d('velocity_limit', 0.35, 'm/s, |velocity| limit', 0.001, 10.0, read_only=True),
-            acceleration=d('acceleration_limit', 3.0, 'm/s^2, magnitude limit of the NL block',
-                           0.01, 100.0, read_only=True),
-            jerk=d('jerk_limit', 60.0, 'm/s^3, rate limit of the NL block on acceleration',
-                   0.1, 100000.0, read_only=True),
-            source_timeout=d('source_timeout', 0.5, 's, a source whose latest command is older '
-                             'counts as zero', 0.001, 60.0, read_only=True),
-            return_velocity=d('return_velocity', 0.01, 'm/s, speed of the slow return to centre',
-                              0.0001, 1.0, read_only=True),
-            return_acceleration=d('return_acceleration', 0.05, 'm/s^2, acceleration bound of the '
-                                  'return to centre', 0.0001, 10.0, read_only=True),
-        )
-        self.watchdog_periods = d('watchdog_periods', 1.5, 'the I/O thread runs step k if no '
-                                  'controller command did by t0 + (k - 1 + watchdog_periods) dt',
-                                  1.0, 100.0, read_only=True)
-        max_catch_up_s = d('max_catch_up_s', 0.1, 's; when more steps than this are due at once '
-                           '(a stall), they are run but only the newest is sent (counted)',
-                           0.001, 10.0, read_only=True)
-        max_stall_s = d('max_stall_s', 1.0, 's; after a longer stall the time grid is re-anchored '
-                        'and an armed bridge makes a controlled stop', 0.01, 60.0, read_only=True)
+        p = declare_all(self, PARAMETERS)
+        self.control_rate = p['control_rate_hz']
+        self.autostart = p['autostart']
+        self.rig_address, self.rig_port = p['rig_address'], p['rig_port']
+        self.fb_address, self.fb_port = p['feedback_bind_address'], p['feedback_port']
+        self.rig_source_port = p['rig_source_port']
+        limits = dict(stroke=p['stroke_limit'], velocity=p['velocity_limit'],
+                      acceleration=p['acceleration_limit'], jerk=p['jerk_limit'],
+                      source_timeout=p['source_timeout'], return_velocity=p['return_velocity'],
+                      return_acceleration=p['return_acceleration'])
+        self.watchdog_periods = p['watchdog_periods']
+        max_catch_up_s, max_stall_s = p['max_catch_up_s'], p['max_stall_s']
         dt = 1.0 / self.control_rate
         safety = SafetyParameters(
-            command_timeout=d('command_timeout_periods', 20.0, 'periods without a controller command '
-                              'while armed before a controlled stop', 1.0, 10000.0, read_only=True) * dt,
-            feedback_timeout=d('feedback_timeout', 0.1, 's without valid rig feedback while armed '
-                               'before a controlled stop', 0.001, 60.0, read_only=True),
-            feedback_tolerance=d('feedback_tolerance', 0.01, 'm, |measured - expected| platform '
-                                 'position beyond which feedback counts as inconsistent', 1e-5, 1.0,
-                                 read_only=True),
-            feedback_lag=d('feedback_lag', 0.035, 's, the platform trails the setpoint by this '
-                           '(drive delay + low-pass) in the consistency check', 1e-4, 1.0, read_only=True),
-            feedback_mismatch_samples=d('feedback_mismatch_samples', 20, 'consecutive inconsistent '
-                                        'feedback checks (at most one per control period) before a '
-                                        'controlled stop', 1, 100000, read_only=True),
-            rest_velocity=d('rest_velocity', 0.005, 'm/s, |measured velocity| of a rig at rest '
-                            '(take-over, arming, reset)', 1e-6, 1.0, read_only=True),
-            max_command=d('max_command', 50.0, 'm/s^2, acceleration commands of larger magnitude are '
-                          'dropped', 0.01, 1e6, read_only=True),
-            max_command_age=d('max_command_age', 0.5, 's, commands whose stamp is older are dropped',
-                              0.001, 60.0, read_only=True),
-        )
-        self.frame_id = d('frame_id', topics.HEXAPOD_FRAME, 'frame of setpoint and feedback; '
-                          'commands in another frame are dropped', read_only=True)
-        self.feedback_max_rate = d('feedback_max_rate_hz', 0.0, 'Hz, most /hexapod/feedback messages '
-                                   'per second (0 = control_rate_hz); datagrams in between are only '
-                                   'counted', 0.0, 100000.0, read_only=True) or self.control_rate
-        self.feedback_stale_after = d('feedback_stale_after', 0.1, 's without rig feedback before '
-                                      'diagnostics warn', 0.001, 60.0)
-        self.shutdown_stop_timeout = d('shutdown_stop_timeout', 3.0, 's to wait for rest (controlled '
-                                       'stop) before the sockets close at shutdown', 0.0, 60.0,
-                                       read_only=True)
-        diag_period = d('diagnostics_period', 1.0, 's between /diagnostics messages', 0.05, 60.0,
-                        read_only=True)
+            command_timeout=p['command_timeout_periods'] * dt,
+            feedback_timeout=p['feedback_timeout'], feedback_tolerance=p['feedback_tolerance'],
+            feedback_lag=p['feedback_lag'],
+            feedback_mismatch_samples=p['feedback_mismatch_samples'],
+            rest_velocity=p['rest_velocity'], max_command=p['max_command'],
+            max_command_age=p['max_command_age'])
+        self.frame_id = p['frame_id']
+        self.feedback_max_rate = p['feedback_max_rate_hz'] or self.control_rate
+        self.feedback_stale_after = p['feedback_stale_after']
+        self.shutdown_stop_timeout = p['shutdown_stop_timeout']
+        diag_period = p['diagnostics_period']
 
         self.params = ShaperParameters.from_rate(self.control_rate, **limits)
         self.dt = self.params.dt

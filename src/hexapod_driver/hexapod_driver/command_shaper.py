@@ -32,6 +32,8 @@ No rclpy here.
 import math
 from dataclasses import dataclass, fields
 
+from hexapod_driver.bridge_params import LIMITS
+
 # Bits of HexapodSetpoint.limits_active
 LIMIT_NONE = 0
 LIMIT_ACCELERATION = 1
@@ -57,10 +59,10 @@ _POSITION_MARGIN = 1e-9       # m, kept inside the stroke by the envelope check 
 @dataclass(frozen=True)
 class ShaperParameters:
     dt: float = 0.005                   # s, fixed step (1 / control_rate_hz)
-    stroke: float = 0.045               # m, |position| limit about the centre of travel
-    velocity: float = 0.35              # m/s
-    acceleration: float = 3.0           # m/s^2 (magnitude limit of the NL block)
-    jerk: float = 60.0                  # m/s^3 (rate limit of the NL block)
+    stroke: float = LIMITS['stroke']    # m, |position| limit about the centre of travel
+    velocity: float = LIMITS['velocity']            # m/s
+    acceleration: float = LIMITS['acceleration']    # m/s^2 (magnitude limit of the NL block)
+    jerk: float = LIMITS['jerk']        # m/s^3 (rate limit of the NL block)
     source_timeout: float = 0.5         # s; a source's latest command older than this counts as 0
     return_velocity: float = 0.01       # m/s, peak speed of the slow return to centre
     return_acceleration: float = 0.05   # m/s^2, acceleration bound of the return to centre

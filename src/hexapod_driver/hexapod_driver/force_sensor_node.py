@@ -26,10 +26,11 @@ from slosh_msgs.msg import LoadCellSample
 
 from slosh_common import qos, topics
 from slosh_common.node_main import run_node
-from hexapod_driver.load_cell_pipeline import LoadCellPipeline, block_size_for, tare_wrench_text
+from hexapod_driver.load_cell_pipeline import (PARAMETERS, LoadCellPipeline, block_size_for,
+                                               tare_wrench_text)
 from hexapod_driver.load_cells import LoadCellGeometry
 from slosh_common.diagnostics import Diagnostics
-from slosh_common.params import declare, declare_shared
+from slosh_common.params import declare_all
 from slosh_common.stamps import to_time
 from slosh_common.udp import udp_socket
 
@@ -40,37 +41,22 @@ SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FA
 class ForceSensorNode(LifecycleNode):
     def __init__(self):
         super().__init__('force_sensor')
-        self.control_rate, _ = declare_shared(self)
-        d = lambda *a, **k: declare(self, *a, **k)   # noqa: E731
-        self.autostart = d('autostart', False, 'configure and activate at start (false: publish '
-                           'nothing until activated via change_state)', read_only=True)
-        self.sample_rate = d('sample_rate_hz', 1000.0, 'Hz, load-cell sample rate of the amplifier',
-                             10.0, 100000.0, read_only=True)
-        self.bind_address = bind_address = d('bind_address', '127.0.0.1', 'local address to receive '
-                                             'LCEL datagrams on', read_only=True)
-        self.bind_port = bind_port = d('bind_port', 25001, 'local UDP port for LCEL datagrams', 1,
-                                       65535, read_only=True)
-        peer_address = d('peer_address', '127.0.0.1', 'only datagrams from this address are accepted',
-                         read_only=True)
-        peer_port = d('peer_port', 0, 'only datagrams from this source port (0 = any port of the peer)',
-                      0, 65535, read_only=True)
-        geometry_file = d('geometry_file', '', 'load-cell geometry YAML (empty: the package default)',
-                          read_only=True)
-        cutoff = d('lowpass_cutoff_hz', 0.0, 'Hz, first-order low-pass on the cell forces at the sample '
-                   'rate before block averaging (0 = off)', 0.0, 10000.0, read_only=True)
-        self.tare_samples = d('tare_samples', 500, 'samples averaged by a tare', 1, 1000000)
-        tare_on_start = d('tare_on_start', False, 'tare on the first tare_samples samples after start',
-                          read_only=True)
-        max_force = d('max_cell_force', 1.0e5, 'N, samples with a larger cell force are dropped',
-                      1.0, 1.0e9, read_only=True)
-        self.frame_id = d('frame_id', topics.LOAD_CELL_FRAME, 'frame of the wrench and cell samples',
-                          read_only=True)
-        self.publish_cells = d('publish_cells', True, 'publish block-averaged cell samples on '
-                               f'{topics.LOAD_CELLS.name}')
-        self.stale_after = d('stale_after', 0.1, 's without samples before diagnostics warn',
-                             0.001, 60.0)
-        diag_period = d('diagnostics_period', 1.0, 's between /diagnostics messages', 0.05, 60.0,
-                        read_only=True)
+        p = declare_all(self, PARAMETERS)
+        self.control_rate = p['control_rate_hz']
+        self.autostart = p['autostart']
+        self.sample_rate = p['sample_rate_hz']
+        self.bind_address = bind_address = p['bind_address']
+        self.bind_port = bind_port = p['bind_port']
+        peer_address, peer_port = p['peer_address'], p['peer_port']
+        geometry_file = p['geometry_file']
+        cutoff = p['lowpass_cutoff_hz']
+        self.tare_samples = p['tare_samples']
+        tare_on_start = p['tare_on_start']
+        max_force = p['max_cell_force']
+        self.frame_id = p['frame_id']
+        self.publish_cells = p['publish_cells']
+        self.stale_after = p['stale_after']
+        diag_period = p['diagnostics_period']
 
         self.geometry = LoadCellGeometry.load(geometry_file or None)
         block = block_size_for(self.sample_rate, self.control_rate)

@@ -17,8 +17,42 @@ import numpy as np
 
 from hexapod_driver import wire
 from hexapod_driver.filters import BlockAverager, FirstOrderLowPass
+from slosh_common import topics
+from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, table
 
 MAX_TIME = 2.0 ** 31      # s; sample times must fit builtin_interfaces/Time
+
+# the force-sensor node's parameters
+PARAMETERS = table(
+    CONTROL_RATE, CASE,
+    ParamSpec('autostart', False, 'configure and activate at start (false: publish nothing '
+              'until activated via change_state)', read_only=True),
+    ParamSpec('sample_rate_hz', 1000.0, 'Hz, load-cell sample rate of the amplifier', 10.0,
+              100000.0, read_only=True),
+    ParamSpec('bind_address', '127.0.0.1', 'local address to receive LCEL datagrams on',
+              read_only=True),
+    ParamSpec('bind_port', 25001, 'local UDP port for LCEL datagrams', 1, 65535, read_only=True),
+    ParamSpec('peer_address', '127.0.0.1', 'only datagrams from this address are accepted',
+              read_only=True),
+    ParamSpec('peer_port', 0, 'only datagrams from this source port (0 = any port of the peer)',
+              0, 65535, read_only=True),
+    ParamSpec('geometry_file', '', 'load-cell geometry YAML (empty: the package default)',
+              read_only=True),
+    ParamSpec('lowpass_cutoff_hz', 0.0, 'Hz, first-order low-pass on the cell forces at the '
+              'sample rate before block averaging (0 = off)', 0.0, 10000.0, read_only=True),
+    ParamSpec('tare_samples', 500, 'samples averaged by a tare', 1, 1000000),
+    ParamSpec('tare_on_start', False, 'tare on the first tare_samples samples after start',
+              read_only=True),
+    ParamSpec('max_cell_force', 1.0e5, 'N, samples with a larger cell force are dropped', 1.0,
+              1.0e9, read_only=True),
+    ParamSpec('frame_id', topics.LOAD_CELL_FRAME, 'frame of the wrench and cell samples',
+              read_only=True),
+    ParamSpec('publish_cells', True, 'publish block-averaged cell samples on '
+              f'{topics.LOAD_CELLS.name}'),
+    ParamSpec('stale_after', 0.1, 's without samples before diagnostics warn', 0.001, 60.0),
+    ParamSpec('diagnostics_period', 1.0, 's between /diagnostics messages', 0.05, 60.0,
+              read_only=True),
+)
 
 
 @dataclass(frozen=True)

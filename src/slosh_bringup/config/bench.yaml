@@ -1,5 +1,5 @@
-# Parameters every node of the bench graph shares (the wildcard applies them to all nodes).
+# Parameters every node of the bench graph shares (the wildcard applies them to all nodes):
+# control_rate_hz and case (defaults 200 Hz, 600L; docs/parameters.md). Set here, they change
+# the whole graph; like every parameter file, this one holds only deviations from the defaults.
 /**:
-  ros__parameters:
-    control_rate_hz: 200.0   # Hz, rate of wrench, estimate, controller and setpoint streams
-    case: 600L               # plant case (slosh_model/cases/<case>.yaml)
+  ros__parameters: {}

@@ -2,18 +2,20 @@
 # bench.launch.py` (real Jazzy install) and the bench runner (tools/bench.py), which starts each
 # node as its own process from install/<package>/lib/<package>/<executable>.
 #
-# Every node loads the shared parameters (slosh_bringup/config/bench.yaml: control rate, case)
-# and then its own file <package>/config/<name>.yaml. `sim_only` nodes are left out on the rig;
-# going to hardware means not starting them and loading the drivers' hardware addresses
-# (slosh_bringup/config/rig_hardware.yaml) - nothing else changes.
+# Every node loads, in this order: the shared parameters (slosh_bringup/config/bench.yaml:
+# control rate, case), its own file <package>/config/<name>.yaml, then the simulation file
+# (sim_params: the simulator's looser time-outs) or, on the rig, the hardware file
+# (hardware_params: the rig's addresses), then the caller's overrides. Parameter files hold only
+# deviations from the nodes' defaults (docs/parameters.md). `sim_only` nodes are left out on the
+# rig; going to hardware means not starting them and loading rig_hardware.yaml instead of
+# sim.yaml - nothing else changes.
 # Process environment of every node (launch file and runner; a value already set in the caller's
 # environment wins). UDPv4 only: with Fast DDS's default shared-memory transport (Jazzy, Fast DDS
 # 2.14) a SIGKILLed node stalled its peers' delivery for seconds - in the fault campaign the
-# bridge got no controller command for 3 s after the stroke loop was killed, and the hexapod
-# reached the stroke limit (eProsima/Fast-DDS#5469 describes kill -9 of one subscriber
-# affecting the others). Loopback UDP costs ~0.1 ms a hop here (./bench latency).
+# bridge got no controller command for 3 s after the stroke loop was killed (docs/history.md).
 environment: {FASTDDS_BUILTIN_TRANSPORTS: UDPv4}
 shared_params: {package: slosh_bringup, file: bench.yaml}
+sim_params: {package: slosh_bringup, file: sim.yaml}
 hardware_params: {package: slosh_bringup, file: rig_hardware.yaml}
 nodes:
   - {name: rig_sim, package: slosh_sim, executable: rig_sim, sim_only: true}

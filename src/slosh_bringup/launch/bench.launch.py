@@ -1,8 +1,9 @@
 """ros2 launch slosh_bringup bench.launch.py [use_sim:=true] [case:=600L] [controller:=NAME]
 
-Starts the graph described in config/graph.yaml, one process per node. With use_sim:=false the
-rig simulator is left out and the drivers load slosh_bringup/config/rig_hardware.yaml (the
-rig's addresses). slosh_sim is only needed with use_sim:=true. The graph's ``environment``
+Starts the graph described in config/graph.yaml, one process per node, each loading the shared
+file, its own file, then slosh_bringup/config/sim.yaml (use_sim:=true) or rig_hardware.yaml
+(use_sim:=false: the rig's addresses, no rig simulator), then the launch arguments. slosh_sim is
+only needed with use_sim:=true. The graph's ``environment``
 (DDS transport) is set for every node unless the caller's environment sets it already.
 """
 import os
@@ -27,7 +28,7 @@ def _nodes(context):
     with open(_config('slosh_bringup', 'graph.yaml')) as f:
         graph = yaml.safe_load(f)
     shared = _config(**graph['shared_params'])
-    hardware = _config(**graph['hardware_params'])
+    mode_file = _config(**graph['sim_params' if use_sim else 'hardware_params'])
     actions = [SetEnvironmentVariable(k, os.environ.get(k, str(v)))
                for k, v in (graph.get('environment') or {}).items()]
     for spec in graph['nodes']:
@@ -35,9 +36,7 @@ def _nodes(context):
             continue
         if spec.get('experiment') and not with_experiment:
             continue
-        params = [shared, _config(spec['package'], spec['name'] + '.yaml'), overrides]
-        if not use_sim and spec['package'] == 'hexapod_driver':
-            params.insert(2, hardware)
+        params = [shared, _config(spec['package'], spec['name'] + '.yaml'), mode_file, overrides]
         if spec['name'] == 'slosh_controller' and controller:
             params.append({'controller': controller})
         actions.append(Node(package=spec['package'], executable=spec['executable'],

@@ -1,5 +1,4 @@
+# sequencer: deviations from its parameter table's defaults (every parameter, its default, range
+# and description: docs/parameters.md). None: the defaults are the bench's.
 sequencer:
-  ros__parameters:
-    scenario: standard        # slosh_model/scenarios/<name>.yaml or a path
-    startup_timeout: 30.0     # s
-    engage_timeout: 5.0       # s
+  ros__parameters: {}

@@ -11,6 +11,10 @@ The chain is integrated exactly for a command that is held constant over each sa
 (zero-order hold), with any delay, whole or fractional number of samples: over one step the
 delayed input is the older held command for ``f dt`` and the newer one for ``(1 - f) dt``,
 where ``delay = (D + f) dt``; each piece uses the ZOH discretisation of the chain for its length.
+
+``InputChecks`` judges each wrench and setpoint before it reaches the estimate (gap, frame,
+finiteness, range, age, frozen sensor, fresh setpoint, plausibility); ``PARAMETERS`` is the
+estimator node's parameter table.
 """
 from collections import deque, namedtuple
 import math
@@ -18,8 +22,13 @@ import math
 import numpy as np
 from scipy.signal import cont2discrete
 
+from slosh_common import topics
+from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, table
+
 MAX_STEPS = 1000          # most periods one call advances the model (a longer gap: a restart)
+MAX_GAP_STEPS = 20        # periods the model is stepped across a gap in the wrench stream
 Estimate = namedtuple('Estimate', 'measured_force rigid_force slosh_force modelled_acceleration valid')
+WrenchVerdict = namedtuple('WrenchVerdict', 'steps reasons finite')
 
 
 class EstimatorError(ValueError):
@@ -135,6 +144,152 @@ class SloshEstimator:
             return Estimate(0.0, rigid, 0.0, a_model, False)
         f = float(measured_force)
         return Estimate(f, rigid, rigid - f, a_model, ok)
+
+
+PARAMETERS = table(
+    CONTROL_RATE, CASE,
+    ParamSpec('m_r', 0.0, "kg, rigid mass of the estimator (0 = the case's m_r)", 0.0, 1.0e5,
+              read_only=True),
+    ParamSpec('drive_bandwidth_hz', 0.0, 'Hz, drive low-pass of the actuation model '
+              '(0 = case.rig.drive_bandwidth_hz)', 0.0, 1000.0, read_only=True),
+    ParamSpec('delay_s', -1.0, 's, delay of the actuation model (< 0 = case.rig.drive_delay_s)',
+              -1.0, 1.0, read_only=True),
+    ParamSpec('sensor_bandwidth_hz', 0.0, 'Hz, first-order low-pass of the force measurement in '
+              'the model (0 = none)', 0.0, 1000.0, read_only=True),
+    ParamSpec('max_age_s', 0.2, 's, a wrench older than this on arrival (or stamped further in '
+              'the future) is stale (0 = no check; needs the rig clock = ROS clock)', 0.0, 10.0),
+    ParamSpec('setpoint_timeout_s', 0.1, 's without a setpoint before the applied acceleration '
+              'counts as unknown (estimate invalid)', 0.001, 10.0),
+    ParamSpec('force_limit', 2.0e4, 'N, |Fx| above this is invalid', 1.0, 1.0e7),
+    ParamSpec('slosh_force_limit', 0.0, 'N, |slosh estimate| above this is implausible and '
+              'invalid (0 = case k * slosh_displacement_limit)', 0.0, 1.0e7, read_only=True),
+    ParamSpec('slosh_displacement_limit', 0.25, 'm, first-mode displacement behind the automatic '
+              'slosh_force_limit', 0.001, 10.0, read_only=True),
+    ParamSpec('frozen_samples', 10, 'consecutive identical wrenches (all six components) that '
+              'mark a frozen sensor (0 = no check)', 0, 100000),
+    ParamSpec('wrench_frame_id', topics.LOAD_CELL_FRAME, 'expected frame_id of the wrench '
+              '(empty = any)', read_only=True),
+    ParamSpec('setpoint_frame_id', topics.HEXAPOD_FRAME, 'expected frame_id of the setpoint '
+              '(empty = any)', read_only=True),
+    ParamSpec('deadline_s', 0.0, 's after its sample time by which an estimate must be out '
+              '(later: a deadline miss, counted; 0 = one period)', 0.0, 1.0, read_only=True),
+    ParamSpec('diagnostics_period', 1.0, 's between /diagnostics messages', 0.05, 60.0,
+              read_only=True),
+)
+RUNTIME = tuple(p.name for p in PARAMETERS if not p.read_only)
+
+
+class InputChecks:
+    """The estimator's checks of its inputs, on plain values (times in s, one clock).
+
+    A wrench makes the estimate invalid, each with a reason, when it is
+    - after a gap of more than MAX_GAP_STEPS periods in the stream;
+    - in another frame than ``wrench_frame`` (empty: any);
+    - non-finite (any component) or out of range (|Fx| > ``force_limit``);
+    - stale: older than ``max_age`` on arrival, or stamped further than that in the future
+      (0: no check);
+    - frozen: ``frozen_samples`` consecutive wrenches identical in all six components (a live
+      sensor's noise never repeats a block average bit for bit; 0: no check);
+    - or no fresh setpoint (none for ``setpoint_timeout``) is known.
+    Duplicate or older stamps are dropped. An estimate above ``slosh_limit`` is implausible.
+    The thresholds are attributes and may change between calls.
+    """
+
+    def __init__(self, dt, force_limit=2.0e4, max_age=0.2, frozen_samples=10,
+                 setpoint_timeout=0.1, slosh_limit=math.inf, wrench_frame=topics.LOAD_CELL_FRAME,
+                 setpoint_frame=topics.HEXAPOD_FRAME):
+        if not (_finite(dt) and dt > 0):
+            raise EstimatorError(f'dt must be positive and finite, got {dt!r}')
+        self.dt = float(dt)
+        self.force_limit = force_limit
+        self.max_age = max_age
+        self.frozen_samples = frozen_samples
+        self.setpoint_timeout = setpoint_timeout
+        self.slosh_limit = slosh_limit
+        self.wrench_frame = wrench_frame
+        self.setpoint_frame = setpoint_frame
+        self.last_stamp = None
+        self.last_wrench = None
+        self.same_count = 0
+        self.frozen = False              # the sensor counts as frozen now
+        self.setpoint_rx = None          # arrival time of the newest good setpoint
+        self.acceleration = 0.0          # its acceleration
+        self.counts = dict(wrenches=0, non_finite=0, out_of_range=0, stale=0, future=0,
+                           frozen=0, wrong_frame=0, implausible=0, out_of_order=0, gaps=0,
+                           no_setpoint=0, setpoints=0, bad_setpoints=0)
+
+    def setpoint(self, acceleration, frame_id, now):
+        """An applied setpoint; True if taken (finite, in the expected frame)."""
+        self.counts['setpoints'] += 1
+        if not _finite(acceleration) or (self.setpoint_frame and frame_id != self.setpoint_frame):
+            self.counts['bad_setpoints'] += 1
+            return False
+        self.acceleration = float(acceleration)
+        self.setpoint_rx = now
+        return True
+
+    def wrench(self, stamp, frame_id, wrench, now):
+        """A wrench (six components, force first) with sample time ``stamp`` arrived at ``now``.
+        Returns None for a duplicate or older stamp (drop it), else a ``WrenchVerdict``: the
+        periods elapsed since the previous wrench (1..MAX_GAP_STEPS), why it is invalid (empty:
+        valid) and whether all six components are finite."""
+        c = self.counts
+        c['wrenches'] += 1
+        wrench = tuple(wrench)
+        reasons = []
+        steps = 1
+        if self.last_stamp is not None:
+            if stamp <= self.last_stamp:
+                c['out_of_order'] += 1
+                return None
+            steps = int(round((stamp - self.last_stamp) / self.dt))
+            if steps > MAX_GAP_STEPS:
+                c['gaps'] += 1
+                reasons.append(f'gap of {stamp - self.last_stamp:.3f} s in the wrench stream')
+            steps = min(max(steps, 1), MAX_GAP_STEPS)
+        if self.wrench_frame and frame_id != self.wrench_frame:
+            c['wrong_frame'] += 1
+            reasons.append(f'wrench frame {frame_id!r}, expected {self.wrench_frame!r}')
+        force = wrench[0]
+        finite = all(_finite(v) for v in wrench)
+        if not finite:
+            c['non_finite'] += 1
+            reasons.append('non-finite force')
+        elif abs(force) > self.force_limit:
+            c['out_of_range'] += 1
+            reasons.append(f'|Fx| = {abs(force):.0f} N above {self.force_limit:g} N')
+        if self.max_age > 0 and stamp - now > self.max_age:
+            c['future'] += 1                # not taken as the stream's newest stamp
+            reasons.append(f'wrench stamped {stamp - now:.3f} s in the future')
+        else:
+            self.last_stamp = stamp
+            if self.max_age > 0 and now - stamp > self.max_age:
+                c['stale'] += 1
+                reasons.append(f'stale wrench: {now - stamp:.3f} s old (max_age_s '
+                               f'{self.max_age:g})')
+        self.frozen = False
+        if self.frozen_samples > 0:
+            self.same_count = self.same_count + 1 if wrench == self.last_wrench else 0
+            if self.same_count >= self.frozen_samples:
+                c['frozen'] += 1
+                self.frozen = True
+                reasons.append(f'frozen force sensor ({self.same_count + 1} identical wrenches)')
+        self.last_wrench = wrench
+        if not self.setpoint_fresh(now):
+            c['no_setpoint'] += 1
+            reasons.append('no fresh setpoint')
+        return WrenchVerdict(steps, reasons, finite)
+
+    def setpoint_fresh(self, now):
+        return self.setpoint_rx is not None and now - self.setpoint_rx <= self.setpoint_timeout
+
+    def implausible(self, slosh_force):
+        """The reason if |slosh_force| is above ``slosh_limit`` ('' otherwise; counted)."""
+        if abs(slosh_force) <= self.slosh_limit:
+            return ''
+        self.counts['implausible'] += 1
+        return (f'|slosh force| {abs(slosh_force):.0f} N above {self.slosh_limit:.0f} N '
+                '(actuation model and rig disagree?)')
 
 
 def _zoh(a, b, c, h):

@@ -7,7 +7,6 @@ import sys
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rcl_interfaces.msg import ParameterDescriptor, FloatingPointRange
 from slosh_msgs.msg import AccelerationCommand, ControllerStatus, ExperimentEvent
 from slosh_msgs.srv import Engage
 from std_srvs.srv import Trigger
@@ -15,43 +14,41 @@ from lifecycle_msgs.msg import State, Transition
 from lifecycle_msgs.srv import ChangeState, GetState
 
 from slosh_common import qos, topics
+from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, declare_all, table
 from slosh_model.scenario import load_scenario
 from slosh_model.plant_case import load_case
+
+PARAMETERS = table(
+    CASE, CONTROL_RATE,
+    ParamSpec('excitation_rate_hz', 100.0, 'Hz, rate of the excitation command; the bridge holds '
+              'the latest value', 10.0, 1000.0),
+    ParamSpec('scenario', 'standard', 'scenario name (slosh_model/scenarios) or path'),
+    ParamSpec('run_id', '', 'id written into events'),
+    ParamSpec('startup_timeout', 30.0, 's to wait for the graph (setpoints flowing, engage '
+              'service up)', 1.0, 600.0),
+    ParamSpec('engage_timeout', 5.0, 's to wait for the controller to engage after the request',
+              0.1, 60.0),
+    ParamSpec('tare', True, 'zero the load cells before the excitation (the liquid is at rest '
+              'then)'),
+    ParamSpec('arm', True, 'arm the managed drivers (lifecycle configure + activate) before the '
+              'run'),
+)
 
 
 class Sequencer(Node):
     def __init__(self):
         super().__init__('sequencer')
-        self.declare_parameter('case', '600L', ParameterDescriptor(description='plant case name'))
-        self.declare_parameter('control_rate_hz', 200.0, ParameterDescriptor(
-            description='rate of the control loop (Hz; shared, not used here)',
-            floating_point_range=[FloatingPointRange(from_value=10.0, to_value=2000.0)]))
-        self.declare_parameter('excitation_rate_hz', 100.0, ParameterDescriptor(
-            description='rate of the excitation command (Hz); the bridge holds the latest value',
-            floating_point_range=[FloatingPointRange(from_value=10.0, to_value=1000.0)]))
-        self.declare_parameter('scenario', 'standard', ParameterDescriptor(
-            description='scenario name (slosh_model/scenarios) or path'))
-        self.declare_parameter('run_id', '', ParameterDescriptor(description='id written into events'))
-        self.declare_parameter('startup_timeout', 30.0, ParameterDescriptor(
-            description='s to wait for the graph (setpoints flowing, engage service up)',
-            floating_point_range=[FloatingPointRange(from_value=1.0, to_value=600.0)]))
-        self.declare_parameter('engage_timeout', 5.0, ParameterDescriptor(
-            description='s to wait for the controller to engage after the request',
-            floating_point_range=[FloatingPointRange(from_value=0.1, to_value=60.0)]))
-        case = load_case(self.get_parameter('case').value)
-        self.scenario = load_scenario(self.get_parameter('scenario').value, case)
-        self.run_id = self.get_parameter('run_id').value
-        self.rate = self.get_parameter('excitation_rate_hz').value
+        p = declare_all(self, PARAMETERS)
+        case = load_case(p['case'])
+        self.scenario = load_scenario(p['scenario'], case)
+        self.run_id = p['run_id']
+        self.rate = p['excitation_rate_hz']
 
         self.events = qos.publisher(self, topics.EXPERIMENT_EVENTS)
         self.commands = qos.publisher(self, topics.ACCELERATION_COMMAND)
         self.engage_client = qos.client(self, topics.ENGAGE)
         self.tare_client = qos.client(self, topics.TARE)
-        self.declare_parameter('tare', True, ParameterDescriptor(
-            description='zero the load cells before the excitation (the liquid is at rest then)'))
         self.tare_future = None
-        self.declare_parameter('arm', True, ParameterDescriptor(
-            description='arm the managed drivers (lifecycle configure + activate) before the run'))
         # arming: the drivers are managed nodes; ACTIVE = armed (slosh_common/topics.py)
         self.lifecycle = {name: {'get': self.create_client(GetState, f'/{name}/get_state'),
                                  'change': self.create_client(ChangeState, f'/{name}/change_state'),
@@ -63,7 +60,7 @@ class Sequencer(Node):
         self.setpoint_sub = qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
         qos.subscription(self, topics.CONTROLLER_STATUS, self._on_status)
 
-        self.phase = 'arming' if self.get_parameter('arm').value else 'waiting'
+        self.phase = 'arming' if p['arm'] else 'waiting'
         self.phase_start = self._now()
         self.exit_code = None
         self.timer = self.create_timer(1.0 / self.rate, self._tick)

@@ -10,8 +10,38 @@ and the offset the damping leaves, without undoing the damping.
 """
 import math
 
+from slosh_common import topics
+from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, table
+
 DEFAULT_RATIO = 10.0     # omega = omega0 / DEFAULT_RATIO
 DEFAULT_ZETA = 1.0       # critically damped
+DEFAULT_LIMIT = 0.5      # m/s^2
+
+# the stroke-loop node's parameters
+PARAMETERS = table(
+    CONTROL_RATE, CASE,
+    ParamSpec('omega', 0.0, 'rad/s, natural frequency of the stroke loop (0 = case omega0 / '
+              'omega_ratio)', 0.0, 100.0, read_only=True),
+    ParamSpec('omega_ratio', DEFAULT_RATIO, 'omega0 / omega when omega = 0 (keep the loop well '
+              'below the slosh frequency)', 2.0, 1000.0, read_only=True),
+    ParamSpec('zeta', DEFAULT_ZETA, 'damping ratio of the stroke loop (1 = critically damped)',
+              0.1, 10.0, read_only=True),
+    ParamSpec('output_limit', DEFAULT_LIMIT, 'm/s^2, |a_u| limit', 0.001, 100.0, read_only=True),
+    ParamSpec('enabled', True, 'false: publish 0 (loop open)'),
+    ParamSpec('publish_on', 'setpoint', "'setpoint': one command per setpoint; 'timer': at "
+              'control_rate_hz from the latest setpoint', read_only=True),
+    ParamSpec('setpoint_timeout_s', 0.1, 's without a setpoint before the timer mode stops '
+              'publishing', 0.001, 10.0, read_only=True),
+    ParamSpec('setpoint_frame_id', topics.HEXAPOD_FRAME, 'expected frame_id of the setpoint '
+              '(empty = any)', read_only=True),
+    ParamSpec('deadline_s', 0.0, 's after the setpoint stamp by which the command must be out '
+              '(later: a deadline miss, counted; 0 = one period)', 0.0, 1.0, read_only=True),
+    ParamSpec('diagnostics_period', 1.0, 's between /diagnostics messages', 0.05, 60.0,
+              read_only=True),
+    ParamSpec('publish_every', 4, "publish_on 'setpoint': one command per this many setpoints "
+              "(the loop is slow: omega << slosh frequency; the bridge holds a source's latest "
+              'command)', 1, 100, read_only=True),
+)
 
 
 class StrokeLoopError(ValueError):

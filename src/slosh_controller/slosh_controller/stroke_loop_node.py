@@ -16,47 +16,30 @@ from slosh_msgs.msg import AccelerationCommand
 from slosh_common import qos, topics
 from slosh_common.node_main import run_node
 from slosh_common.diagnostics import Diagnostics
-from slosh_common.params import declare
+from slosh_common.params import declare_all
 from slosh_common.stamps import to_seconds
 from slosh_controller.loop_monitor import LoopMonitor
 from slosh_model.plant_case import load_case
-from slosh_controller.stroke_loop import DEFAULT_RATIO, DEFAULT_ZETA, StrokeLoop
+from slosh_controller.stroke_loop import PARAMETERS, StrokeLoop
 
 
 class StrokeLoopNode(Node):
     def __init__(self):
         super().__init__('stroke_loop')
-        d = lambda *a, **k: declare(self, *a, **k)   # noqa: E731
-        self.rate = d('control_rate_hz', 200.0, 'Hz, rate of the timer when publish_on = timer',
-                      10.0, 2000.0, read_only=True)
-        case_name = d('case', '600L', 'plant case: omega = omega0 / omega_ratio', read_only=True)
-        omega = d('omega', 0.0, 'rad/s, natural frequency of the stroke loop (0 = case omega0 / '
-                  'omega_ratio)', 0.0, 100.0, read_only=True)
-        ratio = d('omega_ratio', DEFAULT_RATIO, 'omega0 / omega when omega = 0 (keep the loop well '
-                  'below the slosh frequency)', 2.0, 1000.0, read_only=True)
-        zeta = d('zeta', DEFAULT_ZETA, 'damping ratio of the stroke loop (1 = critically damped)',
-                 0.1, 10.0, read_only=True)
-        limit = d('output_limit', 0.5, 'm/s^2, |a_u| limit', 0.001, 100.0, read_only=True)
-        self.enabled = d('enabled', True, 'false: publish 0 (loop open)')
-        self.publish_on = d('publish_on', 'setpoint', "'setpoint': one command per setpoint; "
-                            "'timer': at control_rate_hz from the latest setpoint", read_only=True)
-        self.setpoint_timeout = d('setpoint_timeout_s', 0.1, 's without a setpoint before the '
-                                  'timer mode stops publishing', 0.001, 10.0, read_only=True)
-        self.setpoint_frame = d('setpoint_frame_id', topics.HEXAPOD_FRAME, 'expected frame_id of '
-                                'the setpoint (empty = any)', read_only=True)
-        deadline = d('deadline_s', 0.0, 's after the setpoint stamp by which the command must be '
-                     'out (later: a deadline miss, counted; 0 = one period)', 0.0, 1.0,
-                     read_only=True)
-        diag_period = d('diagnostics_period', 1.0, 's between /diagnostics messages', 0.05, 60.0,
-                        read_only=True)
-        self.monitor = LoopMonitor(1.0 / self.rate, deadline or None)
-        self.publish_every = d('publish_every', 4, "publish_on 'setpoint': one command per this "
-                               'many setpoints (the loop is slow: omega << slosh frequency; the '
-                               'bridge holds a source\'s latest command)', 1, 100, read_only=True)
+        p = declare_all(self, PARAMETERS)
+        self.rate = p['control_rate_hz']
+        omega, ratio, zeta, limit = p['omega'], p['omega_ratio'], p['zeta'], p['output_limit']
+        self.enabled = p['enabled']
+        self.publish_on = p['publish_on']
+        self.setpoint_timeout = p['setpoint_timeout_s']
+        self.setpoint_frame = p['setpoint_frame_id']
+        diag_period = p['diagnostics_period']
+        self.monitor = LoopMonitor(1.0 / self.rate, p['deadline_s'] or None)
+        self.publish_every = p['publish_every']
         self._since_publish = 0
         if self.publish_on not in ('setpoint', 'timer'):
             raise ValueError(f"publish_on must be 'setpoint' or 'timer', got {self.publish_on!r}")
-        case = load_case(case_name)
+        case = load_case(p['case'])
         self.loop = (StrokeLoop(omega, zeta, limit) if omega > 0
                      else StrokeLoop.for_case(case, ratio, zeta, limit))
         self.position = self.velocity = 0.0

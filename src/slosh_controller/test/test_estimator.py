@@ -108,3 +108,126 @@ def test_lost_samples_step_the_model_in_time():
         b.step(0.0, u, steps=2)
         eb = b.step(0.0, u)
         assert ea.modelled_acceleration == pytest.approx(eb.modelled_acceleration, abs=1e-14)
+
+
+# --- input checks -------------------------------------------------------------------------------
+
+DT_CHECKS = 0.005
+GOOD = (100.0, 0.0, -9000.0, 0.0, 1.0, 0.0)
+
+
+def fresh_checks(**kw):
+    from slosh_controller.estimator import InputChecks
+    checks = InputChecks(DT_CHECKS, **kw)
+    checks.setpoint(0.0, 'hexapod_base', 0.0)
+    return checks
+
+
+def wrench(k, base=GOOD):
+    """A live sensor: the noise changes the block average every sample."""
+    return (base[0] + 1e-3 * k,) + tuple(base[1:])
+
+
+def test_checks_pass_a_good_wrench():
+    c = fresh_checks()
+    v = c.wrench(0.0, 'load_cell_frame', GOOD, 0.001)
+    assert v.reasons == [] and v.steps == 1 and v.finite
+
+
+def test_checks_drop_duplicate_and_older_stamps():
+    c = fresh_checks()
+    c.wrench(1.0, 'load_cell_frame', GOOD, 1.0)
+    assert c.wrench(1.0, 'load_cell_frame', GOOD, 1.0) is None
+    assert c.wrench(0.9, 'load_cell_frame', GOOD, 1.0) is None
+    assert c.counts['out_of_order'] == 2
+
+
+def test_checks_count_the_periods_of_a_gap_and_flag_a_long_one():
+    from slosh_controller.estimator import MAX_GAP_STEPS
+    c = fresh_checks(max_age=0.0)
+    c.setpoint(0.0, 'hexapod_base', 10.0)
+    c.wrench(0.0, 'load_cell_frame', wrench(0), 0.0)
+    assert c.wrench(3 * DT_CHECKS, 'load_cell_frame', wrench(1), 0.0).steps == 3
+    v = c.wrench(3 * DT_CHECKS + 0.2, 'load_cell_frame', wrench(2), 0.0)   # 40 periods
+    assert v.steps == MAX_GAP_STEPS and v.reasons == ['gap of 0.200 s in the wrench stream']
+    assert c.counts['gaps'] == 1
+
+
+def test_checks_wrong_frame():
+    c = fresh_checks()
+    v = c.wrench(0.0, 'map', GOOD, 0.0)
+    assert v.reasons == ["wrench frame 'map', expected 'load_cell_frame'"]
+    assert fresh_checks(wrench_frame='').wrench(0.0, 'map', GOOD, 0.0).reasons == []
+
+
+@pytest.mark.parametrize('index', range(6))
+def test_checks_any_non_finite_component(index):
+    bad = list(GOOD)
+    bad[index] = math.nan
+    v = fresh_checks().wrench(0.0, 'load_cell_frame', bad, 0.0)
+    assert v.reasons == ['non-finite force'] and not v.finite
+
+
+def test_checks_force_range():
+    c = fresh_checks(force_limit=2.0e4)
+    assert c.wrench(0.0, 'load_cell_frame', (2.0e4,) + GOOD[1:], 0.0).reasons == []
+    v = c.wrench(0.005, 'load_cell_frame', (-2.5e4,) + GOOD[1:], 0.005)
+    assert v.reasons == ['|Fx| = 25000 N above 20000 N'] and c.counts['out_of_range'] == 1
+
+
+def test_checks_age_stale_and_future():
+    c = fresh_checks(max_age=0.2, setpoint_timeout=10.0)
+    assert c.wrench(1.0, 'load_cell_frame', wrench(0), 1.2).reasons == []       # at the limit
+    v = c.wrench(1.005, 'load_cell_frame', wrench(1), 1.305)
+    assert v.reasons == ['stale wrench: 0.300 s old (max_age_s 0.2)']
+    v = c.wrench(1.01, 'load_cell_frame', wrench(2), 0.7)
+    assert v.reasons == ['wrench stamped 0.310 s in the future']
+    assert c.last_stamp == 1.005          # a future stamp is not taken as the newest
+    assert (c.counts['stale'], c.counts['future']) == (1, 1)
+    assert fresh_checks(max_age=0.0).wrench(0.0, 'load_cell_frame', GOOD, 100.0).reasons == [
+        'no fresh setpoint']              # 0 = no age check (the setpoint is old, though)
+
+
+def test_checks_frozen_sensor_after_frozen_samples_identical_wrenches():
+    """The n-th repetition (n = frozen_samples) of one wrench is the first flagged: n + 1
+    identical wrenches in a row."""
+    n = 10
+    c = fresh_checks(frozen_samples=n)
+    flagged = []
+    for k in range(15):
+        v = c.wrench(k * DT_CHECKS, 'load_cell_frame', GOOD, k * DT_CHECKS)
+        flagged.append(bool(v.reasons))
+    assert flagged == [False] * n + [True] * 5
+    assert c.frozen and c.counts['frozen'] == 5
+    assert c.wrench(15 * DT_CHECKS, 'load_cell_frame', GOOD, 15 * DT_CHECKS).reasons == [
+        'frozen force sensor (16 identical wrenches)']
+    v = c.wrench(16 * DT_CHECKS, 'load_cell_frame', wrench(1), 16 * DT_CHECKS)
+    assert v.reasons == [] and not c.frozen            # a live sample again
+    off = fresh_checks(frozen_samples=0, setpoint_timeout=10.0)
+    assert all(not off.wrench(k * DT_CHECKS, 'load_cell_frame', GOOD, k * DT_CHECKS).reasons
+               for k in range(50))
+
+
+def test_checks_setpoint_fresh_frame_and_finite():
+    from slosh_controller.estimator import InputChecks
+    c = InputChecks(DT_CHECKS, setpoint_timeout=0.1)
+    assert c.wrench(0.0, 'load_cell_frame', GOOD, 0.0).reasons == ['no fresh setpoint']
+    assert not c.setpoint(math.nan, 'hexapod_base', 0.0)
+    assert not c.setpoint(1.0, 'map', 0.0)
+    assert c.setpoint(1.5, 'hexapod_base', 0.0) and c.acceleration == 1.5
+    assert c.wrench(0.1, 'load_cell_frame', wrench(1), 0.1).reasons == []
+    assert c.wrench(0.2, 'load_cell_frame', wrench(2), 0.2).reasons == ['no fresh setpoint']
+    assert c.counts['bad_setpoints'] == 2 and c.counts['no_setpoint'] == 2
+
+
+def test_checks_implausible_estimate():
+    c = fresh_checks(slosh_limit=1000.0)
+    assert c.implausible(-1000.0) == ''
+    assert c.implausible(1500.0).startswith('|slosh force| 1500 N above 1000 N')
+    assert c.counts['implausible'] == 1
+
+
+def test_estimator_table_runtime_parameters():
+    from slosh_controller.estimator import PARAMETERS, RUNTIME
+    assert sorted(RUNTIME) == ['force_limit', 'frozen_samples', 'max_age_s', 'setpoint_timeout_s']
+    assert {p.name for p in PARAMETERS} >= {'control_rate_hz', 'case', 'm_r', 'delay_s'}

@@ -13,8 +13,8 @@ core, stepped in the same order as the messages flow (event driven at the contro
     setpoint, its command enters the bridge's next step.
 
 Parameters follow the nodes' defaults (the controller's from its parameter table, ``loop``
-overrides a few; stroke loop omega0/10, zeta 1, limit 0.5 m/s^2; bridge limits 0.045 m,
-0.35 m/s, 3 m/s^2, 60 m/s^3). The design side (estimator, stroke loop) uses the
+overrides a few; stroke loop omega0/10, zeta 1, limit 0.5 m/s^2; the bridge's limits from
+``hexapod_driver.bridge_params``). The design side (estimator, stroke loop) uses the
 nominal case; the rig simulates the drawn plant.
 
 Scenario of a run: the slosh starts with ``initial_amplitude`` of first-mode displacement (at
@@ -42,6 +42,7 @@ import time
 import numpy as np
 
 from hexapod_driver import wire
+from hexapod_driver.bridge_params import LIMITS as BRIDGE_LIMITS
 from hexapod_driver.command_shaper import (SOURCE_CONTROLLER, SOURCE_STROKE_LOOP, CommandShaper,
                                            ShaperParameters)
 from hexapod_driver.load_cell_pipeline import LoadCellPipeline, block_size_for
@@ -55,7 +56,8 @@ from slosh_controller.stroke_loop import StrokeLoop
 from slosh_sim.drive import DriveLimits
 from slosh_sim.rig import Rig, RigConfig
 
-SETPOINT_LIMITS = DriveLimits(stroke=0.045, velocity=0.35, acceleration=3.0)   # bridge defaults
+SETPOINT_LIMITS = DriveLimits(BRIDGE_LIMITS['stroke'], BRIDGE_LIMITS['velocity'],
+                              BRIDGE_LIMITS['acceleration'])   # the bridge's defaults
 
 
 @dataclass(frozen=True)
@@ -78,7 +80,7 @@ class LoopConfig:
     stroke_limit: float = 0.5
     # bridge
     setpoint_limits: DriveLimits = SETPOINT_LIMITS
-    jerk_limit: float = 60.0
+    jerk_limit: float = BRIDGE_LIMITS['jerk']
     # force sensor: first-order low-pass on the cells (0 = off, the node's default)
     lowpass_cutoff_hz: float = 0.0
 

@@ -13,13 +13,15 @@ import threading
 import time
 
 from rclpy.node import Node
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rcl_interfaces.msg import SetParametersResult
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from slosh_msgs.msg import SimTruth
 
 from slosh_common import qos, topics
 from slosh_common.node_main import run_node
+from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, declare_all, table
+from hexapod_driver.bridge_params import LIMITS as BRIDGE_LIMITS
 from slosh_model.plant_case import load_case
 from slosh_sim.drive import DriveLimits
 from slosh_sim.fluid import FLUID_MODELS
@@ -27,60 +29,51 @@ from slosh_sim.rig import Rig, RigConfig
 from slosh_sim.rig_server import FAULTS, MAX_FAULT_S, RigServer, ServerConfig, process_cpu_seconds
 
 
-def _float(lo, hi, text):
-    return ParameterDescriptor(description=text, floating_point_range=[
-        FloatingPointRange(from_value=float(lo), to_value=float(hi))])
-
-
-def _int(lo, hi, text):
-    return ParameterDescriptor(description=text, integer_range=[
-        IntegerRange(from_value=int(lo), to_value=int(hi))])
-
-
-def _text(text):
-    return ParameterDescriptor(description=text)
-
-
-PARAMETERS = (
-    ('case', '600L', _text('plant case (name or YAML path); the rig simulates case.truth()')),
-    ('control_rate_hz', 200.0, _float(10.0, 2000.0, 'shared control rate (Hz); accepted, the rig '
-                                      'runs at rate_hz')),
-    ('rate_hz', 1000.0, _float(100.0, 5000.0, 'rig loop and load-cell sample rate (Hz)')),
-    ('fluid_model', 'pendulum', _text(f'fluid model: one of {", ".join(FLUID_MODELS)}')),
-    ('seed', 0, _int(0, 2 ** 31 - 1, 'seed of the load-cell offsets and noise')),
-    ('noise', 0.5, _float(0.0, 100.0, 'N, standard deviation of the white noise of each cell')),
-    ('cell_offset', 2.0, _float(0.0, 1000.0, 'N, standard deviation of the per-cell offsets '
-                                '(drawn once from the seed)')),
-    ('initial_amplitude', 0.0, _float(-0.3, 0.3, 'm, first-mode slosh displacement at start')),
-    ('structure_cg_height', 0.5, _float(-2.0, 5.0, 'm, tank structure centre of mass above the '
-                                        'load-cell frame')),
-    ('tank_bottom_height', 0.0, _float(-1.0, 2.0, 'm, tank inner bottom above the load-cell frame')),
-    ('geometry_file', '', _text('load-cell geometry YAML; empty: hexapod_driver default')),
-    ('load_cell_address', '127.0.0.1', _text('host the LCEL load-cell datagrams go to '
-                                             '(force-sensor driver)')),
-    ('load_cell_port', 25001, _int(1, 65535, 'UDP port of the force-sensor driver')),
-    ('setpoint_address', '127.0.0.1', _text('local address the rig listens on for HXSP setpoints')),
-    ('setpoint_port', 25002, _int(1, 65535, 'UDP port the rig listens on for HXSP setpoints')),
-    ('setpoint_peer', '127.0.0.1', _text('only setpoints sent from this host are accepted')),
-    ('setpoint_peer_port', 0, _int(0, 65535, 'only setpoints from this source port (0: any)')),
-    ('feedback_address', '127.0.0.1', _text('host the HXFB feedback goes to (command bridge)')),
-    ('feedback_port', 25003, _int(1, 65535, 'UDP port of the command bridge for HXFB')),
-    ('feedback_rate_hz', 1000.0, _float(1.0, 5000.0, 'HXFB rate (Hz), at most rate_hz')),
-    ('truth_rate_hz', 100.0, _float(1.0, 1000.0, '/sim/truth publishing rate (Hz)')),
-    ('setpoint_limits.stroke', 0.045, _float(1e-6, 1.0, 'm, bridge stroke limit; setpoints '
-                                            'beyond it are counted as violations')),
-    ('setpoint_limits.velocity', 0.35, _float(1e-6, 10.0, 'm/s, bridge velocity limit (counted)')),
-    ('setpoint_limits.acceleration', 3.0, _float(1e-6, 100.0, 'm/s^2, bridge acceleration limit '
-                                                 '(counted)')),
-    ('rig_limits.stroke', 0.10, _float(0.001, 1.0, 'm, the simulated hexapod\'s own end of travel')),
-    ('rig_limits.velocity', 0.5, _float(0.001, 10.0, 'm/s, the simulated hexapod\'s own limit')),
-    ('rig_limits.acceleration', 6.0, _float(0.001, 100.0, 'm/s^2, the simulated hexapod\'s own limit')),
-    ('brake_timeout', 0.1, _float(0.001, 10.0, 's without setpoints after which the drive brakes')),
-    ('max_setpoint_age', 0.1, _float(0.001, 10.0, 's: a setpoint arriving later than this after '
-                                     'its send time runs from its arrival instead (counted as '
-                                     'stamp_stale; the trajectory then jumps)')),
-    ('latency_log', '', _text('file for all loop latencies (JSON list of [arrival time, latency] '
-                              'in s), written on shutdown; empty: none')),
+PARAMETERS = table(
+    CASE, CONTROL_RATE,
+    ParamSpec('rate_hz', 1000.0, 'Hz, rig loop and load-cell sample rate', 100.0, 5000.0),
+    ParamSpec('fluid_model', 'pendulum', f'fluid model: one of {", ".join(FLUID_MODELS)}'),
+    ParamSpec('seed', 0, 'seed of the load-cell offsets and noise', 0, 2 ** 31 - 1),
+    ParamSpec('noise', 0.5, 'N, standard deviation of the white noise of each cell', 0.0, 100.0),
+    ParamSpec('cell_offset', 2.0, 'N, standard deviation of the per-cell offsets (drawn once from '
+              'the seed)', 0.0, 1000.0),
+    ParamSpec('initial_amplitude', 0.0, 'm, first-mode slosh displacement at start', -0.3, 0.3),
+    ParamSpec('structure_cg_height', 0.5, 'm, tank structure centre of mass above the load-cell '
+              'frame', -2.0, 5.0),
+    ParamSpec('tank_bottom_height', 0.0, 'm, tank inner bottom above the load-cell frame', -1.0,
+              2.0),
+    ParamSpec('geometry_file', '', 'load-cell geometry YAML; empty: hexapod_driver default'),
+    ParamSpec('load_cell_address', '127.0.0.1', 'host the LCEL load-cell datagrams go to '
+              '(force-sensor driver)'),
+    ParamSpec('load_cell_port', 25001, 'UDP port of the force-sensor driver', 1, 65535),
+    ParamSpec('setpoint_address', '127.0.0.1', 'local address the rig listens on for HXSP '
+              'setpoints'),
+    ParamSpec('setpoint_port', 25002, 'UDP port the rig listens on for HXSP setpoints', 1, 65535),
+    ParamSpec('setpoint_peer', '127.0.0.1', 'only setpoints sent from this host are accepted'),
+    ParamSpec('setpoint_peer_port', 0, 'only setpoints from this source port (0: any)', 0, 65535),
+    ParamSpec('feedback_address', '127.0.0.1', 'host the HXFB feedback goes to (command bridge)'),
+    ParamSpec('feedback_port', 25003, 'UDP port of the command bridge for HXFB', 1, 65535),
+    ParamSpec('feedback_rate_hz', 1000.0, 'Hz, HXFB rate, at most rate_hz', 1.0, 5000.0),
+    ParamSpec('truth_rate_hz', 100.0, 'Hz, /sim/truth publishing rate', 1.0, 1000.0),
+    ParamSpec('setpoint_limits.stroke', BRIDGE_LIMITS['stroke'], 'm, bridge stroke limit; '
+              'setpoints beyond it are counted as violations (default: the bridge\'s)', 1e-6,
+              1.0),
+    ParamSpec('setpoint_limits.velocity', BRIDGE_LIMITS['velocity'], 'm/s, bridge velocity limit '
+              '(counted)', 1e-6, 10.0),
+    ParamSpec('setpoint_limits.acceleration', BRIDGE_LIMITS['acceleration'], 'm/s^2, bridge '
+              'acceleration limit (counted)', 1e-6, 100.0),
+    ParamSpec('rig_limits.stroke', 0.10, "m, the simulated hexapod's own end of travel", 0.001,
+              1.0),
+    ParamSpec('rig_limits.velocity', 0.5, "m/s, the simulated hexapod's own limit", 0.001, 10.0),
+    ParamSpec('rig_limits.acceleration', 6.0, "m/s^2, the simulated hexapod's own limit", 0.001,
+              100.0),
+    ParamSpec('brake_timeout', 0.1, 's without setpoints after which the drive brakes', 0.001,
+              10.0),
+    ParamSpec('max_setpoint_age', 0.1, 's: a setpoint arriving later than this after its send '
+              'time runs from its arrival instead (counted as stamp_stale; the trajectory then '
+              'jumps)', 0.001, 10.0),
+    ParamSpec('latency_log', '', 'file for all loop latencies (JSON list of [arrival time, '
+              'latency] in s), written on shutdown; empty: none'),
 )
 FAULT_PARAMETERS = {
     'fault.nan_burst': ('nan_burst', 's of NaN cell forces in the LCEL datagrams from the moment '
@@ -91,6 +84,8 @@ FAULT_PARAMETERS = {
                             'this is set (0 ends it)'),
 }
 assert sorted(f for f, _ in FAULT_PARAMETERS.values()) == sorted(FAULTS)
+FAULT_SPECS = table(*(ParamSpec(name, 0.0, text, 0.0, MAX_FAULT_S)
+                      for name, (_, text) in FAULT_PARAMETERS.items()))
 
 
 def _stamp(seconds):
@@ -101,9 +96,7 @@ def _stamp(seconds):
 class RigSim(Node):
     def __init__(self):
         super().__init__('rig_sim')
-        for name, default, descriptor in PARAMETERS:
-            self.declare_parameter(name, default, descriptor)
-        p = {name: self.get_parameter(name).value for name, _, _ in PARAMETERS}
+        p = declare_all(self, PARAMETERS)
         self.params = p
         case = load_case(p['case'])
         if p['fluid_model'] not in FLUID_MODELS:
@@ -127,8 +120,7 @@ class RigSim(Node):
             setpoint_limits=DriveLimits(p['setpoint_limits.stroke'], p['setpoint_limits.velocity'],
                                         p['setpoint_limits.acceleration']))
         self.server = RigServer(self.rig, server_config).open()
-        for name, (_, text) in FAULT_PARAMETERS.items():
-            self.declare_parameter(name, 0.0, _float(0.0, MAX_FAULT_S, text))
+        declare_all(self, FAULT_SPECS)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._latency_since = time.time()
         self.truth_pub = qos.publisher(self, topics.SIM_TRUTH)
