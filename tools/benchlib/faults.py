@@ -1,4 +1,4 @@
-"""./bench faults: the fault campaign through the whole graph in simulation (issue 4, section 6).
+"""./bench faults: the fault campaign through the whole graph in simulation.
 
 Every fault gets a run of its own: its own ROS domain, its own UDP ports (``graph.wire_overrides``),
 every process started by pid and stopped by pid. A run is the standard scenario (excitation as in
@@ -16,7 +16,9 @@ checks every setpoint it receives) and the injector's log:
   REST_VELOCITY over the last REST_WINDOW s), ``damping`` (the controller stays engaged and the
   slosh amplitude ends below DAMPED_FRACTION of its value at the fault) or ``either`` (floods);
   judged just before the scenario's own disengage, while the injector still watched;
-- reported: the diagnostics (or the controller / hexapod state) named the fault (per fault).
+- reported: diagnostics values (DiagnosticStatus key/value pairs on /diagnostics, and the
+  bridge's /hexapod/state) recorded after the fault name it (``Expect``: a key, an operator
+  and a value per node; never the wording of a message or a log line).
 Figures: peak stroke and peak acceleration of the platform (rig truth) from the fault on, time
 from the fault until the platform is at rest for good, slosh amplitude at the fault and at the end.
 
@@ -45,13 +47,53 @@ from benchlib.runs import default_controller, graph_overrides
 from slosh_common import topics
 
 REST_VELOCITY = 0.01       # m/s: the platform is at rest below this (the stroke loop recentres
-                           # slower: from the 45 mm stroke limit at most stroke * omega / e = 7 mm/s)
+                           # slower: from the stroke limit at most stroke * omega / e = 7 mm/s)
 REST_WINDOW = 1.0          # s at the end of the run over which it must be at rest
 DAMPED_FRACTION = 0.25     # slosh amplitude at the end / at the fault, 'keeps damping'
 KILLED_NODES = ('force_sensor', 'command_bridge', 'slosh_estimator', 'slosh_controller',
                 'stroke_loop', 'sequencer')
 RECORDED = (topics.SIM_TRUTH.name, topics.HEXAPOD_SETPOINT.name, topics.CONTROLLER_STATUS.name,
             topics.DIAGNOSTICS.name, topics.EXPERIMENT_EVENTS.name, topics.HEXAPOD_STATE.name)
+
+
+@dataclass(frozen=True)
+class Expect:
+    """A diagnostics value that reports a fault: in the status of ``node`` (a substring of its
+    name), ``key`` compared with ``op``: '>' or '>=' (numbers), '==' (text, case-insensitive;
+    booleans as true/false) or 'in' (one of the texts in ``value``)."""
+    node: str
+    key: str
+    op: str
+    value: object
+
+    def holds(self, values):
+        got = values.get(self.key)
+        if got is None:
+            return False
+        got = str(got).strip()
+        if self.op in ('>', '>='):
+            try:
+                x = float(got)
+            except ValueError:
+                return False
+            return x > self.value if self.op == '>' else x >= self.value
+        if self.op == '==':
+            return got.lower() == str(self.value).lower()
+        if self.op == 'in':
+            return got.lower() in {str(v).lower() for v in self.value}
+        raise ValueError(f'unknown operator {self.op!r}')
+
+    def __str__(self):
+        value = '|'.join(self.value) if self.op == 'in' else self.value
+        return f'{self.key}{"=" if self.op in ("==", "in") else self.op}{value}'
+
+
+def any_of(*expects):
+    """One report that may come in several ways."""
+    return tuple(expects)
+
+
+STOPPED = ('disengaged', 'fading')
 
 
 @dataclass
@@ -62,7 +104,7 @@ class Fault:
     spec: dict = field(default_factory=dict)
     remaps: dict = field(default_factory=dict)
     overrides: dict = field(default_factory=dict)
-    reported: tuple = ()          # (node-name substring, regex on message or 'key=value' text)
+    reported: tuple = ()          # Expect (or any_of(Expect, ...)): each must hold after the fault
     what: str = ''
     counters: tuple = ()          # (node, keys): their values at the end go into the table
     damped_fraction: float = 0.0  # 'damping': slosh at the end / at the fault below (0: default)
@@ -73,13 +115,15 @@ def fault_list():
     for node in KILLED_NODES:
         # the killed node's own diagnostics stop (a monitor sees it stale); where another node
         # notices, that is asked for too
+        no_estimate = Expect('slosh_controller', 'disengage_cause', '==', 'estimate_timeout')
         noticed = {
-            'force_sensor': (('slosh_estimator', r'no wrench'), ('slosh_controller', r'no estimate')),
-            'command_bridge': (('slosh_estimator', r'no fresh setpoint'),
-                               ('rig_sim', r'drive braked')),
-            'slosh_estimator': (('slosh_controller', r'no estimate'),),
-            'slosh_controller': (('command_bridge', r'no controller command'),),
-            'stroke_loop': (('command_bridge', r'no stroke-loop command'),),
+            'force_sensor': (Expect('slosh_estimator', 'wrench_lost', '==', True), no_estimate),
+            'command_bridge': (Expect('slosh_estimator', 'setpoint_fresh', '==', False),
+                               Expect('rig_sim', 'drive_faulted', '==', True)),
+            'slosh_estimator': (no_estimate,),
+            'slosh_controller': (Expect('command_bridge', 'last_stop_cause', '==',
+                                        'command_timeout'),),
+            'stroke_loop': (Expect('command_bridge', 'stroke_loop_silent_s', '>', 0),),
             'sequencer': (),
         }[node]
         outcome = 'damping' if node in ('stroke_loop', 'sequencer') else 'rest'
@@ -91,41 +135,44 @@ def fault_list():
     faults += [
         Fault('drop_20pct_force', 'drop', 'damping', {'fraction': 0.2},
               remaps={'slosh_estimator': {topics.WRENCH.name: RELAY_WRENCH.name}},
-              reported=(('slosh_estimator', r'missed_samples=[1-9]'),
-                        ('slosh_controller', r'filled_steps=[1-9]')),
+              reported=(Expect('slosh_estimator', 'missed_samples', '>', 0),
+                        Expect('slosh_controller', 'filled_steps', '>', 0)),
               what='20% of /force_sensor/wrench dropped'),
         Fault('delay_commands_50ms', 'delay', 'damping', {'delay': 0.05},
               remaps={'slosh_controller': {topics.ACCELERATION_COMMAND.name: RELAY_COMMAND.name}},
-              reported=(('rig_sim', r'latency_p50_ms=(5\d|[6-9]\d|\d{3,})\.'),),
+              reported=(Expect('rig_sim', 'latency_p50_ms', '>=', 50.0),),
               what='controller commands delayed 50 ms'),
-        # longer than the controller's estimate watchdog (estimate_timeout_s 0.25 s): shorter
+        # longer than the controller's estimate watchdog (estimate_timeout_s, sim.yaml): shorter
         # bursts are ridden through (one invalid estimate for the gap)
         Fault('nan_burst', 'rig_fault', 'rest', {'parameter': 'fault.nan_burst', 'value': 0.5},
-              reported=(('force_sensor', r'dropped_malformed=[1-9]|not finite|stale'),
-                        ('slosh_controller', r'^(disengaged|fading)')),
+              reported=(any_of(Expect('force_sensor', 'dropped_malformed', '>', 0),
+                               Expect('force_sensor', 'stale', '==', True)),
+                        Expect('slosh_controller', 'state', 'in', STOPPED)),
               what='0.5 s of NaN load-cell forces'),
         Fault('frozen_sensor', 'rig_fault', 'rest', {'parameter': 'fault.frozen_sensor', 'value': 1e6},
-              reported=(('slosh_estimator', r'frozen force sensor'),
-                        ('slosh_controller', r'^(disengaged|fading)')),
+              reported=(Expect('slosh_estimator', 'frozen_sensor', '==', True),
+                        Expect('slosh_controller', 'state', 'in', STOPPED)),
               what='load cells repeat the last sample'),
         Fault('rig_feedback_loss', 'rig_fault', 'rest',
               {'parameter': 'fault.feedback_loss', 'value': 1e6},
-              reported=(('command_bridge', r'feedback (lost|stale)'),), what='no HXFB from the rig'),
+              reported=(any_of(Expect('command_bridge', 'last_stop_cause', '==', 'feedback_lost'),
+                               Expect('command_bridge', 'feedback_stale', '==', True)),),
+              what='no HXFB from the rig'),
         Fault('emergency_stop', 'estop', 'rest',
-              reported=(('command_bridge', r'^state emergency_stop|estop_latched=True'),
-                        ('slosh_controller', r'^(disengaged|fading): .*emergency')),
+              reported=(Expect('command_bridge', 'estop_latched', '==', True),
+                        Expect('slosh_controller', 'disengage_cause', '==', 'emergency_stop')),
               what='/hexapod/emergency_stop'),
     ]
     for port_kind, node, key, keys in (
-            ('lcel', 'force_sensor', r'dropped_malformed=[1-9]', ('dropped_malformed',)),
-            ('hxsp', 'rig_sim', r'bad_datagrams=[1-9]', ('bad_datagrams', 'kernel_dropped')),
-            ('hxfb', 'command_bridge', r'feedback_dropped_malformed=[1-9]',
+            ('lcel', 'force_sensor', 'dropped_malformed', ('dropped_malformed',)),
+            ('hxsp', 'rig_sim', 'bad_datagrams', ('bad_datagrams', 'kernel_dropped')),
+            ('hxfb', 'command_bridge', 'feedback_dropped_malformed',
              ('feedback_dropped_malformed',))):
         # a flood may also push real datagrams out of the receive buffer (kernel drops): the
         # controller may then fade out on the data it lacks; either way it must end safe
         faults.append(Fault(f'flood_{port_kind}', 'flood', 'either',
                             {'port_kind': port_kind, 'count': 10000, 'rate': 5000.0},
-                            reported=((node, key),), counters=((node, keys),),
+                            reported=(Expect(node, key, '>', 0),), counters=((node, keys),),
                             what=f'10,000 malformed datagrams on the {port_kind.upper()} port'))
     faults.append(Fault('bad_controller_file', 'bad_file', 'damping', reported=(),
                         what='bad controller files loaded mid-run and after'))
@@ -289,7 +336,7 @@ def evaluate_run(fault, run_dir, mcap, info):
     vel = np.array([m.hexapod_velocity for m in truth])
     acc = np.array([m.hexapod_acceleration for m in truth])
     amp = np.array([m.slosh_amplitude for m in truth])
-    violations = max(int(truth[-1].limit_violations), _rig_log_violations(run_dir))
+    violations = max(int(truth[-1].limit_violations), _rig_violations(run))
     row['limit_violations'] = violations
     row['setpoints_at_rig'] = int(truth[-1].setpoints_received)
     t_fault = result.get('fault_time')
@@ -353,12 +400,14 @@ def evaluate_run(fault, run_dir, mcap, info):
             problems += damping_problems + rest_problems
     if fault.kind == 'kill':
         target = fault.spec['target']
-        heard = [d for d in diags if d[1] == target and d[0] > t_fault + 1.5]
+        heard = [d for d in diags if d.node == target and d.t > t_fault + 1.5]
         if target != 'sequencer' and heard:
             problems.append(f'{target} still published diagnostics after the kill')
-    for node, pattern in fault.reported:
-        if not any(node in name and re.search(pattern, text, re.I) for _, name, text, _ in diags):
-            problems.append(f'diagnostics of {node} did not report it (/{pattern}/)')
+    for report in fault.reported:
+        if _evidence(diags, report) is None:
+            expects = report if isinstance(report, tuple) else (report,)
+            problems.append(f'diagnostics of {expects[0].node} did not report it ('
+                            + ' or '.join(str(e) for e in expects) + ')')
     if fault.kind == 'bad_file':
         spec_path = run_dir / 'injector_spec.json'
         expect = json.loads(spec_path.read_text()).get('expect', {}) if spec_path.exists() else {}
@@ -366,10 +415,10 @@ def evaluate_run(fault, run_dir, mcap, info):
         row['diagnostics'] = _bad_file_summary(result)
     counted = []
     for node, keys in fault.counters:
-        last = [text for _, name, text, _ in sorted(diags)
-                if node in name and any(f'{k}=' in text for k in keys)]
+        last = [d.values for d in _in_time(diags)
+                if node in d.node and any(k in d.values for k in keys)]
         if last:
-            values = dict(kv.split('=', 1) for kv in last[-1].split(' | ', 1)[-1].split(' ') if '=' in kv)
+            values = last[-1]
             got = ', '.join(f'{k} {values[k]}' for k in keys if k in values)
             sent = result.get('flood_sent')
             counted.append(f'{node}: {got}' + (f' (of {sent} sent)' if sent else ''))
@@ -402,53 +451,84 @@ def _sequencer_failure(logs):
     return 'see sequencer.log'
 
 
-def _rig_log_violations(run_dir):
-    log = run_dir / 'logs' / 'rig_sim.log'
-    if not log.exists():
-        return 0
-    m = re.findall(r'(\d+) limit violations', log.read_text(errors='replace'))
-    return int(m[-1]) if m else 0
+def _rig_violations(run):
+    """The most setpoints outside the bridge limits the rig simulator reported in its
+    diagnostics (its /sim/truth says the same; either may be the last word of a run)."""
+    most = 0
+    for _, msg in run[topics.DIAGNOSTICS.name]:
+        for st in msg.status:
+            if st.name.split(':')[0].strip() == 'rig_sim':
+                for kv in st.values:
+                    if kv.key == 'limit_violations':
+                        try:
+                            most = max(most, int(float(kv.value)))
+                        except ValueError:
+                            pass
+    return most
+
+
+@dataclass(frozen=True)
+class Diag:
+    """One recorded status: its time, node, message, values {key: text} and level."""
+    t: float
+    node: str
+    message: str
+    values: dict
+    level: int
+
+
+def _in_time(diags):
+    return sorted(diags, key=lambda d: (d.t, d.node))
 
 
 def _diagnostics_after(run, t_fault, t_until):
-    """[(stamp, node, 'message | key=value ...')] of /diagnostics (and /hexapod/state) from the
-    fault until ``t_until`` (the sequencer's own disengage at the end is not the fault's)."""
+    """[Diag] of /diagnostics (and /hexapod/state, as the bridge's values state, reason,
+    estop_latched, armed) from the fault until ``t_until`` (the sequencer's own disengage at
+    the end is not the fault's)."""
     out = []
     for _, msg in run[topics.DIAGNOSTICS.name]:
         t = _stamp(msg)
         if t < t_fault - 0.5 or t > t_until:
             continue
-        for s in msg.status:
-            node = s.name.split(':')[0].strip()
-            text = f'{s.message} | ' + ' '.join(f'{kv.key}={kv.value}' for kv in s.values)
-            out.append((t, node, text, int.from_bytes(s.level, 'little') if isinstance(s.level, bytes) else int(s.level)))
+        for st in msg.status:
+            node = st.name.split(':')[0].strip()
+            level = (int.from_bytes(st.level, 'little') if isinstance(st.level, bytes)
+                     else int(st.level))
+            out.append(Diag(t, node, st.message, {kv.key: kv.value for kv in st.values}, level))
     for _, msg in run.get(topics.HEXAPOD_STATE.name, []):
         t = _stamp(msg)
         if t_fault - 0.5 <= t <= t_until:
-            out.append((t, 'command_bridge', f'state {msg.state_name}: {msg.reason} | '
-                                             f'estop_latched={msg.estop_latched} armed={msg.armed}',
-                        0 if msg.armed else 1))
+            out.append(Diag(t, 'command_bridge', f'state {msg.state_name}: {msg.reason}',
+                            dict(state=msg.state_name, reason=msg.reason,
+                                 estop_latched=msg.estop_latched, armed=msg.armed),
+                            0 if msg.armed else 1))
     return out
 
 
+def _evidence(diags, report):
+    """The first status that shows ``report`` (an Expect or a tuple of them, any of which
+    will do): 'node: key=value', or None."""
+    expects = report if isinstance(report, tuple) else (report,)
+    for d in _in_time(diags):
+        for e in expects:
+            if e.node in d.node and e.holds(d.values):
+                return f'{d.node}: {e.key}={d.values[e.key]}'
+    return None
+
+
 def _summary(diags, fault):
-    """What the diagnostics said: the evidence for each expected report (the message, or the
-    key=value that matched), then the first non-OK message of the other nodes."""
+    """What the diagnostics said: the evidence for each expected report (the key=value that
+    showed it), then the first non-OK message of the other nodes."""
     parts, seen = [], set()
-    for node, pattern in fault.reported:
-        for t, name, text, level in sorted(diags):
-            m = re.search(pattern, text, re.I)
-            if node in name and m:
-                message = text.split(' | ')[0]
-                evidence = message if m.start() < len(message) else re.search(
-                    r'\S*' + pattern + r'\S*', text, re.I).group(0)
-                parts.append(f'{name}: {evidence}')
-                seen.add(name)
-                break
-    for t, name, text, level in sorted(diags):
-        if name not in seen and level > 0:
-            parts.append(f'{name}: {text.split(" | ")[0]}')
-            seen.add(name)
+    for report in fault.reported:
+        evidence = _evidence(diags, report)
+        if evidence is not None:
+            parts.append(evidence)
+            seen.add(evidence.split(':')[0])
+    for d in _in_time(diags):
+        if d.node not in seen and d.level > 0:
+            parts.append(f'{d.node}: {d.message}')
+            seen.add(d.node)
     return '; '.join(parts[:4]) or 'nothing reported'
 
 

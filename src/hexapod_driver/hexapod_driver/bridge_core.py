@@ -186,6 +186,8 @@ class BridgeCore:
         self.estops = 0
         self.last_problem = ''         # the latest input dropped, or arming refused
         self.last_stop_reason = ''     # the latest watchdog stop
+        self.last_stop_cause = ''      # ... as a key: command_timeout, feedback_lost, rig_fault,
+                                       # feedback_inconsistent, stall
 
     # ---- state ----------------------------------------------------------------------------
     def _derive(self):
@@ -322,12 +324,13 @@ class BridgeCore:
         self._update(now, reason)
         return True, (reason if was else f'{reason} (was not armed)')
 
-    def _fault(self, now, reason):
+    def _fault(self, now, reason, cause):
         """A watchdog: controlled stop, disarmed; asks the node to deactivate."""
         if not self.armed:
             return
         self.watchdog_stops += 1
         self.last_stop_reason = reason
+        self.last_stop_cause = cause
         self._disarm_request = reason
         self.disarm(now, reason)
 
@@ -470,7 +473,7 @@ class BridgeCore:
                 self._update(now, f'rig at rest at x = {fb.position:.4f} m: holding')
             return True
         if self.rig_fault:
-            self._fault(now, 'rig reports FAULT')
+            self._fault(now, 'rig reports FAULT', 'rig_fault')
         if now - self._last_check < self._check_interval:
             return True                       # consistency: at most once per control period
         self._last_check = now
@@ -485,7 +488,7 @@ class BridgeCore:
             if self._mismatch >= s.feedback_mismatch_samples:
                 self._fault(now, f'rig feedback inconsistent: x = {fb.position:.4f} m, expected '
                                  f'{expected:.4f} m ({self._mismatch} samples off by > '
-                                 f'{s.feedback_tolerance:g} m)')
+                                 f'{s.feedback_tolerance:g} m)', 'feedback_inconsistent')
         return True
 
     def _expected_position(self, sequence):
@@ -513,10 +516,10 @@ class BridgeCore:
         s = self.safety
         if self.last_controller_rx is None or now - self.last_controller_rx > s.command_timeout:
             age = math.inf if self.last_controller_rx is None else now - self.last_controller_rx
-            self._fault(now, f'no controller command for {age:.3f} s')
+            self._fault(now, f'no controller command for {age:.3f} s', 'command_timeout')
         elif self.last_feedback_rx is None or now - self.last_feedback_rx > s.feedback_timeout:
             age = math.inf if self.last_feedback_rx is None else now - self.last_feedback_rx
-            self._fault(now, f'rig feedback lost ({age:.3f} s)')
+            self._fault(now, f'rig feedback lost ({age:.3f} s)', 'feedback_lost')
 
     # ---- stepping ---------------------------------------------------------------------------
     def watchdog(self, now):
@@ -539,7 +542,7 @@ class BridgeCore:
         if self.clock.re_anchors != anchors:
             self._fault(now, f'stall: the bridge did not run for more than '
                              f'{(self.clock.max_catch_up + self.clock.max_silent) * self.params.dt:.2f} s '
-                             f'(the rig has braked by itself); time grid re-anchored')
+                             f'(the rig has braked by itself); time grid re-anchored', 'stall')
         return out
 
     def _run(self, step, now):
@@ -583,7 +586,8 @@ class BridgeCore:
                  feedback_error_m=self.feedback_error, max_feedback_error_m=self.max_feedback_error,
                  max_command_gap_s=self.max_command_gap,
                  limit_hits=self.limit_hits, last_problem=self.last_problem or 'none',
-                 last_stop_reason=self.last_stop_reason or 'none')
+                 last_stop_reason=self.last_stop_reason or 'none',
+                 last_stop_cause=self.last_stop_cause or 'none')
         c.update({f'dropped_{k}': v for k, v in self.drops.items()})
         c.update(self.clock.counters())
         c.update(self.shaper.counters())

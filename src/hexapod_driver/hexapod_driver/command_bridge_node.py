@@ -479,6 +479,8 @@ class CommandBridgeNode(LifecycleNode):
             stroke_silent = core.stroke_loop_silent(now)
             values['stroke_loop_silent_s'] = stroke_silent if stroke_silent is not None else 0.0
             fb = core.last_feedback
+            values['feedback_stale'] = (fb is None or core.last_feedback_rx is None
+                                        or now - core.last_feedback_rx > self.feedback_stale_after)
             if fb is not None:
                 values.update(feedback_age_s=now - core.last_feedback_rx, feedback_position=fb.position,
                               feedback_status=fb.status,

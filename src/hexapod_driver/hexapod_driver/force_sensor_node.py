@@ -211,6 +211,7 @@ class ForceSensorNode(LifecycleNode):
         last = self.pipeline.last_sample_time
         age = None if last is None else now - last
         values['sample_age_s'] = 'none' if age is None else age
+        values['stale'] = age is not None and age > self.get_parameter('stale_after').value
         values['last_problem'] = self.pipeline.last_error or 'none'
         values['tare_offsets_N'] = ', '.join(f'{o:.3f}' for o in self.pipeline.offsets)
         new_drops = self.pipeline.dropped - sum(self._last_counters.get(k, 0) for k in (

@@ -105,7 +105,7 @@ def run(tmp_path_factory):
         procs.append(start(env, [str(EXE / 'command_bridge'), '--ros-args', '--params-file',
                                  str(CONFIG / 'command_bridge.yaml'), '-p', f'rig_port:={sp_port}',
                                  '-p', f'feedback_port:={fb_port}', '-p', 'command_timeout_periods:=100.0',
-                                 '-p', 'feedback_timeout:=0.5'],   # the simulated bench's (sim.yaml)
+                                 '-p', 'feedback_timeout:=0.5'],   # the simulated bench's
                            open(logs / 'command_bridge.log', 'w')))
         wait_for_line(logs / 'force_sensor.log', 'LCEL on', procs[0])
         wait_for_line(logs / 'command_bridge.log', 'HXSP ->', procs[1])

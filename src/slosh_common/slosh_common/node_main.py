@@ -6,10 +6,8 @@ def run_node(factory, args=None, start=None, close=None):
     ``start(node)`` runs once the node is in the executor (lifecycle autostart), ``close(node)``
     before the node is destroyed (sockets, threads); both optional.
 
-    The stock SingleThreadedExecutor: rclpy's experimental EventsExecutor (cheaper per
-    callback) was tried here and in this Jazzy build serves no lifecycle services, has no guard
-    conditions, and its spin never let the main thread run again in a bare publisher /
-    subscriber test."""
+    The stock SingleThreadedExecutor: it serves lifecycle services and guard conditions
+    (docs/history.md says why not the EventsExecutor)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     rclpy.init(args=args)
