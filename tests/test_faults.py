@@ -52,3 +52,23 @@ def test_bad_controller_files_are_refused_with_the_problem_named(tmp_path):
         with pytest.raises(controller_file.ControllerFileError) as err:
             controller_file.load(path, expected_dt=0.005)
         assert re.search(expect, str(err.value), re.I), (path, str(err.value))
+
+
+def test_reports_are_judged_from_diagnostics_values_not_wording():
+    """Every expected report is a key/value check; a message saying the same in words is not
+    evidence, the value is."""
+    for fault in faults.fault_list():
+        for report in fault.reported:
+            for expect in (report if isinstance(report, tuple) else (report,)):
+                assert isinstance(expect, faults.Expect), (fault.name, expect)
+    frozen = next(f for f in faults.fault_list() if f.name == 'frozen_sensor')
+    worded = [faults.Diag(1.0, 'slosh_estimator', 'invalid: frozen force sensor',
+                          {'frozen_sensor': 'False'}, 1)]
+    keyed = [faults.Diag(1.0, 'slosh_estimator', 'estimating', {'frozen_sensor': 'True'}, 0),
+             faults.Diag(1.2, 'slosh_controller', 'ok', {'state': 'fading'}, 0)]
+    assert all(faults._evidence(worded, r) is None for r in frozen.reported)
+    assert all(faults._evidence(keyed, r) is not None for r in frozen.reported)
+    assert faults._summary(keyed, frozen).startswith('slosh_estimator: frozen_sensor=True')
+    latency = faults.Expect('rig_sim', 'latency_p50_ms', '>=', 50.0)
+    assert latency.holds({'latency_p50_ms': '50.0'}) and not latency.holds({'latency_p50_ms': '49.9'})
+    assert not latency.holds({'latency_p50_ms': 'n/a'}) and not latency.holds({})

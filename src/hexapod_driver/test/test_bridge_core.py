@@ -443,6 +443,19 @@ def test_feedback_watchdogs_loss_inconsistency_and_rig_fault():
     assert not b.core.armed and b.core.take_disarm_request() == 'rig reports FAULT'
 
 
+def test_watchdog_stop_names_its_cause_as_a_key():
+    """The diagnostics key of a watchdog stop: feedback loss, a rig FAULT."""
+    b = Bench(safety=SafetyParameters(feedback_timeout=0.05)).arm()
+    assert b.core.counters()['last_stop_cause'] == 'none'
+    b.tick(1.0, n=20)
+    b.tick(1.0, n=12, fb=False)
+    assert b.core.counters()['last_stop_cause'] == 'feedback_lost'
+    b = Bench().arm()
+    b.tick(1.0, n=5)
+    b.tick(1.0, status=wire.STATUS_FAULT)
+    assert b.core.counters()['last_stop_cause'] == 'rig_fault'
+
+
 def test_bad_input_is_dropped_counted_and_changes_no_setpoint():
     def run(bad):
         b = Bench(t=500.0).arm()
