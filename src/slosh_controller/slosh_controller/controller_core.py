@@ -386,16 +386,18 @@ class ControllerCore:
 
 def disengage_cause(reason):
     """A short key for a disengage reason, for diagnostics and the fault campaign: 'none',
-    'requested', 'emergency_stop', 'hexapod_not_armed', 'estimate_timeout', 'invalid_input',
-    'fault' or 'other'."""
+    'requested', 'emergency_stop' (on /hexapod/emergency_stop, or the bridge reporting its
+    emergency stop state), 'hexapod_not_armed', 'estimate_timeout', 'invalid_input', 'fault' or
+    'other'."""
     if not reason:
         return 'none'
     if reason == 'requested':
         return 'requested'
     if reason == 'emergency stop':
         return 'emergency_stop'
-    if reason.startswith('hexapod '):
-        return 'hexapod_not_armed'
+    if reason.startswith('hexapod '):    # the bridge's state: 'hexapod <state>: <why>'
+        state = reason[len('hexapod '):].split(':')[0]
+        return 'emergency_stop' if state == 'emergency_stop' else 'hexapod_not_armed'
     if reason.startswith('no estimate for '):
         return 'estimate_timeout'
     if reason.startswith('invalid input'):

@@ -203,6 +203,7 @@ def test_hexapod_not_armed_refuses_engage_and_fades_an_engaged_controller(case):
     assert not ok and 'not armed (stopping: feedback lost)' in message
     core.hexapod(True, 'armed')
     assert core.request(True, MODE_IMMEDIATE)[0]
+    assert disengage_cause('hexapod emergency_stop: estop topic') == 'emergency_stop'
 
 
 def test_unknown_mode_and_no_controller():
