@@ -63,9 +63,13 @@ class ControllerNode(Node):
         return self.get_clock().now().nanoseconds * 1e-9
 
     def _flush_log(self):
+        # one call site per severity: rclpy refuses a call site that changes its severity
         logger = self.get_logger()
         for level, text in self.core.take_log():
-            (logger.warning if level == 'warning' else logger.info)(text)
+            if level == 'warning':
+                logger.warning(text)
+            else:
+                logger.info(text)
 
     def _state(self):
         return STATES.get(self.core.state(), ControllerStatus.STATE_DISENGAGED)
