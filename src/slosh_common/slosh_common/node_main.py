@@ -6,8 +6,8 @@ def run_node(factory, args=None, start=None, close=None):
     ``start(node)`` runs once the node is in the executor (lifecycle autostart), ``close(node)``
     before the node is destroyed (sockets, threads); both optional.
 
-    The stock SingleThreadedExecutor: rclpy's experimental EventsExecutor in this Jazzy build
-    serves no lifecycle services (docs/history.md)."""
+    The stock SingleThreadedExecutor: it serves lifecycle services and guard conditions
+    (docs/history.md says why not the EventsExecutor)."""
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     rclpy.init(args=args)
