@@ -2,7 +2,7 @@
 
 - :func:`robustness`: robust-stability mu (margin ``1/peak``), robust-performance mu (the
   worst-case gain of the weighted loop over the uncertainty set is ``<= peak``), nominal
-  performance, with lower bounds (certified perturbations, :func:`mu.mu_lower`).
+  performance, with lower bounds (certified perturbations, :func:`mu_bounds.mu_lower`).
 - :func:`higher_mode_decay`: do the tank's slosh modes n >= 2 (not in the design model) still
   decay with the controller in the loop, over a grid of the real parameter box?
 - :func:`worst_case_gain`: the worst case over the real parameters, searched, with the exact
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from . import mu as mu_mod
+from . import mu_bounds, mu_synthesis
 from .lft_model import DesignModel, PERF_INPUTS
 
 __all__ = ['closed_loop', 'engage_response', 'worst_case_gain', 'EngageMetrics', 'random_values',
@@ -129,8 +129,8 @@ def batch_linear(dm: DesignModel, K, values_list, **kw):
 @dataclass
 class Robustness:
     omega: np.ndarray
-    rs: mu_mod.MuSweep          # robust stability (uncertainty blocks)
-    rp: mu_mod.MuSweep          # robust performance (plus performance block)
+    rs: mu_bounds.MuSweep          # robust stability (uncertainty blocks)
+    rp: mu_bounds.MuSweep          # robust performance (plus performance block)
     nominal_performance: np.ndarray   # max singular value of the weighted nominal loop
 
     @property
@@ -162,21 +162,21 @@ def robustness(dm: DesignModel, K, omega=None, lower_at: int = 3,
     omega = dm.omega_grid() if omega is None else np.asarray(omega, dtype=float)
     if lower_every < 0:
         raise ValueError(f'lower_every must be >= 0, got {lower_every}')
-    N = mu_mod.closed_loop(dm.P(), K, dm.nmeas, dm.ncon)
-    if not mu_mod._stable(N):
+    N = mu_synthesis.closed_loop(dm.P(), K, dm.nmeas, dm.ncon)
+    if not mu_synthesis._stable(N):
         raise ValueError(f'the controller ({ct.ss(K).nstates} states) does not stabilise the '
                          'nominal design loop; no robustness analysis')
-    R = mu_mod.freqresp(N, omega)
+    R = mu_bounds.freqresp(N, omega)
     n = dm.structure.n
     out = []
     for Rs, st in ((R[:n, :n], dm.structure), (R, dm.structure_rp)):
-        sw = mu_mod.mu_sweep(Rs, st, omega, lower_at=lower_at)
+        sw = mu_bounds.mu_sweep(Rs, st, omega, lower_at=lower_at)
         if lower_every:
             low = np.full(len(omega), np.nan) if sw.lower is None else sw.lower.copy()
             for i in range(0, len(omega), lower_every):
                 if np.isnan(low[i]):
-                    low[i] = mu_mod.mu_lower(Rs[:, :, i], st)[0]
-            sw = mu_mod.MuSweep(sw.omega, sw.upper, sw.d, sw.g, low)
+                    low[i] = mu_bounds.mu_lower(Rs[:, :, i], st)[0]
+            sw = mu_bounds.MuSweep(sw.omega, sw.upper, sw.d, sw.g, low)
         out.append(sw)
     nomp = np.array([np.linalg.norm(R[n:, n:, i], 2) for i in range(len(omega))])
     return Robustness(omega, out[0], out[1], nomp)
@@ -247,7 +247,7 @@ def disturbance_responses(dm: DesignModel, K, values_list, omega):
         for lst, ol in ((op, True), (cl, False)):
             T = closed_loop(dm, K, v, open_loop=ol)
             i, j = T.output_labels.index('Delta_dot'), T.input_labels.index('F_d')
-            lst.append(np.abs(mu_mod.freqresp(T[i, j], omega)[0, 0]))
+            lst.append(np.abs(mu_bounds.freqresp(T[i, j], omega)[0, 0]))
     return np.array(op), np.array(cl)
 
 
@@ -255,7 +255,7 @@ def noise_to_command(dm: DesignModel, K, omega, values=None):
     """|n -> u| in (m/s^2) per N of measurement noise (n scaled by weights.noise removed)."""
     T = closed_loop(dm, K, values)
     i, j = T.output_labels.index('u'), T.input_labels.index('n')
-    return np.abs(mu_mod.freqresp(T[i, j], omega)[0, 0]) / dm.weights.noise
+    return np.abs(mu_bounds.freqresp(T[i, j], omega)[0, 0]) / dm.weights.noise
 
 
 def impulse(sys, t):
@@ -339,10 +339,11 @@ def figure_mu_design(dm: DesignModel, controllers: dict, path, full=None, seed: 
     fig, ax = plt.subplots(2, 2, figsize=(13, 9))
     a = ax[0, 0]
     if full is not None:
-        a.loglog(fhz, np.abs(mu_mod.freqresp(full, omega)[0, 0]), 'k--', lw=1.2,
+        a.loglog(fhz, np.abs(mu_bounds.freqresp(full, omega)[0, 0]), 'k--', lw=1.2,
                  label=_label('mu full order', full))
     for j, (name, K) in enumerate(controllers.items()):
-        a.loglog(fhz, np.abs(mu_mod.freqresp(K, omega)[0, 0]), color=f'C{j}', label=_label(name, K))
+        a.loglog(fhz, np.abs(mu_bounds.freqresp(K, omega)[0, 0]), color=f'C{j}',
+                 label=_label(name, K))
     a.set(title='controller |K(j2$\\pi$f)|', xlabel='f (Hz)', ylabel='(m/s$^2$) / N')
     a.axvline(f0, color='0.5', lw=0.6, ls=':')
     a.legend(fontsize=8)
@@ -409,7 +410,7 @@ def figure_impulse(dm: DesignModel, controllers: dict, path, seed: int = 1, plan
     gs = fig.add_gridspec(2, 2)
     a = fig.add_subplot(gs[0, :])
     for j, (name, K) in enumerate(controllers.items()):
-        r = mu_mod.freqresp(K, omega)[0, 0]
+        r = mu_bounds.freqresp(K, omega)[0, 0]
         a.loglog(fhz, np.abs(r), color=f'C{j}', label=_label(name, K))
     a.set(title='controller |K(j2$\\pi$f)|', xlabel='f (Hz)', ylabel='(m/s$^2$) / N')
     a.legend(fontsize=8)

@@ -32,7 +32,7 @@ import warnings
 
 import numpy as np
 
-from . import mu
+from . import mu_bounds, mu_synthesis
 from .lft_model import build_design_model
 
 __all__ = ['compare_dkpy']
@@ -67,7 +67,7 @@ def _retrying_ssv(dkpy, structure):
             mus, dls, drs = [], [], []
             for i in range(N_omega.shape[2]):
                 Ni = N_omega[:, :, i]
-                sc = mu._prebalance(Ni, structure, sweeps=50)
+                sc = mu_bounds._prebalance(Ni, structure, sweeps=50)
                 sc = sc / sc[-1]                  # dkpy fixes the last block's D to I
                 Nb = (sc[:, None] * Ni) / sc[None, :]
                 last = None
@@ -119,11 +119,13 @@ def compare_dkpy(case, say=print, iterations: int = 3, fit_order: int = 4, omega
         return ' -> '.join(f'{x:.4f}' for x in h)
 
     t = time.perf_counter()
-    ours = mu.dk_iteration(P, mixed, 1, 1, omega, max_dscale_order=fit_order, progress=None)
+    ours = mu_synthesis.dk_iteration(P, mixed, 1, 1, omega, max_dscale_order=fit_order,
+                                     progress=None)
     t_ours = time.perf_counter() - t
     say(f'  ours (mixed) done: {hist([r.mu_peak for r in ours.history])}, {t_ours:.1f} s')
     t = time.perf_counter()
-    ours_c = mu.dk_iteration(P, cplx, 1, 1, omega, max_dscale_order=fit_order, progress=None)
+    ours_c = mu_synthesis.dk_iteration(P, cplx, 1, 1, omega, max_dscale_order=fit_order,
+                                       progress=None)
     t_ours_c = time.perf_counter() - t
     say(f'  ours (complex) done: {hist([r.mu_peak for r in ours_c.history])}, {t_ours_c:.1f} s')
 
@@ -165,16 +167,16 @@ def compare_dkpy(case, say=print, iterations: int = 3, fit_order: int = 4, omega
             out[f'{tag}_order'], out[f'{tag}_stable'] = 0, False
             out[f'{tag}_mu_complex'] = out[f'{tag}_mu_mixed'] = float('nan')
             continue
-        N = mu.closed_loop(P, K, 1, 1)
+        N = mu_synthesis.closed_loop(P, K, 1, 1)
         out[f'{tag}_order'] = int(K.nstates)
-        out[f'{tag}_stable'] = mu._stable(N)
+        out[f'{tag}_stable'] = mu_synthesis._stable(N)
         if not out[f'{tag}_stable']:
             # mu of an unstable loop bounds nothing (dkpy does not check this)
             out[f'{tag}_mu_complex'] = out[f'{tag}_mu_mixed'] = float('inf')
             continue
-        R = mu.freqresp(N, omega)
-        out[f'{tag}_mu_complex'] = mu.mu_sweep(R, cplx, omega).peak
-        out[f'{tag}_mu_mixed'] = mu.mu_sweep(R, mixed, omega).peak
+        R = mu_bounds.freqresp(N, omega)
+        out[f'{tag}_mu_complex'] = mu_bounds.mu_sweep(R, cplx, omega).peak
+        out[f'{tag}_mu_mixed'] = mu_bounds.mu_sweep(R, mixed, omega).peak
 
     say(f'  ours (mixed):   {len(ours.history)} iterations ({hist(out["ours_history"])}), '
         f'order {out["ours_order"]}, {t_ours:.1f} s; peak mu mixed {out["ours_mu_mixed"]:.4f}, '

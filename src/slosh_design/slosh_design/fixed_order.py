@@ -57,7 +57,7 @@ import scipy.linalg
 import scipy.optimize
 import scipy.signal
 
-from . import mu as mu_mod
+from . import mu_bounds, mu_synthesis
 from . import worstcase as wc
 from .lft_model import build_design_model
 from .weights import PAPER_LIKE
@@ -219,12 +219,12 @@ class _Soft:
         self.logw = np.log(omega)
         nom = dm.physical.nominal()
         iy, iu = nom.output_labels.index('y'), nom.input_labels.index('u')
-        self.G = mu_mod.freqresp(nom[iy, iu], omega)[0, 0]        # u -> y nominal
+        self.G = mu_bounds.freqresp(nom[iy, iu], omega)[0, 0]        # u -> y nominal
         self.wc = dm.weights.omega_c(self.w0)
         self._engage_model(nom)
         self.ref = reference
         if reference is not None:
-            self.Kref = mu_mod.freqresp(reference, omega)[0, 0]
+            self.Kref = mu_bounds.freqresp(reference, omega)[0, 0]
             self.x_ref = self._crossover(self.Kref) or 1.3 * self.w0
             self.slope_ref = self._slope(np.abs(self.Kref * self.G), self.x_ref)
             self.t = np.linspace(0.0, 2.0 * 2 * np.pi / self.w0, 300)
@@ -535,7 +535,7 @@ def _fit_structure(reference, w0, omega, goals):
     """Least-squares fit of the structure to the reference frequency response (log magnitude
     and phase) between omega0/3 and 5 omega0: the first start. Returns (x, sign)."""
     band = (omega >= w0 / 3) & (omega <= 5 * w0)
-    Kr = mu_mod.freqresp(reference, omega[band])[0, 0]
+    Kr = mu_bounds.freqresp(reference, omega[band])[0, 0]
     lo, hi = np.array(_bounds(goals)).T
     best = None
     for sign in (1.0, -1.0):
@@ -596,7 +596,7 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
 
     # starting points: a coarse grid of shapes (gain set to the reference's |K(j omega0)|, both
     # signs) and the least-squares fit to the reference; the best few stable ones
-    gain0 = (abs(mu_mod.freqresp(reference, [w0])[0, 0, 0]) if reference is not None
+    gain0 = (abs(mu_bounds.freqresp(reference, [w0])[0, 0, 0]) if reference is not None
              else 0.8 * 2 * goals.zeta_cl * w0 ** 2 / case.k)   # a_h ~ 2 zeta w0 Delta'
     cands = []
     for wn_r in (0.5, 1.0, 2.0, 4.0):
@@ -705,12 +705,12 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     rp = rs = float('nan')
     if mu_check:
         # mixed mu of the result, for comparison with the mu design
-        N = mu_mod.closed_loop(dm.P(), K, 1, 1)
+        N = mu_synthesis.closed_loop(dm.P(), K, 1, 1)
         om_mu = dm.omega_grid()
-        R = mu_mod.freqresp(N, om_mu)
+        R = mu_bounds.freqresp(N, om_mu)
         n = dm.structure.n
-        rp = mu_mod.mu_sweep(R, dm.structure_rp, om_mu).peak
-        rs = mu_mod.mu_sweep(R[:n, :n], dm.structure, om_mu).peak
+        rp = mu_bounds.mu_sweep(R, dm.structure_rp, om_mu).peak
+        rs = mu_bounds.mu_sweep(R[:n, :n], dm.structure, om_mu).peak
     d = FixedDesign(p, K, worst_exact, [sp.values for sp in model_set], norms, worst_vals,
                     pen, rp, rs, rounds, time.perf_counter() - t0, goals, reference is not None,
                     hm, converged)

@@ -24,8 +24,8 @@ Performance outputs: ``e_d = W_d Delta'`` and ``e_c = W_c u`` (weights.py).
 
 The delay is normalised geometrically (``T = g (1 + r delta) / (1 - r delta)``, see
 ``uncertain.UReal``) and appears twice (a repeated real scalar) in the second-order Pade: the
-mu bounds of ``mu.py`` handle the repetition (AB13MD on split scalars, then full D and G on the
-repeated block).
+mu bounds of ``mu_bounds.py`` handle the repetition (AB13MD on split scalars, then full D and G
+on the repeated block).
 """
 from __future__ import annotations
 

@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from . import analysis, mu
+from . import analysis
+from .mu_bounds import MuSweep, freqresp, mu_sweep, refine_sweep
+from .mu_synthesis import closed_loop, dk_iteration, reduce_controller
 from .lft_model import DesignModel, build_design_model
 from .weights import PAPER_LIKE, Weights
 
@@ -26,9 +28,9 @@ class MuDesign:
     model: DesignModel
     K_full: ct.StateSpace
     K: ct.StateSpace                 # reduced
-    sweep_full: mu.MuSweep           # robust performance, full controller
-    sweep: mu.MuSweep                # robust performance, reduced controller
-    sweep_rs: mu.MuSweep             # robust stability, reduced controller
+    sweep_full: MuSweep           # robust performance, full controller
+    sweep: MuSweep                # robust performance, reduced controller
+    sweep_rs: MuSweep             # robust stability, reduced controller
     history: list = field(default_factory=list)
     reduction: list = field(default_factory=list)
     seconds: float = 0.0
@@ -88,21 +90,20 @@ def design_mu(case, weights: Weights = PAPER_LIKE, max_iter: int = 6, max_rise: 
     omega = dm.omega_grid() if omega is None else np.asarray(omega)
     say(f'mu design {case.name}: omega0 {case.omega0:.3f} rad/s, plant order '
         f'{dm.P().nstates}, structure {dm.structure_rp.labels}')
-    res = mu.dk_iteration(dm.P(), dm.structure_rp, dm.nmeas, dm.ncon, omega, max_iter=max_iter,
-                          progress=progress)
+    res = dk_iteration(dm.P(), dm.structure_rp, dm.nmeas, dm.ncon, omega, max_iter=max_iter,
+                       progress=progress)
     say(f'balanced truncation of the order-{res.K.nstates} controller (peak mu may rise by '
         f'{100 * max_rise:.0f} %{", and stay below 1" if res.sweep.peak < 1 else ""})')
     P = dm.P()
     n = dm.structure.n
     # the D-K sweeps are split bounds: refine the full controller's peak for the report
-    full = mu.refine_sweep(mu.freqresp(mu.closed_loop(P, res.K, 1, 1), omega), dm.structure_rp,
-                           res.sweep)
-    Kr, sw, table = mu.reduce_controller(P, res.K, dm.structure_rp, dm.nmeas, dm.ncon, omega,
-                                         max_rise=max_rise, reference=res.sweep,
-                                         progress=progress, lower_at=3,
-                                         max_peak=1.0 if res.sweep.peak < 1 else None)
-    R = mu.freqresp(mu.closed_loop(P, Kr, 1, 1), omega)
-    rs = mu.mu_sweep(R[:n, :n], dm.structure, omega, lower_at=3)
+    full = refine_sweep(freqresp(closed_loop(P, res.K, 1, 1), omega), dm.structure_rp, res.sweep)
+    Kr, sw, table = reduce_controller(P, res.K, dm.structure_rp, dm.nmeas, dm.ncon, omega,
+                                      max_rise=max_rise, reference=res.sweep,
+                                      progress=progress, lower_at=3,
+                                      max_peak=1.0 if res.sweep.peak < 1 else None)
+    R = freqresp(closed_loop(P, Kr, 1, 1), omega)
+    rs = mu_sweep(R[:n, :n], dm.structure, omega, lower_at=3)
     hm = analysis.higher_mode_decay(case, Kr)
     d = MuDesign(dm, res.K, ct.ss(Kr), full, sw, rs, res.history, table,
                  time.perf_counter() - t0, hm)

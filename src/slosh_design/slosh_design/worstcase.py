@@ -18,7 +18,7 @@ import numpy as np
 import scipy.optimize
 
 from .lft_model import DesignModel
-from . import mu as mu_mod
+from . import mu_bounds
 
 __all__ = ['SampledPlant', 'sample_plant', 'requirement', 'requirement_channels',
            'worst_case_search', 'hinf_norm', 'exact_requirement', 'real_block_names',
@@ -42,7 +42,7 @@ def sample_plant(dm: DesignModel, values: dict, omega) -> SampledPlant:
     vals = {k: float(values[k]) for k in names if k in values}
     U = dm.generalized.substitute(vals)
     M = U.M
-    return SampledPlant(vals, M, mu_mod.freqresp(M, omega), U.nw)
+    return SampledPlant(vals, M, mu_bounds.freqresp(M, omega), U.nw)
 
 
 def _lft_response(R, C):
@@ -128,7 +128,7 @@ def worst_case_search(dm: DesignModel, K, omega, starts: int = 6, seed: int = 0,
     random points, then a bounded local search from the best few. Returns (value, values)."""
     names = real_block_names(dm)
     blocks = [dm.blocks[n] for n in names]
-    Cw = np.asarray(mu_mod.freqresp(K, omega)[0, 0]) if Cresp is None else Cresp
+    Cw = np.asarray(mu_bounds.freqresp(K, omega)[0, 0]) if Cresp is None else Cresp
     Kss = ct.ss(K)
 
     def value(deltas):

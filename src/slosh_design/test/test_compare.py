@@ -3,7 +3,7 @@ matrix prebalanced, D mapped back) agrees with AB13MD, and its D scalings certif
 import numpy as np
 import pytest
 
-from slosh_design import compare, mu
+from slosh_design import compare, mu_bounds
 from slosh_design.uncertain import MuStructure
 
 dkpy = pytest.importorskip('dkpy')
@@ -22,7 +22,7 @@ def test_dkpy_lmi_bound_agrees_with_ab13md_and_its_scalings_certify_it(spread):
     m, dl, dr, _ = ssv.compute_ssv(N, blocks)
     assert dl.shape == (4, 4, 2) and dr.shape == (4, 4, 2)
     for i in range(2):
-        ref = mu.mu_upper(N[:, :, i], ST)[0]
+        ref = mu_bounds.mu_upper(N[:, :, i], ST)[0]
         assert m[i] == pytest.approx(ref, rel=1e-3)
         # the returned D scale N itself: sigma_max(D_l N D_r^-1) is the bound
         scaled = dl[:, :, i] @ N[:, :, i] @ np.linalg.inv(dr[:, :, i])
