@@ -73,9 +73,15 @@ def hinf_synthesis(P: ct.StateSpace, nmeas: int, ncon: int, backoff: float = 1.0
     return ct.ss(Ak, Bk, Ck, Dk), float(hi)
 
 
-def _fit_one(omega, mag, max_order, rel_tol):
-    """Stable minimum-phase fit of a positive magnitude curve; lowest order within rel_tol
-    (on a log scale) up to max_order. Returns a StateSpace (biproper)."""
+def _fit_one(omega, mag, max_order, rel_tol, min_gain: float = 0.1):
+    """Stable minimum-phase fit of a positive magnitude curve: the lowest order up to
+    ``max_order`` within ``rel_tol`` (largest error on a log scale), else the best one, where a
+    higher order counts as better only if it lowers the error by the fraction ``min_gain``.
+
+    The margin makes the choice reproducible: the error of a fit (sb10yd's least squares) moves
+    by several per cent when the data move in their last bits (another CPU's BLAS kernels), and
+    with a near tie between two orders a plain "smaller error" picks either, which sends the
+    D-K iteration down another path. Returns ``(StateSpace (biproper), error)``."""
     mag = np.maximum(np.asarray(mag, dtype=float), 1e-12)
     best = None
     for order in range(0, max_order + 1):
@@ -97,7 +103,7 @@ def _fit_one(omega, mag, max_order, rel_tol):
                 continue
         fit = np.abs(freqresp(sys, omega)[0, 0])
         err = float(np.max(np.abs(np.log(fit / mag))))
-        if best is None or err < best[0] - 1e-3:
+        if best is None or err < best[0] * (1 - min_gain):
             best = (err, sys)
         if err <= rel_tol:
             break
