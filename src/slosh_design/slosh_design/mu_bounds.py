@@ -1,11 +1,13 @@
 """Mixed real/complex structured singular value: bounds for one matrix and over a frequency
 grid.
 
-- :func:`mu_upper`: upper bound with D and G scalings (SLICOT AB13MD via slycot).
-- :func:`mu_lower`: lower bound by a power iteration on ``(a, b, z, w)`` (Packard/Doyle for the
-  complex blocks, a saturated gradient step for the real scalars, after Young and Doyle),
-  certified: the returned value is ``1 / max|Delta|`` of a structured ``Delta`` with
-  ``det(I - M Delta) = 0`` that the iteration constructed and that was checked.
+- :func:`mu_upper`: the D,G upper bound of Fan, Tits and Doyle: SLICOT AB13MD (slycot) with
+  repeated real scalars split, then, for repeated reals, the optimal bound of the true
+  structure with full D and G on each repeated scalar (:func:`dg_upper`, an LMI in cvxpy /
+  Clarabel). Every bound is checked by an eigenvalue computation (:func:`certified_bound`).
+- :func:`mu_lower`: lower bound with the perturbation that attains it (``det(I - M Delta) =
+  0``, checked): the power iteration for mixed mu (Young, Newlin and Doyle) and, with real
+  blocks, a search for the smallest destabilising perturbation.
 - :func:`mu_sweep`, :func:`refine_sweep`: both over a frequency grid of a closed loop.
 """
 from __future__ import annotations
@@ -20,7 +22,7 @@ import slycot
 
 from .uncertain import MuStructure
 
-__all__ = ['mu_upper', 'refine_upper', 'certified_bound', 'mu_lower', 'mu_sweep', 'refine_sweep',
+__all__ = ['mu_upper', 'dg_upper', 'refine_upper', 'certified_bound', 'mu_lower', 'mu_sweep', 'refine_sweep',
            'MuSweep', 'freqresp']
 
 
@@ -46,11 +48,12 @@ def mu_upper(M, structure: MuStructure, refine: bool = True):
     ``D = diag(d)^2``, ``G = diag(g)`` (AB13MD's convention; for a repeated real block the
     refined D and G are full on the block and ``d``/``g`` report their diagonals).
 
-    AB13MD (slycot) computes the bound with repeated real scalars split into independent ones
-    (a superset). With ``refine`` and repeated reals, the bound is then lowered by a local
-    descent over full Hermitian D and G blocks on the repeated scalars (Fan, Tits and Doyle's
-    bound for the true structure); the result is checked by an eigenvalue computation, so it is
-    a valid bound whatever the descent does. (AB13MD's warm start ``FACT = 'F'`` is not used:
+    AB13MD (slycot) computes Fan, Tits and Doyle's D,G bound; it takes real blocks of size 1
+    only, so repeated real scalars go in split into independent ones (a superset, diagonal D
+    and G on them). With ``refine`` and repeated reals, the bound is then lowered to the
+    optimal D,G bound of the true structure, full Hermitian D and G on each repeated scalar
+    (:func:`dg_upper`, an LMI); the result is checked by an eigenvalue computation, so it is
+    a valid bound whatever the solver does. (AB13MD's warm start ``FACT = 'F'`` is not used:
     through slycot 0.7.1 it can hang.)
     """
     M = _check(M, structure)
@@ -104,162 +107,164 @@ def certified_bound(M, D, G, bound: float) -> float:
     return float(np.sqrt(b2))
 
 
-def refine_upper(M, structure: MuStructure, bound: float, d, g):
+def refine_upper(M, structure: MuStructure, bound: float, d, g, lower: float = 0.0):
     """The split bound ``(bound, d, g)`` of ``M`` (from AB13MD) lowered for repeated real
-    scalars by the full-block descent of :func:`mu_upper`; unchanged without repeated reals.
-    Returns ``(bound, d, g)``; the bound is re-checked on ``M``, never above the input."""
+    scalars to the optimal D,G bound of the true structure (:func:`dg_upper`); unchanged
+    without repeated reals. ``lower``: a known lower bound of mu (ends the search early).
+    Returns ``(bound, d, g)``; the bound is checked on ``M``, never above the input (``d``,
+    ``g`` then report the diagonals of the full blocks)."""
     M = np.asarray(M, dtype=complex)
     if not structure.has_repeated_real or bound <= 0:
         return float(bound), d, g
-    b2, D, G = _refine_repeated(M, structure, d, g, bound)
-    if b2 < bound:
-        return b2, np.sqrt(np.real(np.diag(D))), np.real(np.diag(G))
+    b, D, G = dg_upper(M, structure, upper=bound, lower=lower)
+    if D is not None and b < bound:
+        return b, np.sqrt(np.real(np.diag(D))), np.real(np.diag(G))
     return float(bound), d, g
 
 
-class _DG:
-    """Parameterisation of the D and G scalings of a structure with repeated real scalars:
-    complex blocks ``d I`` (``d = exp(2 x)``), real scalars ``d, g``, repeated real blocks
-    ``D = L L^H`` (L lower triangular, positive diagonal ``exp(x)``) and full Hermitian G. The
-    last block's d is fixed to 1. Gives D, G and the gradient of the largest eigenvalue of the
-    pencil ``(M^H D M + j(G M - M^H G), D)``, whose square root bounds mu."""
+class _DGProblem:
+    """The LMI of the D,G upper bound for one structure, compiled once (cvxpy, parameters for
+    the matrix): ``minimize t`` subject to ``M^H D M + j(G M - M^H G) - lam D <= t I`` over
+    ``D``, ``G`` that commute with the structure -- a full complex block ``d I``; a real
+    (repeated) scalar of size r a full Hermitian ``D_r > 0`` and a full Hermitian ``G_r`` --
+    normalised ``trace D = n``, ``D_b >= eps I``, ``|G_r| <= g_max``. ``t < 0`` proves
+    ``mu <= sqrt(lam)`` (Fan, Tits and Doyle); the problem is bounded whatever ``lam``."""
 
-    def __init__(self, structure):
-        self.n = structure.n
-        self.items = []          # (kind, block offset, size, i, j)
-        self.blocks = []
+    def __init__(self, structure: MuStructure, eps: float = 1e-7, g_max: float = 1e4):
+        import cvxpy as cp
+        n = structure.n
+        self.n = n
+        self.basis_d, self.basis_g = [], []       # (block index, Hermitian n x n basis matrix)
         off = 0
-        last = len(structure.nblock) - 1
         for bi, (r, t) in enumerate(zip(structure.nblock, structure.itype)):
-            self.blocks.append((off, r, t))
             if t == 2:
-                if bi != last:
-                    self.items.append(('cd', off, r, 0, 0))
-            elif r == 1:
-                if bi != last:
-                    self.items.append(('cd', off, 1, 0, 0))
-                self.items.append(('g', off, 1, 0, 0))
+                E = np.zeros((n, n), dtype=complex)
+                E[off:off + r, off:off + r] = np.eye(r)
+                self.basis_d.append((bi, E))
             else:
-                self.items += [('Ld', off, r, i, i) for i in range(r)]
                 for i in range(r):
-                    for j in range(i):
-                        self.items += [('Lre', off, r, i, j), ('Lim', off, r, i, j)]
-                self.items += [('Gd', off, r, i, i) for i in range(r)]
-                for i in range(r):
-                    for j in range(i):
-                        self.items += [('Gre', off, r, i, j), ('Gim', off, r, i, j)]
+                    for j in range(i, r):
+                        pairs = [(1.0, 1.0)] if i == j else [(1.0, 1.0), (1j, -1j)]
+                        for up, lo in pairs:
+                            E = np.zeros((n, n), dtype=complex)
+                            E[off + i, off + j] = up
+                            E[off + j, off + i] = lo
+                            self.basis_d.append((bi, E))
+                            self.basis_g.append((bi, E.copy()))
             off += r
-
-    def build(self, x):
-        n = self.n
-        D = np.eye(n, dtype=complex)
-        G = np.zeros((n, n), dtype=complex)
-        Ls = {o: np.zeros((r, r), dtype=complex) for o, r, t in self.blocks if t == 1 and r > 1}
-        for k, (kind, o, r, i, j) in enumerate(self.items):
-            v = x[k]
-            if kind == 'cd':
-                D[o:o + r, o:o + r] = np.exp(2 * v) * np.eye(r)
-            elif kind == 'g':
-                G[o, o] = v
-            elif kind == 'Ld':
-                Ls[o][i, i] = np.exp(v)
-            elif kind == 'Lre':
-                Ls[o][i, j] += v
-            elif kind == 'Lim':
-                Ls[o][i, j] += 1j * v
-            elif kind == 'Gd':
-                G[o + i, o + i] = v
-            elif kind == 'Gre':
-                G[o + i, o + j] += v
-                G[o + j, o + i] += v
-            else:
-                G[o + i, o + j] += 1j * v
-                G[o + j, o + i] -= 1j * v
-        for o, L in Ls.items():
-            r = L.shape[0]
-            D[o:o + r, o:o + r] = L @ L.conj().T
-        return D, G, Ls
-
-    def value_grad(self, x, M):
-        D, G, Ls = self.build(x)
-        X = M.conj().T @ D @ M + 1j * (G @ M - M.conj().T @ G)
-        X = 0.5 * (X + X.conj().T)
-        try:
-            w, V = scipy.linalg.eigh(X, D)
-        except (np.linalg.LinAlgError, ValueError):
-            return np.inf, np.zeros_like(x)
-        lam, v = w[-1], V[:, -1]            # V^H D V = I
-        u = M @ v
-        grad = np.zeros_like(x)
-        for k, (kind, o, r, i, j) in enumerate(self.items):
-            if kind == 'cd':
-                sl = slice(o, o + r)
-                grad[k] = 2 * np.exp(2 * x[k]) * (np.vdot(u[sl], u[sl]).real -
-                                                  lam * np.vdot(v[sl], v[sl]).real)
-            elif kind == 'g':
-                grad[k] = -2 * np.imag(np.conj(v[o]) * u[o])
-            elif kind in ('Ld', 'Lre', 'Lim'):
-                L = Ls[o]
-                dL = np.zeros((r, r), dtype=complex)
-                dL[i, j] = L[i, i] if kind == 'Ld' else (1.0 if kind == 'Lre' else 1j)
-                dD = dL @ L.conj().T + L @ dL.conj().T
-                uu, vv = u[o:o + r], v[o:o + r]
-                grad[k] = (np.vdot(uu, dD @ uu) - lam * np.vdot(vv, dD @ vv)).real
-            else:
-                dG = np.zeros((r, r), dtype=complex)
-                if kind == 'Gd':
-                    dG[i, i] = 1.0
-                elif kind == 'Gre':
-                    dG[i, j] = dG[j, i] = 1.0
+        nd, ng = len(self.basis_d), len(self.basis_g)
+        self.x = cp.Variable(nd)
+        self.y = cp.Variable(ng) if ng else None
+        self.t = cp.Variable()
+        self.lam = cp.Parameter(nonneg=True)
+        self.A = [cp.Parameter((n, n), hermitian=True) for _ in range(nd)]   # M^H E M
+        self.B = [cp.Parameter((n, n), hermitian=True) for _ in range(ng)]   # j(E M - M^H E)
+        D = sum(self.x[k] * E for k, (_, E) in enumerate(self.basis_d))
+        F = sum(self.x[k] * self.A[k] for k in range(nd)) - self.lam * D - self.t * np.eye(n)
+        if ng:
+            F = F + sum(self.y[k] * self.B[k] for k in range(ng))
+        cons = [F << 0, cp.real(cp.trace(D)) == n]
+        off = 0
+        for bi, (r, t) in enumerate(zip(structure.nblock, structure.itype)):
+            sl = slice(off, off + r)
+            Db = D[sl, sl]
+            cons.append((Db >> eps * np.eye(r)) if r > 1 else (cp.real(Db) >= eps))
+            if t == 1:
+                Gb = sum(self.y[k] * E for k, (b, E) in enumerate(self.basis_g) if b == bi)[sl, sl]
+                if r > 1:
+                    cons += [Gb << g_max * np.eye(r), Gb >> -g_max * np.eye(r)]
                 else:
-                    dG[i, j], dG[j, i] = 1j, -1j
-                grad[k] = -2 * np.imag(np.vdot(v[o:o + r], dG @ u[o:o + r]))
-        return float(lam), grad
+                    cons += [cp.abs(cp.real(Gb)) <= g_max]
+            off += r
+        self.problem = cp.Problem(cp.Minimize(self.t), cons)
 
-    def x0(self, d, g):
-        """Parameters of a diagonal solution (d, g in AB13MD's convention), normalised to the
-        last block."""
-        s = d[self.blocks[-1][0]]
-        d2 = (d / s) ** 2
-        gg = g / s ** 2
-        x = []
-        for kind, o, r, i, j in self.items:
-            if kind == 'cd':
-                x.append(0.5 * np.log(d2[o]))
-            elif kind == 'g':
-                x.append(gg[o])
-            elif kind == 'Ld':
-                x.append(0.5 * np.log(d2[o + i]))
-            elif kind == 'Gd':
-                x.append(gg[o + i])
-            else:
-                x.append(0.0)
-        return np.asarray(x, dtype=float)
+    def solve(self, M, lam):
+        """``(t, D, G)`` at ``lam`` for ``M``; None if the solver fails."""
+        import cvxpy as cp
+        Mh = M.conj().T
+        for k, (_, E) in enumerate(self.basis_d):
+            A = Mh @ E @ M
+            self.A[k].value = 0.5 * (A + A.conj().T)
+        for k, (_, E) in enumerate(self.basis_g):
+            B = 1j * (E @ M - Mh @ E)
+            self.B[k].value = 0.5 * (B + B.conj().T)
+        self.lam.value = float(lam)
+        try:
+            self.problem.solve(solver='CLARABEL')
+        except (cp.error.SolverError, ValueError, ArithmeticError):
+            return None
+        if self.problem.status not in ('optimal', 'optimal_inaccurate') or self.x.value is None:
+            return None
+        D = sum(v * E for v, (_, E) in zip(self.x.value, self.basis_d))
+        G = sum(v * E for v, (_, E) in zip(self.y.value, self.basis_g)) if self.basis_g else \
+            np.zeros((self.n, self.n), dtype=complex)
+        return float(self.t.value), 0.5 * (D + D.conj().T), 0.5 * (G + G.conj().T)
 
 
-def _refine_repeated(M, structure, d, g, bound):
-    """Lower the AB13MD bound of split repeated reals by a descent (BFGS with the exact
-    gradient) over full D and G blocks; the result is re-checked on M."""
-    dg = _DG(structure)
+_DG_PROBLEMS: dict = {}
+
+
+def _dg_problem(structure: MuStructure) -> _DGProblem:
+    key = (structure.nblock, structure.itype)
+    if key not in _DG_PROBLEMS:
+        _DG_PROBLEMS[key] = _DGProblem(structure)
+    return _DG_PROBLEMS[key]
+
+
+def _pencil_bound(M, D, G) -> float:
+    """``sqrt(lambda_max(X, D))``, ``X = M^H D M + j(G M - M^H G)``: the bound the scalings
+    prove (before the rounding margin of :func:`certified_bound`); inf if D is not definite."""
+    X = M.conj().T @ D @ M + 1j * (G @ M - M.conj().T @ G)
+    try:
+        lam = scipy.linalg.eigh(0.5 * (X + X.conj().T), D, eigvals_only=True)[-1]
+    except (np.linalg.LinAlgError, ValueError):
+        return float('inf')
+    return float(np.sqrt(max(lam, 0.0)))
+
+
+def dg_upper(M, structure: MuStructure, upper: float | None = None, lower: float = 0.0,
+             rtol: float = 1e-4, max_solves: int = 30):
+    """The optimal D,G upper bound of mu (Fan, Tits and Doyle) for the true structure, with
+    full Hermitian D and G on repeated real scalars (AB13MD takes real blocks of size 1 only):
+    the generalized-eigenvalue problem ``min lam`` s.t. ``X(D, G) <= lam D`` by bisection on
+    ``lam`` with one LMI per step (cvxpy, Clarabel; :class:`_DGProblem`), on the prebalanced
+    matrix. Starts from ``upper`` (default: the split AB13MD bound) and ``lower`` (a lower
+    bound of mu); every step that proves a bound lowers ``upper`` to what its scalings prove.
+    Stops when ``upper - lower <= rtol upper`` or the solver fails.
+
+    Returns ``(bound, D, G)`` for ``M``, the bound checked by :func:`certified_bound` (valid
+    whatever the solver does); ``D``, ``G`` None if no step proved a bound below ``upper``
+    (then ``bound = upper``)."""
+    M = _check(M, structure)
     d0 = _prebalance(M, structure)
     Mb = (d0[:, None] * M) / d0[None, :]
-    x0 = dg.x0(d / d0, g / d0 ** 2)
-    f0, _ = dg.value_grad(x0, Mb)
-    res = scipy.optimize.minimize(dg.value_grad, x0, args=(Mb,), jac=True, method='BFGS',
-                                  options={'maxiter': 100, 'gtol': 1e-6 * max(abs(f0), 1e-12)})
-    x = res.x if res.fun < f0 else x0
-    D, G, _ = dg.build(x)
-    # the certificate, checked on the balanced matrix (better conditioned, same mu)
-    try:
-        X = Mb.conj().T @ D @ Mb + 1j * (G @ Mb - Mb.conj().T @ G)
-        b = float(np.sqrt(max(scipy.linalg.eigh(0.5 * (X + X.conj().T), D,
-                                                eigvals_only=True)[-1], 0.0)))
-    except (np.linalg.LinAlgError, ValueError):
-        return float('inf'), D, G
-    b = certified_bound(Mb, D, G, b)
-    D = (d0[:, None] * D) * d0[None, :]
-    G = (d0[:, None] * G) * d0[None, :]
-    return b, D, G
+    if upper is None:
+        upper = _split_bound(M, structure)[0]
+    upper = float(upper)
+    best = None
+    hi, lo = upper, max(float(lower), 0.0)
+    prob = _dg_problem(structure)
+    solves = 0
+    while hi - lo > rtol * hi and solves < max_solves:
+        mid = np.sqrt(hi * lo) if lo > 0 else 0.5 * hi
+        out = prob.solve(Mb, mid ** 2)
+        solves += 1
+        if out is None:
+            break
+        t, D, G = out
+        b = _pencil_bound(Mb, D, G)
+        if b < hi:
+            hi, best = b, (D, G)
+        if t >= 0 and b > mid:
+            lo = mid
+    if best is None:
+        return upper, None, None
+    D, G = best
+    b = certified_bound(Mb, D, G, hi)
+    if not b < upper:
+        return upper, None, None
+    # scalings of Mb = D0 M D0^-1 carry over to M as D0 D D0, D0 G D0
+    return b, (d0[:, None] * D) * d0[None, :], (d0[:, None] * G) * d0[None, :]
 
 
 def _prebalance(M, structure, sweeps: int = 6, limit: float = 1e8):
@@ -376,11 +381,33 @@ def _certify(M, structure, sl, Q):
 
 
 def mu_lower(M, structure: MuStructure, iterations: int = 60, restarts: int = 4,
-             rng: np.random.Generator | None = None):
-    """Lower bound of mu(M) by power iteration; returns ``(bound, Delta)`` with a structured
-    ``Delta`` of norm ``1/bound`` and ``det(I - M Delta) = 0`` (``Delta`` None if 0)."""
+             rng: np.random.Generator | None = None, search_starts: int = 4,
+             upper: float | None = None):
+    """Lower bound of mu(M); returns ``(bound, Delta)`` with a structured ``Delta`` of norm
+    ``1/bound`` and ``I - M Delta`` singular (checked; ``Delta`` None if the bound is 0).
+
+    Two methods, the larger result wins: the power iteration for mixed mu (Young, Newlin and
+    Doyle; :func:`_power_lower`) and, with real blocks, a search for the smallest destabilising
+    perturbation (:func:`_perturbation_search`: ``min ||Delta||`` subject to
+    ``det(I - M Delta) = 0`` by SLSQP from the power iteration's answer and from random
+    vertices of the real box, then Newton on the exact singularity). The power iteration alone
+    rarely finds anything for purely real structures: ``Q M`` must have an exactly real
+    eigenvalue, which for a complex ``M`` and a real ``Q`` it generically has not. ``upper``:
+    a known upper bound; the search is skipped when the power iteration is within 1e-4 of it.
+    """
     M = _check(M, structure)
     rng = np.random.default_rng(0) if rng is None else rng
+    best, delta = _power_lower(M, structure, iterations, restarts, rng)
+    tight = upper is not None and best >= (1 - 1e-4) * upper
+    if 1 in structure.itype and search_starts > 0 and not tight:
+        b2, d2 = _perturbation_search(M, structure, delta, search_starts, rng)
+        if b2 > best:
+            best, delta = b2, d2
+    return best, delta
+
+
+def _power_lower(M, structure, iterations, restarts, rng):
+    """Power iteration lower bound ``(bound, Delta)``, certified by :func:`_certify`."""
     n = structure.n
     sl = _block_slices(structure)
     it = structure.itype
@@ -445,6 +472,156 @@ def mu_lower(M, structure: MuStructure, iterations: int = 60, restarts: int = 4,
         if t == 2:
             R[s_] = np.exp(1j * theta)
     return float(best), sign * (R[:, None] * Q) / beta
+
+
+class _Perturbation:
+    """Structured ``Delta`` from a real vector: a real (repeated) scalar ``delta I`` per real
+    block, ``c E`` per complex block with a complex ``c`` and a fixed unit-norm direction ``E``
+    (``I`` for a scalar block, a rank-one ``u v^H`` for a full block)."""
+
+    def __init__(self, structure, dirs):
+        self.sl = _block_slices(structure)
+        self.itype = structure.itype
+        self.n = structure.n
+        self.dirs = dirs
+        self.idx = []           # per block: variable indices
+        k = 0
+        for t in self.itype:
+            self.idx.append([k] if t == 1 else [k, k + 1])
+            k += 1 if t == 1 else 2
+        self.nvar = k
+
+    def delta(self, x):
+        D = np.zeros((self.n, self.n), dtype=complex)
+        for s_, t, ix, E in zip(self.sl, self.itype, self.idx, self.dirs):
+            c = x[ix[0]] if t == 1 else x[ix[0]] + 1j * x[ix[1]]
+            D[s_, s_] = c * E
+        return D
+
+    def norms(self, x):
+        return np.array([abs(x[ix[0]]) if t == 1 else np.hypot(x[ix[0]], x[ix[1]])
+                         for t, ix in zip(self.itype, self.idx)])
+
+    def from_delta(self, Delta):
+        x = np.zeros(self.nvar)
+        for s_, t, ix, E in zip(self.sl, self.itype, self.idx, self.dirs):
+            c = np.vdot(E, Delta[s_, s_]) / np.vdot(E, E)
+            x[ix[0]] = c.real
+            if t == 2:
+                x[ix[1]] = c.imag
+        return x
+
+
+def _perturbation_search(M, structure, delta0, starts, rng):
+    """Smallest destabilising perturbation near local minima of ``max_i |Delta_i|`` subject
+    to ``det(I - M Delta) = 0``; ``(bound, Delta)`` with the singularity made exact by
+    :func:`_make_singular` and checked, ``(0, None)`` if no start converges."""
+    n = structure.n
+    sl = _block_slices(structure)
+    # directions of the complex blocks: from the power iteration's Delta or the dominant
+    # singular vectors of the block
+    U, S, Vh = np.linalg.svd(M)
+    dirs = []
+    for s_, t in zip(sl, structure.itype):
+        r = s_.stop - s_.start
+        if t == 1 or r == 1:
+            dirs.append(np.eye(r, dtype=complex))
+            continue
+        blk = None if delta0 is None else delta0[s_, s_]
+        if blk is None or np.linalg.norm(blk) < 1e-300:
+            blk = np.outer(Vh[0, s_].conj(), U[s_, 0].conj())
+        u, _, vh = np.linalg.svd(blk)
+        dirs.append(np.outer(u[:, 0], vh[0]))
+    par = _Perturbation(structure, dirs)
+    scale = 1.0 / max(S[0], 1e-300)            # ||Delta|| >= 1 / sigma_max(M)
+    x_starts = []
+    if delta0 is not None:
+        x_starts.append(par.from_delta(delta0))
+    for _ in range(starts):
+        x = np.zeros(par.nvar)
+        for t, ix in zip(structure.itype, par.idx):
+            if t == 1:
+                x[ix[0]] = rng.choice([-1.0, 1.0])
+            else:
+                ph = rng.uniform(0, 2 * np.pi)
+                x[ix] = np.cos(ph), np.sin(ph)
+        x_starts.append(x * scale * rng.uniform(1.0, 3.0))
+    eye = np.eye(n)
+
+    def det_parts(z):
+        dv = np.linalg.det(eye - M @ par.delta(z[:-1]))
+        return np.array([dv.real, dv.imag])
+
+    best, best_delta = 0.0, None
+    for x0 in x_starts:
+        z0 = np.append(x0, par.norms(x0).max())
+        cons = [{'type': 'eq', 'fun': det_parts}]
+        for t, ix in zip(structure.itype, par.idx):
+            if t == 1:
+                cons += [{'type': 'ineq', 'fun': lambda z, i=ix[0]: z[-1] - z[i]},
+                         {'type': 'ineq', 'fun': lambda z, i=ix[0]: z[-1] + z[i]}]
+            else:
+                cons.append({'type': 'ineq',
+                             'fun': lambda z, i=ix: z[-1] ** 2 - z[i[0]] ** 2 - z[i[1]] ** 2})
+        try:
+            res = scipy.optimize.minimize(lambda z: z[-1], z0, method='SLSQP',
+                                          constraints=cons, options={'maxiter': 200,
+                                                                     'ftol': 1e-12})
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        out = _make_singular(M, par, res.x[:-1])
+        if out is None:
+            continue
+        b, Delta = out
+        if b > best:
+            best, best_delta = b, Delta
+    return best, best_delta
+
+
+def _make_singular(M, par, x):
+    """Turn an approximately destabilising ``x`` into an exact one: scale it by ``alpha`` and
+    move one more parameter (``tau``: a common phase of the complex blocks, else the real
+    scalar farthest inside its bound) until the eigenvalue of ``M Delta`` nearest 1 is 1;
+    ``(1 / ||Delta||, Delta)`` if ``I - M Delta`` is then singular to rounding, else None."""
+    n = par.n
+    cplx = [k for k, t in enumerate(par.itype) if t == 2]
+    nrm = par.norms(x)
+    if not nrm.max() > 0:
+        return None
+    real_free = [k for k, t in enumerate(par.itype) if t == 1]
+    j = min(real_free, key=lambda k: nrm[k] / nrm.max()) if real_free and not cplx else None
+
+    def build(p):
+        alpha, tau = p
+        y = x.copy()
+        if cplx:
+            for k in cplx:
+                i0, i1 = par.idx[k]
+                c = (y[i0] + 1j * y[i1]) * np.exp(1j * tau)
+                y[i0], y[i1] = c.real, c.imag
+        elif j is not None:
+            y[par.idx[j][0]] += tau
+        return alpha * y
+
+    def resid(p):
+        lam = np.linalg.eigvals(M @ par.delta(build(p)))
+        k = np.argmin(np.abs(lam - 1))
+        return [lam[k].real - 1, lam[k].imag]
+
+    try:
+        sol = scipy.optimize.root(resid, [1.0, 0.0], method='hybr', tol=1e-14)
+    except (ValueError, np.linalg.LinAlgError):
+        return None
+    y = build(sol.x)
+    Delta = par.delta(y)
+    nd = np.linalg.norm(Delta, 2)
+    if not nd > 0:
+        return None
+    smin = np.linalg.svd(np.eye(n) - M @ Delta, compute_uv=False)[-1]
+    if smin > 1e-9 * (1 + np.linalg.norm(M, 2) * nd):
+        return None
+    # ||Delta|| of a block diagonal is its largest block norm
+    return 1.0 / float(nd), Delta
 
 
 # ---------------------------------------------------------------------------------------------
@@ -550,5 +727,5 @@ def refine_sweep(N, structure: MuStructure, sweep: MuSweep, lower_at: int = 0,
         idx = sorted(idx, key=lambda i: -up[i])[:lower_at]
         for i in idx:
             if np.isnan(low[i]):
-                low[i] = mu_lower(Nw[:, :, i], structure)[0]
+                low[i] = mu_lower(Nw[:, :, i], structure, upper=up[i])[0]
     return MuSweep(omega, up, d, g, low)

@@ -1,7 +1,9 @@
 """Structured singular value bounds against independent references: SLICOT's AB13MD example,
-closed forms for rank-one matrices, a single full block and a repeated real scalar."""
+closed forms for rank-one matrices, a single full block and a repeated real scalar, and
+brute-force exact mu (scans over the real perturbations) for small real and repeated-real cases."""
 import numpy as np
 import pytest
+import scipy.optimize
 
 from slosh_design import mu_bounds
 from slosh_design.uncertain import MuStructure
@@ -196,3 +198,146 @@ def test_bounds_do_not_depend_on_units(spread):
     assert mu_bounds.mu_upper(Ms, st)[0] == pytest.approx(ub, rel=1e-4)
     assert mu_bounds.mu_lower(Ms, st)[0] == pytest.approx(lb, rel=1e-6)
     assert lb <= ub * (1 + 1e-7)
+
+
+# --- real and repeated-real structures against brute-force exact mu ---------------------------
+def _exact_scan(M, span=10.0, points=20001):
+    """Exact mu of a real or complex ``M`` (n x n) over ``diag(d1 I_{n-1}, d2)`` with real d1, d2
+    (n = 2: two real scalars; n = 3: a repeated real pair and a real scalar), by brute force:
+    det(I - M Delta) is affine in d2, so d2(d1) = a / b is explicit; scan d1 over
+    [-span, span], refine the best point (real M: the minimum of max(|d1|, |d2|); complex M:
+    the roots of Im d2). 1 / min max(|d1|, |d2|) over all singular Delta."""
+    n = M.shape[0]
+    E = np.zeros((n, n))
+    E[-1, -1] = 1.0
+
+    def d2_of(d1):
+        D1 = np.diag([d1] * (n - 1) + [0.0])
+        a = np.linalg.det(np.eye(n) - M @ D1)
+        b = a - np.linalg.det(np.eye(n) - M @ (D1 + E))
+        return a / b if abs(b) > 1e-300 else np.inf
+
+    grid = np.linspace(-span, span, points)
+    v = np.array([d2_of(x) for x in grid])
+    best = np.inf
+    if np.iscomplexobj(M) and np.abs(np.imag(M)).max() > 0:
+        im = np.imag(v)
+        for i in np.nonzero(np.sign(im[:-1]) * np.sign(im[1:]) < 0)[0]:
+            r = scipy.optimize.brentq(lambda x: d2_of(x).imag, grid[i], grid[i + 1], xtol=1e-15)
+            d2 = d2_of(r)
+            if abs(d2.imag) < 1e-9 * max(1.0, abs(d2)):
+                best = min(best, max(abs(r), abs(d2.real)))
+    else:
+        f = np.maximum(np.abs(grid), np.abs(np.real(v)))
+        i = int(np.argmin(f))
+        res = scipy.optimize.minimize_scalar(
+            lambda x: max(abs(x), abs(np.real(d2_of(x)))), method='bounded',
+            bounds=(grid[max(i - 1, 0)], grid[min(i + 1, points - 1)]), options={'xatol': 1e-13})
+        best = min(f[i], res.fun)
+    return 0.0 if not np.isfinite(best) else 1.0 / best
+
+
+def _real_eig_radius(M):
+    """mu over one repeated real scalar delta I: the largest |real eigenvalue| (closed form)."""
+    ev = np.linalg.eigvals(M)
+    real = [abs(e.real) for e in ev if abs(e.imag) <= 1e-9 * max(abs(e), 1e-300)]
+    return max(real) if real else 0.0
+
+
+REP3 = MuStructure((3,), (1,), ('rep3',))
+REP2_REAL = MuStructure((2, 1), (1, 1), ('rep', 'r'))
+REAL2 = MuStructure((1, 1), (1, 1), ('a', 'b'))
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_repeated_real_scalar_bounds_meet_the_real_eigenvalue(seed):
+    rng = np.random.default_rng(seed)
+    M = rng.normal(size=(3, 3))
+    exact = _real_eig_radius(M)
+    ub = mu_bounds.mu_upper(M, REP3)[0]
+    lb, Delta = mu_bounds.mu_lower(M, REP3)
+    assert exact - 1e-9 <= ub <= exact * (1 + 1e-3)
+    assert lb == pytest.approx(exact, rel=1e-9)
+    _check_perturbation(M, REP3, lb, Delta)
+
+
+def test_repeated_real_where_the_split_bound_is_far_off():
+    # real eigenvalue 0.0783 and a complex pair: the split bound (independent scalars, AB13MD)
+    # says 1.79, the D,G bound with full D and G on the block 0.091, exact mu 0.0783
+    M = np.random.default_rng(1).normal(size=(3, 3))
+    exact = _real_eig_radius(M)
+    assert exact == pytest.approx(0.07833, abs=1e-5)
+    split = mu_bounds.mu_upper(M, REP3, refine=False)[0]
+    ub = mu_bounds.mu_upper(M, REP3)[0]
+    lb, Delta = mu_bounds.mu_lower(M, REP3)
+    assert split > 20 * exact
+    assert exact <= ub <= 1.2 * exact
+    assert lb == pytest.approx(exact, rel=1e-9)
+    _check_perturbation(M, REP3, lb, Delta)
+
+
+@pytest.mark.parametrize('seed', [1, 4, 5, 10])
+def test_repeated_real_and_real_scalar_against_brute_force(seed):
+    # real 3x3, Delta = diag(d1 I_2, d2): exact by scanning d1
+    M = np.random.default_rng(seed).normal(size=(3, 3))
+    exact = _exact_scan(M)
+    split = mu_bounds.mu_upper(M, REP2_REAL, refine=False)[0]
+    ub = mu_bounds.mu_upper(M, REP2_REAL)[0]
+    lb, Delta = mu_bounds.mu_lower(M, REP2_REAL)
+    assert exact * (1 - 1e-6) <= ub <= exact * (1 + 1e-3)
+    assert ub <= split * (1 + 1e-12)
+    assert lb <= exact * (1 + 1e-6)
+    if seed != 1:                          # seed 1: the search stops at 0.265 (exact 0.370)
+        assert lb == pytest.approx(exact, rel=1e-5)
+    if lb > 0:
+        _check_perturbation(M, REP2_REAL, lb, Delta)
+
+
+def test_split_bound_of_a_repeated_real_case_is_five_times_the_exact_value():
+    M = np.random.default_rng(1).normal(size=(3, 3))
+    exact = _exact_scan(M)
+    assert exact == pytest.approx(0.3697, abs=1e-4)
+    assert mu_bounds.mu_upper(M, REP2_REAL, refine=False)[0] > 4 * exact
+    assert mu_bounds.mu_upper(M, REP2_REAL)[0] == pytest.approx(exact, rel=1e-3)
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2, 3])
+def test_two_real_scalars_real_matrix_against_brute_force(seed):
+    M = np.random.default_rng(seed).normal(size=(2, 2))
+    exact = _exact_scan(M)
+    lb, Delta = mu_bounds.mu_lower(M, REAL2)
+    ub = mu_bounds.mu_upper(M, REAL2)[0]
+    assert lb == pytest.approx(exact, rel=1e-6)
+    assert ub >= exact * (1 - 1e-6)
+    _check_perturbation(M, REAL2, lb, Delta)
+
+
+def test_real_rank_one_closed_form():
+    # a b^T over real scalars: det(I - a b^T Delta) = 1 - sum a_i b_i delta_i, so
+    # mu = sum |a_i b_i| (delta_i = sign(a_i b_i) / mu); the D,G bound is exact for rank one
+    rng = np.random.default_rng(8)
+    a, b = rng.normal(size=4), rng.normal(size=4)
+    st = MuStructure((1, 1, 1, 1), (1, 1, 1, 1), tuple('abcd'))
+    M = np.outer(a, b)
+    exact = float(np.sum(np.abs(a * b)))
+    lb, Delta = mu_bounds.mu_lower(M, st)
+    assert lb == pytest.approx(exact, rel=1e-6)
+    assert mu_bounds.mu_upper(M, st)[0] == pytest.approx(exact, rel=1e-4)
+    _check_perturbation(M, st, lb, Delta)
+
+
+@pytest.mark.parametrize('seed', [102, 105])
+def test_two_real_scalars_complex_matrix_lower_bound_found(seed):
+    # complex M over real scalars: the power iteration alone returns 0 here (Q M has no exactly
+    # real eigenvalue); exact mu by brute force (roots of Im d2(d1))
+    M = np.random.default_rng(seed).normal(size=(2, 2)) + \
+        1j * np.random.default_rng(seed + 1000).normal(size=(2, 2))
+    exact = _exact_scan(M)
+    lb, Delta = mu_bounds.mu_lower(M, REAL2)
+    ub = mu_bounds.mu_upper(M, REAL2)[0]
+    assert exact > 0
+    assert lb <= exact * (1 + 1e-9) and ub >= exact * (1 - 1e-6)
+    if seed == 105:                 # seed 102: the search stops at 1.383 (exact 2.006)
+        assert lb == pytest.approx(exact, rel=1e-6)
+    assert lb > 0
+    _check_perturbation(M, REAL2, lb, Delta)
