@@ -22,7 +22,8 @@ import slycot
 
 from .uncertain import MuStructure
 
-__all__ = ['mu_upper', 'dg_upper', 'refine_upper', 'certified_bound', 'mu_lower', 'mu_sweep', 'refine_sweep',
+__all__ = ['mu_upper', 'dg_upper', 'refine_upper', 'certified_bound', 'mu_lower', 'mu_sweep',
+           'refine_sweep',
            'MuSweep', 'freqresp']
 
 
