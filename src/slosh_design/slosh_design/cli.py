@@ -13,6 +13,9 @@
                                       closed-loop batch simulation (slosh_sim.batch, no ROS) on
                                       random uncertain plants; RESULT cycles_p95=... stroke_p95=...
     compare-dkpy [--case 600L]        dkpy's D-K (complex blocks only) next to ours, same problem
+    reproduce FILE [--tol 1e-3]       re-run the design command a controller file records on this
+                                      checkout; compare mu peak (within tol) and order;
+                                      RESULT reproduce=... ok=...
 
 FILE is a controller file path or the name of a shipped one (mu_600L, first_600L, ...).
 ``batch`` and ``analyze --sim`` use the batch simulation of the slosh_sim package, which sits
@@ -36,11 +39,37 @@ def _case(name):
     return load_case(name)
 
 
+def _build_provenance():
+    """What a design's result may depend on beyond numpy/scipy/control (the file's default
+    provenance has those and the commit): the other numerical packages, whether the checkout
+    had uncommitted changes, and the BLAS threads."""
+    import importlib.metadata
+    import os
+    import subprocess
+    out = {'versions_numerical': {}}
+    for pkg in ('slycot', 'cvxpy', 'clarabel'):
+        try:
+            out['versions_numerical'][pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    try:
+        st = subprocess.run(['git', 'status', '--porcelain', '--untracked-files=no'],
+                            cwd=Path(__file__).parent, capture_output=True, text=True,
+                            timeout=5.0)
+        if st.returncode == 0:
+            out['git_dirty'] = bool(st.stdout.strip())
+    except (OSError, subprocess.SubprocessError):
+        pass
+    out['blas_threads'] = os.environ.get('OPENBLAS_NUM_THREADS', '')
+    return out
+
+
 def _write_controller(name, structure, case, K, design, path, provenance=None):
     """Through slosh_controller.controller_file (continuous + Tustin at 200 and 500 Hz)."""
     from slosh_controller import controller_file
     doc = controller_file.make_document(name, structure, case, K, design=design,
                                         provenance={'tool': 'slosh_design.cli',
+                                                    **_build_provenance(),
                                                     **(provenance or {})})
     controller_file.save(doc, path)
     return doc
@@ -86,7 +115,9 @@ def cmd_mu(args):
     sw = d.sweep
     design['mu_curve'] = {'omega_rad_s': sw.omega, 'upper': sw.upper,
                           'lower': sw.lower if sw.lower is not None else []}
-    cmd = f'design mu --case {args.case}' + ''.join(f' --weight {w}' for w in args.weight or ())
+    # the exact command: every option that changes the design (output and name do not)
+    cmd = f'design mu --case {args.case}' + ''.join(f' --weight {w}' for w in args.weight or ()) + \
+        (f' --max-iter {args.max_iter}' if args.max_iter != 6 else '')
     _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd})
     print(f'wrote {out}')
     if args.figures:
@@ -340,6 +371,43 @@ def cmd_compare_dkpy(args):
     return 0
 
 
+def cmd_reproduce(args):
+    """Re-run the ``design mu`` / ``design fixed`` command a controller file records, on this
+    checkout, into a temporary file; compare its mu peak (within ``--tol``) and order."""
+    import shlex
+    import tempfile
+    from slosh_controller import controller_file
+    cf = controller_file.load(controller_file.find(args.file))
+    prov = cf.provenance or {}
+    command = prov.get('command')
+    if not command:
+        raise ValueError(f'{cf.name}: the file records no design command (provenance: '
+                         f'{sorted(prov)}); it cannot be reproduced')
+    argv = shlex.split(command)
+    if argv[:1] != ['design'] or len(argv) < 2 or argv[1] not in ('mu', 'fixed'):
+        raise ValueError(f'{cf.name}: recorded command {command!r} is not a design mu / fixed '
+                         'command')
+    recorded = (cf.design or {}).get('mu_peak')
+    if recorded is None:
+        raise ValueError(f'{cf.name}: the file records no design.mu_peak to compare with')
+    print(f'{cf.name}: recorded command "{command}" at commit {prov.get("git_commit", "?")}'
+          f'{" (uncommitted changes)" if prov.get("git_dirty") else ""}; recorded mu_peak '
+          f'{recorded:.4f}, order {cf.order}')
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / f'{cf.name}.json'
+        code = main(argv[1:] + ['-o', str(out), '--name', cf.name])
+        if code:
+            raise RuntimeError(f'{cf.name}: the recorded command failed (exit {code})')
+        new = controller_file.load(out)
+    mu_now = float(new.design['mu_peak'])
+    ok = abs(mu_now - float(recorded)) <= args.tol and new.order == cf.order
+    print(f'RESULT reproduce={cf.name} ok={ok} mu_recorded={float(recorded):.4f} '
+          f'mu_now={mu_now:.4f} order_recorded={cf.order} order_now={new.order} '
+          f'commit_recorded={prov.get("git_commit", "?")} '
+          f'commit_now={new.provenance.get("git_commit", "?")}')
+    return 0 if ok else 1
+
+
 def build_parser():
     p = argparse.ArgumentParser(prog='bench design', description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -400,6 +468,11 @@ def build_parser():
     q.add_argument('--iterations', type=int, default=3, help="dkpy's D-K iterations")
     q.add_argument('--fit-order', type=int, default=4, help='D-scale fit order (both)')
     q.set_defaults(func=cmd_compare_dkpy)
+    q = sub.add_parser('reproduce', help='re-run the design command a controller file records '
+                       'and compare the result')
+    q.add_argument('file', metavar='FILE', help='controller file or shipped name')
+    q.add_argument('--tol', type=float, default=1e-3, help='allowed mu peak difference')
+    q.set_defaults(func=cmd_reproduce)
     return p
 
 

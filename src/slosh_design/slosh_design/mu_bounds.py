@@ -12,6 +12,7 @@ grid.
 """
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import control as ct
@@ -191,7 +192,9 @@ class _DGProblem:
             self.B[k].value = 0.5 * (B + B.conj().T)
         self.lam.value = float(lam)
         try:
-            self.problem.solve(solver='CLARABEL')
+            with warnings.catch_warnings():      # 'inaccurate': the bound is checked anyway
+                warnings.simplefilter('ignore', UserWarning)
+                self.problem.solve(solver='CLARABEL')
         except (cp.error.SolverError, ValueError, ArithmeticError):
             return None
         if self.problem.status not in ('optimal', 'optimal_inaccurate') or self.x.value is None:

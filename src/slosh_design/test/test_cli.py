@@ -23,6 +23,7 @@ def run(capsys, *argv):
     (('batch', 'first_600L', '--plants', '0'), '--plants must be >= 1'),
     (('compare-dkpy', '--iterations', '0'), 'iterations must be >= 1'),
     (('analyze', 'first_600L', 'first_1100L'), 'different cases'),
+    (('reproduce', 'first_600L'), 'first_600L: the file records no design command'),
 ])
 def test_bad_input_is_named(capsys, argv, text):
     rc, out, err = run(capsys, *argv)
@@ -51,3 +52,19 @@ def test_analyze_prints_margins_and_result(capsys):
                   r'mu_rp=(\S+) worst_case_gain=nan cycles_p95=(\S+) stroke_p95=(\S+)', out)
     assert m, out
     assert float(m.group(2)) == pytest.approx(1 / float(m.group(1)), rel=2e-3)
+
+
+def test_reproduce_reruns_the_recorded_command(capsys, tmp_path):
+    # a short design (no D-K step) written and re-made from its recorded command: the
+    # same mu and order on the same checkout
+    out_file = tmp_path / 'mu_short.json'
+    rc, out, err = run(capsys, 'mu', '--case', '600L', '--max-iter', '0', '-o', str(out_file),
+                       '--name', 'mu_short')
+    assert rc == 0, err
+    first = float(re.search(r'RESULT mu_peak=(\S+) order=(\d+)', out).group(1))
+    rc, out, err = run(capsys, 'reproduce', str(out_file))
+    m = re.search(r'RESULT reproduce=mu_short ok=True mu_recorded=(\S+) mu_now=(\S+) '
+                  r'order_recorded=(\d+) order_now=(\d+)', out)
+    assert rc == 0 and m, out + err
+    assert float(m.group(1)) == pytest.approx(first, abs=5e-5)
+    assert m.group(3) == m.group(4)
