@@ -132,7 +132,7 @@ class _DGProblem:
     normalised ``trace D = n``, ``D_b >= eps I``, ``|G_r| <= g_max``. ``t < 0`` proves
     ``mu <= sqrt(lam)`` (Fan, Tits and Doyle); the problem is bounded whatever ``lam``."""
 
-    def __init__(self, structure: MuStructure, eps: float = 1e-7, g_max: float = 1e4):
+    def __init__(self, structure: MuStructure, eps: float = 1e-5, g_max: float = 1e4):
         import cvxpy as cp
         n = structure.n
         self.n = n
@@ -194,7 +194,7 @@ class _DGProblem:
         try:
             with warnings.catch_warnings():      # 'inaccurate': the bound is checked anyway
                 warnings.simplefilter('ignore', UserWarning)
-                self.problem.solve(solver='CLARABEL')
+                self.problem.solve(solver='CLARABEL', warm_start=False)
         except (cp.error.SolverError, ValueError, ArithmeticError):
             return None
         if self.problem.status not in ('optimal', 'optimal_inaccurate') or self.x.value is None:
@@ -245,7 +245,7 @@ def dg_upper(M, structure: MuStructure, upper: float | None = None, lower: float
     if upper is None:
         upper = _split_bound(M, structure)[0]
     upper = float(upper)
-    best = None
+    best, best_b = None, upper
     hi, lo = upper, max(float(lower), 0.0)
     prob = _dg_problem(structure)
     solves = 0
@@ -256,17 +256,19 @@ def dg_upper(M, structure: MuStructure, upper: float | None = None, lower: float
         if out is None:
             break
         t, D, G = out
+        # the bisection follows the pencil's value; the result is the best certified one
+        # (with a nearly singular D the rounding margin of the check can cost more than a step)
         b = _pencil_bound(Mb, D, G)
-        if b < hi:
-            hi, best = b, (D, G)
+        bc = certified_bound(Mb, D, G, b)
+        if bc < best_b:
+            best_b, best = bc, (D, G)
+        hi = min(hi, b)
         if t >= 0 and b > mid:
             lo = mid
     if best is None:
         return upper, None, None
     D, G = best
-    b = certified_bound(Mb, D, G, hi)
-    if not b < upper:
-        return upper, None, None
+    b = best_b
     # scalings of Mb = D0 M D0^-1 carry over to M as D0 D D0, D0 G D0
     return b, (d0[:, None] * D) * d0[None, :], (d0[:, None] * G) * d0[None, :]
 

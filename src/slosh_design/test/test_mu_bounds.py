@@ -263,7 +263,7 @@ def test_repeated_real_scalar_bounds_meet_the_real_eigenvalue(seed):
 
 def test_repeated_real_where_the_split_bound_is_far_off():
     # real eigenvalue 0.0783 and a complex pair: the split bound (independent scalars, AB13MD)
-    # says 1.79, the D,G bound with full D and G on the block 0.091, exact mu 0.0783
+    # says 1.79, the D,G bound with full D and G on the block meets the exact 0.0783
     M = np.random.default_rng(1).normal(size=(3, 3))
     exact = _real_eig_radius(M)
     assert exact == pytest.approx(0.07833, abs=1e-5)
@@ -271,9 +271,17 @@ def test_repeated_real_where_the_split_bound_is_far_off():
     ub = mu_bounds.mu_upper(M, REP3)[0]
     lb, Delta = mu_bounds.mu_lower(M, REP3)
     assert split > 20 * exact
-    assert exact <= ub <= 1.2 * exact
+    assert exact * (1 - 1e-9) <= ub <= exact * (1 + 1e-3)
     assert lb == pytest.approx(exact, rel=1e-9)
     _check_perturbation(M, REP3, lb, Delta)
+
+
+def test_dg_bound_does_not_depend_on_what_was_solved_before():
+    # the LMI is compiled once per structure and must not warm-start from an earlier matrix
+    a, b = (np.random.default_rng(s).normal(size=(3, 3)) for s in (1, 0))
+    first = mu_bounds.mu_upper(a, REP3)[0]
+    mu_bounds.mu_upper(b, REP3)
+    assert mu_bounds.mu_upper(a, REP3)[0] == first
 
 
 @pytest.mark.parametrize('seed', [1, 4, 5, 10])
