@@ -13,7 +13,7 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
-from . import mu as mu_mod
+from . import mu_bounds
 from .analysis import (closed_loop, disturbance_responses, engage_response, impulse,
                        noise_to_command, random_values, robustness, run_statistics)
 from .lft_model import DesignModel
@@ -71,10 +71,10 @@ def figure_mu_design(dm: DesignModel, controllers: dict, path, full=None, seed: 
     fig, ax = plt.subplots(2, 2, figsize=(13, 9))
     a = ax[0, 0]
     if full is not None:
-        a.loglog(fhz, np.abs(mu_mod.freqresp(full, omega)[0, 0]), 'k--', lw=1.2,
+        a.loglog(fhz, np.abs(mu_bounds.freqresp(full, omega)[0, 0]), 'k--', lw=1.2,
                  label=_label('mu full order', full))
     for j, (name, K) in enumerate(controllers.items()):
-        a.loglog(fhz, np.abs(mu_mod.freqresp(K, omega)[0, 0]), color=f'C{j}', label=_label(name, K))
+        a.loglog(fhz, np.abs(mu_bounds.freqresp(K, omega)[0, 0]), color=f'C{j}', label=_label(name, K))
     a.set(title='controller |K(j2$\\pi$f)|', xlabel='f (Hz)', ylabel='(m/s$^2$) / N')
     a.axvline(f0, color='0.5', lw=0.6, ls=':')
     a.legend(fontsize=8)
@@ -141,7 +141,7 @@ def figure_impulse(dm: DesignModel, controllers: dict, path, seed: int = 1, plan
     gs = fig.add_gridspec(2, 2)
     a = fig.add_subplot(gs[0, :])
     for j, (name, K) in enumerate(controllers.items()):
-        r = mu_mod.freqresp(K, omega)[0, 0]
+        r = mu_bounds.freqresp(K, omega)[0, 0]
         a.loglog(fhz, np.abs(r), color=f'C{j}', label=_label(name, K))
     a.set(title='controller |K(j2$\\pi$f)|', xlabel='f (Hz)', ylabel='(m/s$^2$) / N')
     a.legend(fontsize=8)
