@@ -6,6 +6,7 @@
   down                        stop what `up` started
   topics | echo TOPIC | hz TOPIC      inspect the running graph (ros2cli is not on PyPI)
   latency                     loop latency at 200 and 500 Hz against a bare relay chain
+  cpu [--rate HZ] [--seconds N]   CPU of each node of the armed graph against bare relay twins
   faults [...]                fault campaign through the whole graph (./bench faults --help)
   design ...                  the robust design toolchain (./bench design --help)
 """
@@ -167,6 +168,11 @@ def cmd_latency(args):
     return latency.main(args)
 
 
+def cmd_cpu(args):
+    from benchlib import cpu
+    return cpu.main(args)
+
+
 def cmd_faults(args):
     from benchlib import faults
     return faults.main(args.fault_args)
@@ -237,6 +243,16 @@ def main(argv=None):
     q.add_argument('--seconds', type=float, default=30.0, help='s per rate (default 30)')
     q.add_argument('--rates', default='200,500', help='control rates in Hz (default 200,500)')
     q.set_defaults(func=cmd_latency)
+
+    q = sub.add_parser('cpu', help='CPU of each node against a bare relay twin with its traffic')
+    q.add_argument('--rate', type=float, default=None, help='control rate in Hz (default: bench.yaml)')
+    q.add_argument('--seconds', type=float, default=20.0, help='s of each measuring window (default 20)')
+    q.add_argument('--case', default='600L', help='plant case (default 600L)')
+    q.add_argument('--controller', default=None, help='controller file (default: the case\'s)')
+    q.add_argument('--profile', action='store_true',
+                   help='also run py-spy on every node after the window and summarise it')
+    q.add_argument('--profile-seconds', type=float, default=15.0, help='s of profiling (default 15)')
+    q.set_defaults(func=cmd_cpu)
 
     q = sub.add_parser('faults', help='fault campaign through the whole graph', add_help=False)
     q.add_argument('fault_args', nargs=argparse.REMAINDER)

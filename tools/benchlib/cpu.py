@@ -1,0 +1,406 @@
+"""./bench cpu: what each node of the armed graph costs, against a bare rclpy relay twin with the
+same message traffic, measured in the same run.
+
+1. the graph starts armed at the given rate (no excitation, controller not engaged); a census
+   process reads the graph (which node publishes / subscribes what), counts every topic's rate
+   per publishing node and keeps one serialized message of each;
+2. each node's CPU share comes from /proc/<pid>/stat (utime + stime, all threads) over N s,
+   with the host's CPU steal over the same window;
+3. the graph stops; each node gets a twin: a plain rclpy node (rclpy.spin, stock executor) with
+   the node's subscriptions and publishers (same topics, types and QoS from slosh_common.topics)
+   that publishes the captured message at the node's measured rate, either from the callback of
+   the input that drives it (every k-th message, as an event-driven node does) or from a timer;
+   the twins run together as a graph of their own and are measured the same way.
+A twin does no UDP (the force sensor's 1 kHz datagrams, the bridge's setpoints and feedback):
+that is part of what the node costs over the floor.
+
+    python -m benchlib.cpu census OUT.json SECONDS NODE[,NODE..]   (in the graph's domain)
+    python -m benchlib.cpu twin SPEC.json NODE
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
+import time
+
+CENSUS_S = 4.0
+WARMUP_S = 4.0
+TWIN_PREFIX = 'twin_'
+# AccelerationCommand.source -> the node that publishes it
+COMMAND_SOURCES = {0: 'slosh_controller', 1: 'stroke_loop', 2: 'sequencer'}
+RUNTIME_NODES = ('force_sensor', 'command_bridge', 'slosh_estimator', 'slosh_controller',
+                 'stroke_loop', 'sequencer')
+MAX_DECIMATION = 4       # a twin relays an output from an input if every k-th message fits
+RATE_TOLERANCE = 0.1     # relative
+MIN_RELAY_HZ = 20.0      # slower outputs (diagnostics, status) come from timers, as in the nodes
+CENSUS_DEPTH = 1000      # the census must not drop what the graph delivers
+
+
+# --- /proc -------------------------------------------------------------------------------------
+
+TICK = os.sysconf('SC_CLK_TCK') if hasattr(os, 'sysconf') else 100
+
+
+def cpu_seconds(pid):
+    """utime + stime of the process (all its threads) in s, None if it is gone."""
+    try:
+        with open(f'/proc/{pid}/stat') as f:
+            text = f.read()
+    except OSError:
+        return None
+    fields = text[text.rindex(')') + 2:].split()   # the name may hold spaces and parentheses
+    return (int(fields[11]) + int(fields[12])) / TICK   # fields 14, 15 of proc(5)
+
+
+def measure(pids, seconds):
+    """{name: % of one core} over ``seconds`` and the host's steal fraction over that window."""
+    from benchlib.host import CpuSteal
+    with CpuSteal() as steal:
+        t0 = time.monotonic()
+        start = {n: cpu_seconds(p) for n, p in pids.items()}
+        time.sleep(seconds)
+        end = {n: cpu_seconds(p) for n, p in pids.items()}
+        wall = time.monotonic() - t0
+    out = {}
+    for n in pids:
+        if start[n] is None or end[n] is None:
+            raise RuntimeError(f'{n} (pid {pids[n]}) exited during the CPU window')
+        out[n] = 100.0 * (end[n] - start[n]) / wall
+    return out, steal.fraction
+
+
+# --- census: the graph's topics per node, rates, one sample each --------------------------------
+
+def census(out, seconds, node_names):
+    import rclpy
+    from rclpy.serialization import deserialize_message
+    from slosh_common import qos, topics
+    from slosh_msgs.msg import AccelerationCommand
+
+    rclpy.init()
+    node = rclpy.create_node('bench_cpu_census')
+    known = {t.name: t for t in topics.ALL_TOPICS}
+    table = {}
+    deadline = time.monotonic() + 10.0
+    while time.monotonic() < deadline:   # discovery: wait until every node shows its endpoints
+        rclpy.spin_once(node, timeout_sec=0.2)
+        present = {n for n, _ in node.get_node_names_and_namespaces()}
+        if set(node_names) <= present:
+            table = {n: {'pubs': sorted(t for t, _ in node.get_publisher_names_and_types_by_node(n, '/')
+                                        if t in known),
+                         'subs': sorted(t for t, _ in node.get_subscriber_names_and_types_by_node(n, '/')
+                                        if t in known)} for n in node_names}
+            if all(v['pubs'] or v['subs'] for v in table.values()):
+                break
+    missing = [n for n in node_names if not table.get(n, {}).get('pubs') and not table.get(n, {}).get('subs')]
+    if missing:
+        raise SystemExit(f'census: no endpoints seen for {missing}')
+
+    counts, samples, counting = {}, {}, [False]
+
+    def on_message(data, name):
+        key = (name, None)
+        if name == topics.ACCELERATION_COMMAND.name:
+            key = (name, COMMAND_SOURCES.get(deserialize_message(data, AccelerationCommand).source))
+        samples[key] = data
+        if counting[0]:
+            counts[key] = counts.get(key, 0) + 1
+
+    subs = []
+    for name in sorted({t for v in table.values() for t in v['pubs']}):
+        topic = known[name]
+        profile = qos.qos_profile(topic.qos)
+        profile.depth = CENSUS_DEPTH
+        subs.append(node.create_subscription(qos.message_class(topic.type), name,
+                                             lambda d, n=name: on_message(d, n), profile,
+                                             raw=True))
+    settle = time.monotonic() + 1.0    # transient-local history and discovery first
+    while time.monotonic() < settle:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    counting[0] = True
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    wall = time.monotonic() - t0
+    node_rates, node_samples = {n: {} for n in node_names}, {n: {} for n in node_names}
+    for n, v in table.items():
+        for name in v['pubs']:
+            publishers = [m for m in node_names if name in table[m]['pubs']]
+            if name == topics.ACCELERATION_COMMAND.name:
+                count, sample = counts.get((name, n), 0), samples.get((name, n))
+            else:
+                count, sample = counts.get((name, None), 0) / len(publishers), samples.get((name, None))
+            node_rates[n][name] = count / wall
+            if sample is not None:
+                node_samples[n][name] = bytes(sample).hex()
+    topic_rates = {}
+    for (name, _), c in counts.items():
+        topic_rates[name] = topic_rates.get(name, 0.0) + c / wall
+    Path(out).write_text(json.dumps({'table': table, 'node_rates': node_rates,
+                                     'topic_rates': topic_rates, 'samples': node_samples},
+                                    indent=1))
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+# --- twins --------------------------------------------------------------------------------------
+
+def twin_specs(graph):
+    """From a census: {node: {'subs': [topic], 'pubs': [{'topic', 'rate_hz', 'sample', 'trigger',
+    'every'}]}}; trigger None means a timer at rate_hz."""
+    specs = {}
+    for n, v in graph['table'].items():
+        inputs = {t: graph['topic_rates'].get(t, 0.0) for t in v['subs']}
+        pubs = []
+        for t in v['pubs']:
+            rate = graph['node_rates'][n].get(t, 0.0)
+            trigger, every = None, 0
+            if rate >= MIN_RELAY_HZ:
+                for src, r_in in sorted(inputs.items(), key=lambda kv: -kv[1]):
+                    k = round(r_in / rate)
+                    if 1 <= k <= MAX_DECIMATION and abs(r_in / k - rate) <= RATE_TOLERANCE * rate:
+                        trigger, every = src, k
+                        break
+            pubs.append({'topic': t, 'rate_hz': rate, 'sample': graph['samples'][n].get(t),
+                         'trigger': trigger, 'every': every})
+        specs[n] = {'subs': list(v['subs']), 'pubs': pubs}
+    return specs
+
+
+def twin(spec_file, name):
+    """A bare rclpy node with the traffic of node ``name`` (see the module docstring)."""
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.serialization import deserialize_message
+    from slosh_common import qos, topics
+
+    spec = json.loads(Path(spec_file).read_text())[name]
+    known = {t.name: t for t in topics.ALL_TOPICS}
+    rclpy.init()
+    node = rclpy.create_node(TWIN_PREFIX + name)
+    relays = {}
+    for p in spec['pubs']:
+        topic = known[p['topic']]
+        cls = qos.message_class(topic.type)
+        pub = node.create_publisher(cls, topic.name, qos.qos_profile(topic.qos))
+        if not p['rate_hz'] or p['sample'] is None:
+            continue
+        msg = deserialize_message(bytes.fromhex(p['sample']), cls)
+        if p['trigger']:
+            relays.setdefault(p['trigger'], []).append([pub, msg, p['every'], 0])
+        else:
+            node.create_timer(1.0 / p['rate_hz'], lambda pub=pub, msg=msg: pub.publish(msg))
+    for t in spec['subs']:
+        topic = known[t]
+        outs = relays.get(t, [])
+
+        def on_message(_msg, outs=outs):
+            for out in outs:
+                out[3] += 1
+                if out[3] >= out[2]:
+                    out[3] = 0
+                    out[0].publish(out[1])
+
+        node.create_subscription(qos.message_class(topic.type), t, on_message,
+                                 qos.qos_profile(topic.qos))
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    node.destroy_node()
+    rclpy.try_shutdown()
+
+
+# --- the command ----------------------------------------------------------------------------------
+
+def _run_census(group, path, names, seconds=CENSUS_S):
+    proc = group.start('census', [sys.executable, '-m', 'benchlib.cpu', 'census', str(path),
+                                  str(seconds), ','.join(names)])
+    try:
+        rc = proc.wait(timeout=seconds + 40)
+    except subprocess.TimeoutExpired:
+        rc = None
+    group.stop('census')
+    group.procs.pop('census')
+    if rc != 0 or not path.exists():
+        raise RuntimeError(f'the census failed (rc {rc}); see {group.log_dir}/census.log')
+    return json.loads(path.read_text())
+
+
+def _arm(group, work):
+    arm = group.start('arm', [sys.executable, '-c', 'from benchlib import rostools; '
+                              'raise SystemExit(rostools.arm())'])
+    if arm.wait(timeout=90) != 0:
+        raise RuntimeError(f'arming the drivers failed; logs in {work}')
+    group.procs.pop('arm')
+
+
+def profile(pids, seconds, out_dir, rate_hz=100):
+    """py-spy (native frames, all threads) on every pid at once; {name: collapsed-stack file}."""
+    spy = Path(sys.executable).with_name('py-spy')
+    if not spy.exists():
+        raise RuntimeError('py-spy is not installed (requirements/bench.in): pip install py-spy')
+    procs, files = {}, {}
+    for n, pid in pids.items():
+        files[n] = Path(out_dir) / f'{n}.collapsed'
+        procs[n] = subprocess.Popen([str(spy), 'record', '--pid', str(pid), '--duration',
+                                     str(int(seconds)), '--rate', str(rate_hz), '--native',
+                                     '--threads', '--format', 'raw', '-o', str(files[n])],
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    for p in procs.values():
+        p.wait(timeout=seconds + 60)
+    return {n: f for n, f in files.items() if f.exists()}
+
+
+def main(args):
+    from benchlib import env as benv
+    from benchlib.graph import ProcessGroup, merge_overrides, node_specs, wire_overrides
+    from benchlib.runs import graph_overrides
+    rate = float(args.rate) if args.rate else None
+    (benv.ROOT / 'runs').mkdir(exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix='cpu-' + time.strftime('%Y%m%d-%H%M%S-'),
+                                 dir=str(benv.ROOT / 'runs')))
+    overrides = merge_overrides(graph_overrides(args.case, args.controller, rate=rate),
+                                wire_overrides())
+    specs = node_specs(use_sim=True, experiment=False, overrides=overrides)
+    names = [s.name for s in specs]
+    with ProcessGroup(benv.pick_domain_id(), work / 'graph') as group:
+        group.start_nodes(specs)
+        _arm(group, work)
+        time.sleep(WARMUP_S)
+        graph = _run_census(group, work / 'graph_census.json', names)
+        time.sleep(1.0)
+        pids = {n: group.procs[n].pid for n in names}
+        graph_cpu, graph_steal = measure(pids, args.seconds)
+        profiles = profile(pids, args.profile_seconds, work) if args.profile else {}
+        dead = group.dead()
+        if dead:
+            raise RuntimeError(f'node(s) exited during the run: {dead}; logs in {work}')
+    rate = rate or _shared_rate()
+    specs_twin = twin_specs(graph)
+    spec_file = work / 'twins.json'
+    spec_file.write_text(json.dumps(specs_twin, indent=1))
+    with ProcessGroup(benv.pick_domain_id(), work / 'twins') as group:
+        for n in names:
+            group.start(TWIN_PREFIX + n, [sys.executable, '-m', 'benchlib.cpu', 'twin',
+                                          str(spec_file), n])
+        time.sleep(WARMUP_S)
+        pids = {n: group.procs[TWIN_PREFIX + n].pid for n in names}
+        twin_cpu, twin_steal = measure(pids, args.seconds)
+        twins = _run_census(group, work / 'twin_census.json', [TWIN_PREFIX + n for n in names])
+        dead = group.dead()
+        if dead:
+            raise RuntimeError(f'twin(s) exited during the run: {dead}; logs in {work}')
+    report = dict(rate_hz=rate, seconds=args.seconds, graph_cpu=graph_cpu, relay_cpu=twin_cpu,
+                  graph_steal=graph_steal, relay_steal=twin_steal,
+                  graph_topic_rates=graph['topic_rates'], relay_topic_rates=twins['topic_rates'],
+                  twins=specs_twin, work=str(work))
+    (work / 'cpu.json').write_text(json.dumps(report, indent=1))
+    print_report(report)
+    for n, f in profiles.items():
+        print(f'\n{n}: profile {f}')
+        print_profile(summarize_profile(f))
+    return 0
+
+
+def _shared_rate():
+    import yaml
+    from benchlib.graph import config_path
+    data = yaml.safe_load(config_path('slosh_bringup', 'bench.yaml').read_text())
+    return float(data['/**']['ros__parameters']['control_rate_hz'])
+
+
+def _pct(x):
+    return 'n/a' if x is None else f'{100 * x:.0f} %'
+
+
+def print_report(r):
+    print(f'CPU at {r["rate_hz"]:.0f} Hz over {r["seconds"]:.0f} s, armed, not engaged '
+          f'(% of one core, /proc/<pid>/stat); host steal: graph window {_pct(r["graph_steal"])}, '
+          f'relay window {_pct(r["relay_steal"])}')
+    print(f'{"node":<18}{"cpu_pct":>9}{"relay_cpu_pct":>15}{"ratio":>8}')
+    total_g = total_r = 0.0
+    for n, g in r['graph_cpu'].items():
+        b = r['relay_cpu'][n]
+        tag = '   (simulator, not in the total)' if n not in RUNTIME_NODES else ''
+        print(f'{n:<18}{g:>9.1f}{b:>15.1f}{g / b if b > 0 else float("inf"):>8.2f}{tag}')
+        if n in RUNTIME_NODES:
+            total_g += g
+            total_r += b
+    print(f'{"runtime nodes":<18}{total_g:>9.1f}{total_r:>15.1f}{total_g / total_r:>8.2f}')
+    print('topic rates (Hz)   graph  relay twins')
+    for t in sorted(r['graph_topic_rates']):
+        print(f'  {t:<30}{r["graph_topic_rates"][t]:>7.1f}{r["relay_topic_rates"].get(t, 0.0):>7.1f}')
+    print(f'RESULT graph_cpu_pct={total_g:.1f} relay_cpu_pct={total_r:.1f} '
+          f'ratio={total_g / total_r:.2f} rate_hz={r["rate_hz"]:.0f}')
+
+
+# --- profile summary ------------------------------------------------------------------------------
+
+NODE_CODE = ('/hexapod_driver/', '/slosh_controller/', '/slosh_sim/', '/slosh_common/',
+             '/slosh_model/')
+CONVERSION = ('convert_from_py', 'convert_to_py', '__convert', 'serialize', 'deserialize',
+              'rmw_publish', 'rmw_take', 'rcl_publish', 'rcl_take', 'eprosima', 'fastdds',
+              'fastrtps', 'Publisher::publish', 'take_message', 'create_message')
+EXECUTOR = ('rclpy/executors.py', 'rclpy/timer.py', 'rclpy/task.py', 'rclpy/waitable',
+            'rclpy/subscription.py', 'rclpy/node.py', 'rcl_wait', 'wait_set', 'WaitSet')
+
+
+def _category(frames):
+    """'conversion' (message to / from Python, serialization, DDS), 'node' (the node's own
+    Python), 'executor' (rclpy's spin machinery) or 'other', for one sampled stack (root first)."""
+    if any(any(c in f for c in CONVERSION) for f in frames):
+        return 'conversion'
+    if any(any(c in f for c in NODE_CODE) and 'node_main.py' not in f for f in frames):
+        return 'node'
+    if any(any(c in f for c in EXECUTOR) for f in frames):
+        return 'executor'
+    return 'other'
+
+
+def summarize_profile(path):
+    """{thread: {category: samples}} from a py-spy raw (collapsed) file."""
+    out = {}
+    for line in Path(path).read_text().splitlines():
+        stack, _, count = line.rpartition(' ')
+        if not stack:
+            continue
+        frames = stack.split(';')
+        thread = frames[0] if frames[0].startswith(('thread', 'process')) else 'main'
+        cat = _category(frames)
+        t = out.setdefault(thread, {})
+        t[cat] = t.get(cat, 0) + int(count)
+    return out
+
+
+def top_frames(path, n=15, code=NODE_CODE):
+    """The n functions of the node's own code with the most samples (inclusive)."""
+    counts = {}
+    for line in Path(path).read_text().splitlines():
+        stack, _, count = line.rpartition(' ')
+        seen = set()
+        for f in stack.split(';'):
+            if any(c in f for c in code) and f not in seen:
+                seen.add(f)
+                counts[f] = counts.get(f, 0) + int(count)
+    return sorted(counts.items(), key=lambda kv: -kv[1])[:n]
+
+
+def print_profile(summary):
+    for thread, cats in summary.items():
+        total = sum(cats.values())
+        parts = ', '.join(f'{c} {100 * v / total:.0f} %' for c, v in sorted(cats.items(), key=lambda kv: -kv[1]))
+        print(f'  {thread}: {total} samples: {parts}')
+
+
+if __name__ == '__main__':
+    if sys.argv[1] == 'census':
+        census(sys.argv[2], float(sys.argv[3]), sys.argv[4].split(','))
+    elif sys.argv[1] == 'twin':
+        twin(sys.argv[2], sys.argv[3])
+    else:
+        raise SystemExit(__doc__)
