@@ -249,6 +249,12 @@ def main(argv=None):
     q.add_argument('--seconds', type=float, default=20.0, help='s of each measuring window (default 20)')
     q.add_argument('--case', default='600L', help='plant case (default 600L)')
     q.add_argument('--controller', default=None, help='controller file (default: the case\'s)')
+    q.add_argument('--executor', choices=('waitset', 'stock', 'events'), default=None,
+                   help='executor of the graph\'s nodes (SLOSH_EXECUTOR; default: node_main\'s)')
+    q.add_argument('--executors', action='store_true',
+                   help='instead: one relay hop through run_node with each executor')
+    q.add_argument('--record', action='store_true',
+                   help='also measure the recorder (every topic to MCAP) on the graph')
     q.add_argument('--profile', action='store_true',
                    help='also run py-spy on every node after the window and summarise it')
     q.add_argument('--profile-seconds', type=float, default=15.0, help='s of profiling (default 15)')

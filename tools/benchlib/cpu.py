@@ -16,6 +16,7 @@ that is part of what the node costs over the floor.
 
     python -m benchlib.cpu census OUT.json SECONDS NODE[,NODE..]   (in the graph's domain)
     python -m benchlib.cpu twin SPEC.json NODE
+    python -m benchlib.cpu relay-node IN OUT       (a relay through slosh_common's run_node)
 """
 from __future__ import annotations
 
@@ -100,15 +101,14 @@ def census(out, seconds, node_names):
     if missing:
         raise SystemExit(f'census: no endpoints seen for {missing}')
 
-    counts, samples, counting = {}, {}, [False]
+    stamps, samples = {}, {}
 
-    def on_message(data, name):
+    def on_message(data, info, name):
         key = (name, None)
         if name == topics.ACCELERATION_COMMAND.name:
             key = (name, COMMAND_SOURCES.get(deserialize_message(data, AccelerationCommand).source))
         samples[key] = data
-        if counting[0]:
-            counts[key] = counts.get(key, 0) + 1
+        stamps.setdefault(key, []).append(info['source_timestamp'])
 
     subs = []
     for name in sorted({t for v in table.values() for t in v['pubs']}):
@@ -116,16 +116,16 @@ def census(out, seconds, node_names):
         profile = qos.qos_profile(topic.qos)
         profile.depth = CENSUS_DEPTH
         subs.append(node.create_subscription(qos.message_class(topic.type), name,
-                                             lambda d, n=name: on_message(d, n), profile,
+                                             lambda d, i, n=name: on_message(d, i, n), profile,
                                              raw=True))
-    settle = time.monotonic() + 1.0    # transient-local history and discovery first
-    while time.monotonic() < settle:
+    # rates from the publishers' send stamps inside the window: what the census takes late
+    # (a loaded machine) still counts, transient-local history from before does not
+    t0 = time.time_ns() + int(1e9)
+    t1 = t0 + int(seconds * 1e9)
+    while time.time_ns() < t1 + int(1e9):
         rclpy.spin_once(node, timeout_sec=0.05)
-    counting[0] = True
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < seconds:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    wall = time.monotonic() - t0
+    wall = (t1 - t0) * 1e-9
+    counts = {k: sum(1 for t in v if t0 <= t < t1) for k, v in stamps.items()}
     node_rates, node_samples = {n: {} for n in node_names}, {n: {} for n in node_names}
     for n, v in table.items():
         for name in v['pubs']:
@@ -215,6 +215,74 @@ def twin(spec_file, name):
     rclpy.try_shutdown()
 
 
+# --- executors: one relay hop through run_node with each executor ----------------------------
+
+def relay_node(topic_in, topic_out):
+    """A relay (WrenchStamped, sensor QoS) with a 1 Hz timer, run by run_node: SLOSH_EXECUTOR
+    picks the executor."""
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.node import Node
+    from rclpy.qos import qos_profile_sensor_data
+    from slosh_common.node_main import run_node
+
+    class Relay(Node):
+        def __init__(self):
+            super().__init__('executor_relay')
+            pub = self.create_publisher(WrenchStamped, topic_out, qos_profile_sensor_data)
+            self.create_subscription(WrenchStamped, topic_in, pub.publish, qos_profile_sensor_data)
+            self.create_timer(1.0, lambda: None)
+
+    run_node(Relay)
+
+
+def compare_executors(rate, seconds, kinds=('stock', 'waitset', 'events')):
+    """{kind: dict(cpu_pct, p50_ms, p99_ms, n, steal, sigterm_s)} of one relay hop."""
+    import signal
+    import numpy as np
+    from benchlib import env as benv
+    from benchlib.graph import ProcessGroup
+    (benv.ROOT / 'runs').mkdir(exist_ok=True)
+    work = Path(tempfile.mkdtemp(prefix='executors-', dir=str(benv.ROOT / 'runs')))
+    out = {}
+    for kind in kinds:
+        log = work / f'{kind}.json'
+        with ProcessGroup(benv.pick_domain_id(), work / kind, {'SLOSH_EXECUTOR': kind}) as group:
+            relay = group.start('relay', [sys.executable, '-m', 'benchlib.cpu', 'relay-node',
+                                          '/exec/in', '/exec/out'])
+            time.sleep(3.0)
+            probe = group.start('probe', [sys.executable, '-m', 'benchlib.relay', 'probe',
+                                          '/exec/in', '/exec/out', str(rate), str(seconds + 4),
+                                          str(log)])
+            time.sleep(3.0)
+            cpu, steal = measure({'relay': relay.pid}, seconds)
+            probe.wait(timeout=seconds + 60)
+            t = time.monotonic()
+            os.killpg(relay.pid, signal.SIGTERM)
+            try:
+                relay.wait(10.0)
+                sigterm = time.monotonic() - t
+            except subprocess.TimeoutExpired:
+                sigterm = None   # ignored; the group's stop kills it
+        lat = np.asarray(json.loads(log.read_text()) if log.exists() else [], float) * 1e3
+        lat = lat[len(lat) // 10:]
+        out[kind] = dict(cpu_pct=cpu['relay'], steal=steal, n=int(lat.size),
+                         p50_ms=float(np.percentile(lat, 50)) if lat.size else None,
+                         p99_ms=float(np.percentile(lat, 99)) if lat.size else None,
+                         sigterm_s=sigterm)
+    return out
+
+
+def print_executors(res, rate, seconds):
+    print(f'one relay hop through run_node at {rate:.0f} Hz, {seconds:.0f} s each '
+          f'(% of one core; latency probe -> relay -> probe)')
+    for kind, r in res.items():
+        lat = (f'p50 {r["p50_ms"]:.2f} p99 {r["p99_ms"]:.2f} ms (n={r["n"]})' if r['n']
+               else 'no message came back')
+        term = 'ignored' if r['sigterm_s'] is None else f'{r["sigterm_s"]:.2f} s'
+        print(f'  {kind:<8} cpu {r["cpu_pct"]:5.1f} %  {lat}  SIGTERM exit: {term}  '
+              f'steal {_pct(r["steal"])}')
+
+
 # --- the command ----------------------------------------------------------------------------------
 
 def _run_census(group, path, names, seconds=CENSUS_S):
@@ -231,12 +299,30 @@ def _run_census(group, path, names, seconds=CENSUS_S):
     return json.loads(path.read_text())
 
 
-def _arm(group, work):
-    arm = group.start('arm', [sys.executable, '-c', 'from benchlib import rostools; '
-                              'raise SystemExit(rostools.arm())'])
-    if arm.wait(timeout=90) != 0:
-        raise RuntimeError(f'arming the drivers failed; logs in {work}')
-    group.procs.pop('arm')
+def _arm(group, work, tries=3):
+    # discovery of the lifecycle services can take longer than arm()'s wait on a loaded machine
+    for _ in range(tries):
+        arm = group.start('arm', [sys.executable, '-c', 'from benchlib import rostools; '
+                                  'raise SystemExit(rostools.arm())'])
+        rc = arm.wait(timeout=90)
+        group.procs.pop('arm')
+        if rc == 0:
+            return
+    raise RuntimeError(f'arming the drivers failed; logs in {work}')
+
+
+def record(group, pids, seconds, work):
+    """The recorder (every topic to MCAP) on the running graph: its CPU over ``seconds`` and
+    what the graph's nodes cost meanwhile (each subscriber adds a send per message)."""
+    out = work / 'recording.mcap'
+    group.start('recorder', [sys.executable, '-m', 'benchlib.recorder', str(out)])
+    time.sleep(WARMUP_S)
+    cpu, steal = measure({**pids, 'recorder': group.procs['recorder'].pid}, seconds)
+    group.stop('recorder', timeout=15.0)
+    group.procs.pop('recorder')
+    log = (group.log_dir / 'recorder.log').read_text(errors='replace')
+    return dict(cpu=cpu, steal=steal, bytes=out.stat().st_size if out.exists() else 0,
+                summary=log.strip().splitlines()[-1] if log.strip() else '')
 
 
 def profile(pids, seconds, out_dir, rate_hz=100):
@@ -257,6 +343,10 @@ def profile(pids, seconds, out_dir, rate_hz=100):
 
 
 def main(args):
+    if args.executors:
+        rate = float(args.rate or _shared_rate())
+        print_executors(compare_executors(rate, args.seconds), rate, args.seconds)
+        return 0
     from benchlib import env as benv
     from benchlib.graph import ProcessGroup, merge_overrides, node_specs, wire_overrides
     from benchlib.runs import graph_overrides
@@ -268,7 +358,8 @@ def main(args):
                                 wire_overrides())
     specs = node_specs(use_sim=True, experiment=False, overrides=overrides)
     names = [s.name for s in specs]
-    with ProcessGroup(benv.pick_domain_id(), work / 'graph') as group:
+    extra = {'SLOSH_EXECUTOR': args.executor} if args.executor else None
+    with ProcessGroup(benv.pick_domain_id(), work / 'graph', extra) as group:
         group.start_nodes(specs)
         _arm(group, work)
         time.sleep(WARMUP_S)
@@ -276,6 +367,7 @@ def main(args):
         time.sleep(1.0)
         pids = {n: group.procs[n].pid for n in names}
         graph_cpu, graph_steal = measure(pids, args.seconds)
+        recording = record(group, pids, args.seconds, work) if args.record else None
         profiles = profile(pids, args.profile_seconds, work) if args.profile else {}
         dead = group.dead()
         if dead:
@@ -295,10 +387,10 @@ def main(args):
         dead = group.dead()
         if dead:
             raise RuntimeError(f'twin(s) exited during the run: {dead}; logs in {work}')
-    report = dict(rate_hz=rate, seconds=args.seconds, graph_cpu=graph_cpu, relay_cpu=twin_cpu,
+    report = dict(rate_hz=rate, seconds=args.seconds, executor=args.executor or 'default', graph_cpu=graph_cpu, relay_cpu=twin_cpu,
                   graph_steal=graph_steal, relay_steal=twin_steal,
                   graph_topic_rates=graph['topic_rates'], relay_topic_rates=twins['topic_rates'],
-                  twins=specs_twin, work=str(work))
+                  twins=specs_twin, recording=recording, work=str(work))
     (work / 'cpu.json').write_text(json.dumps(report, indent=1))
     print_report(report)
     for n, f in profiles.items():
@@ -319,7 +411,8 @@ def _pct(x):
 
 
 def print_report(r):
-    print(f'CPU at {r["rate_hz"]:.0f} Hz over {r["seconds"]:.0f} s, armed, not engaged '
+    print(f'CPU at {r["rate_hz"]:.0f} Hz over {r["seconds"]:.0f} s, armed, not engaged, node '
+          f'executor {r.get("executor", "default")} '
           f'(% of one core, /proc/<pid>/stat); host steal: graph window {_pct(r["graph_steal"])}, '
           f'relay window {_pct(r["relay_steal"])}')
     print(f'{"node":<18}{"cpu_pct":>9}{"relay_cpu_pct":>15}{"ratio":>8}')
@@ -335,6 +428,12 @@ def print_report(r):
     print('topic rates (Hz)   graph  relay twins')
     for t in sorted(r['graph_topic_rates']):
         print(f'  {t:<30}{r["graph_topic_rates"][t]:>7.1f}{r["relay_topic_rates"].get(t, 0.0):>7.1f}')
+    rec = r.get('recording')
+    if rec:
+        others = sum(v for n, v in rec['cpu'].items() if n in RUNTIME_NODES)
+        print(f'recorder (every topic to MCAP): {rec["cpu"]["recorder"]:.1f} % of one core '
+              f'(steal {_pct(rec["steal"])}); runtime nodes meanwhile {others:.1f} %; '
+              f'{rec["bytes"] / 1e6:.1f} MB; {rec["summary"][:300]}')
     print(f'RESULT graph_cpu_pct={total_g:.1f} relay_cpu_pct={total_r:.1f} '
           f'ratio={total_g / total_r:.2f} rate_hz={r["rate_hz"]:.0f}')
 
@@ -402,5 +501,7 @@ if __name__ == '__main__':
         census(sys.argv[2], float(sys.argv[3]), sys.argv[4].split(','))
     elif sys.argv[1] == 'twin':
         twin(sys.argv[2], sys.argv[3])
+    elif sys.argv[1] == 'relay-node':
+        relay_node(sys.argv[2], sys.argv[3])
     else:
         raise SystemExit(__doc__)

@@ -10,14 +10,22 @@ def run_node(factory, args=None, start=None, close=None):
     callback) was tried here and in this Jazzy build serves no lifecycle services, has no guard
     conditions, and its spin never let the main thread run again in a bare publisher /
     subscriber test."""
+    import os
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+    from slosh_common.executor import WaitSetExecutor
+    # SLOSH_EXECUTOR=stock selects rclpy's own executor (for measuring against it)
+    kind = os.environ.get('SLOSH_EXECUTOR', 'waitset')
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor as make_executor
+    else:
+        make_executor = SingleThreadedExecutor if kind == 'stock' else WaitSetExecutor
     rclpy.init(args=args)
     node = None
     executor = None
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        executor = make_executor()
         executor.add_node(node)
         if start is not None:
             start(node)

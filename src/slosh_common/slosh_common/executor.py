@@ -1,0 +1,175 @@
+"""A single-threaded executor that keeps rclpy's semantics at a fraction of its cost per callback.
+
+rclpy's SingleThreadedExecutor rebuilds its wait set from every entity of every node (a
+lifecycle node has about 20: lifecycle, parameter and type-description services, QoS event
+handlers) for each callback it runs, wraps the callback in a Task and a coroutine, and triggers
+its own guard condition twice, which wakes the next wait at once. ``WaitSetExecutor`` builds the
+list of entities once (again whenever a node adds or removes one: rclpy wakes the executor
+then), reuses one wait set, and calls ready timers, subscriptions and guard conditions directly,
+in the stock order (per node: timers, subscriptions, guard conditions). Everything else that is
+ready - services (lifecycle, parameters), clients and their futures, waitables such as QoS
+events, tasks, coroutine callbacks - is handed to the stock machinery, so it behaves exactly as
+before. Shutdown (SIGINT / SIGTERM through rclpy's signal guard condition, context shutdown)
+ends spin() as the stock executor does.
+"""
+import inspect
+
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor, timeout_sec_to_nsec
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.subscription import Subscription
+
+_MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
+
+
+def _direct(entity):
+    """True if the entity's callback may be called here (a plain function, not a coroutine)."""
+    callback = entity.callback
+    return callback is not None and not inspect.iscoroutinefunction(callback)
+
+
+class _Plan:
+    """What one wait covers: the handles, in the order of the stock executor, and a wait set."""
+
+    def __init__(self, executor):
+        self.timers, self.subs, self.guards = [], [], []   # (entity, handle) for direct calls
+        self.slow_subs, self.slow_timers, self.slow_guards = [], [], []
+        self.services, self.clients, self.waitables = [], [], []
+        for node in executor.get_nodes():
+            for tmr in node.timers:
+                (self.timers if _direct(tmr) else self.slow_timers).append(tmr)
+            for sub in node.subscriptions:
+                (self.subs if _direct(sub) else self.slow_subs).append(sub)
+            for gc in node.guards:
+                (self.guards if _direct(gc) else self.slow_guards).append(gc)
+            self.services.extend(node.services)
+            self.clients.extend(node.clients)
+            self.waitables.extend(node.waitables)
+        self.own = [executor._guard, executor._sigint_gc]
+        self.own_guard = executor._guard.handle.pointer
+        n_events = 0
+        counts = [len(self.subs) + len(self.slow_subs),
+                  len(self.guards) + len(self.slow_guards) + len(self.own),
+                  len(self.timers) + len(self.slow_timers), len(self.clients), len(self.services)]
+        for w in self.waitables:
+            n = w.get_num_entities()
+            counts[0] += n.num_subscriptions
+            counts[1] += n.num_guard_conditions
+            counts[2] += n.num_timers
+            counts[3] += n.num_clients
+            counts[4] += n.num_services
+            n_events += n.num_events
+        self.wait_set = _rclpy.WaitSet(*counts, n_events, executor.context.handle)
+        self.sub_handles = [s.handle for s in self.subs + self.slow_subs]
+        self.timer_handles = [t.handle for t in self.timers + self.slow_timers]
+        self.guard_handles = [g.handle for g in self.guards + self.slow_guards + self.own]
+        self.client_handles = [c.handle for c in self.clients]
+        self.service_handles = [s.handle for s in self.services]
+        self.slow_pointers = ({e.handle.pointer for e in self.slow_subs + self.slow_timers
+                               + self.slow_guards},
+                              {c.handle.pointer for c in self.clients},
+                              {s.handle.pointer for s in self.services})
+
+    def fill(self):
+        ws = self.wait_set
+        ws.clear_entities()
+        for h in self.sub_handles:
+            ws.add_subscription(h)
+        for h in self.client_handles:
+            ws.add_client(h)
+        for h in self.service_handles:
+            ws.add_service(h)
+        for h in self.timer_handles:
+            ws.add_timer(h)
+        for h in self.guard_handles:
+            ws.add_guard_condition(h)
+        for w in self.waitables:
+            w.add_to_wait_set(ws)
+
+
+class WaitSetExecutor(SingleThreadedExecutor):
+    """SingleThreadedExecutor with a reused wait set and direct calls (see the module docstring)."""
+
+    def __init__(self, *, context=None):
+        super().__init__(context=context)
+        self._plan = None
+        self._stale = True
+
+    def wake(self):
+        # rclpy calls this when a node gains or loses an entity, a task is created, a future
+        # is done or the context shuts down: look at the nodes again
+        self._stale = True
+        super().wake()
+
+    def spin_once(self, timeout_sec=None):
+        if self._is_shutdown:
+            return
+        if self._stale or self._plan is None or self._tasks:
+            # a new node or entity, or tasks (futures, coroutines) to run: the stock path first
+            self._stale = False
+            super().spin_once(0.0)
+            self._plan = _Plan(self)
+        plan = self._plan
+        plan.fill()
+        plan.wait_set.wait(timeout_sec_to_nsec(timeout_sec))
+        if self._is_shutdown:
+            return
+        if not self._context.ok():
+            raise ExternalShutdownException()
+        ws = plan.wait_set
+        timers_ready = ws.get_ready_entities('timer')
+        subs_ready = ws.get_ready_entities('subscription')
+        guards_ready = ws.get_ready_entities('guard_condition')
+        self._dispatch(plan, timers_ready, subs_ready, guards_ready)
+        entities, clients, services = plan.slow_pointers
+        for gc in plan.slow_guards:
+            if gc.handle.pointer in guards_ready:
+                gc._executor_triggered = True   # the stock path re-triggers and handles it
+        if (self._stale or any(p in entities for p in timers_ready + subs_ready + guards_ready)
+                or (clients and any(p in clients for p in ws.get_ready_entities('client')))
+                or (services and any(p in services for p in ws.get_ready_entities('service')))
+                or any(w.is_ready(ws) for w in plan.waitables)):
+            # the stock executor takes what is ready for it (its own wait, timeout 0); its
+            # handlers trigger its guard condition, which brings us back here until done
+            self._stale = False
+            super().spin_once(0.0)
+            self._plan = None
+
+    def _dispatch(self, plan, timers_ready, subs_ready, guards_ready):
+        """Call the ready direct callbacks; stop when one changed the nodes' entities (what is
+        left is still ready at the next wait, guard conditions are re-triggered)."""
+        for tmr in plan.timers:
+            handle = tmr.handle
+            if handle.pointer in timers_ready and handle.is_timer_ready():
+                handle.call_timer()
+                tmr.callback()
+                if self._stale:
+                    return self._retrigger(plan.guards, guards_ready)
+        # one message per ready subscription and round, rounds until they are empty: the
+        # middleware reports a reader ready once per arrival burst, not while samples remain
+        ready = [sub for sub in plan.subs if sub.handle.pointer in subs_ready]
+        while ready:
+            more = []
+            for sub in ready:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    continue
+                more.append(sub)
+                if sub._callback_type is _MESSAGE_ONLY:
+                    sub.callback(taken[0])
+                else:
+                    sub.callback(*taken)
+                if self._stale:
+                    return self._retrigger(plan.guards, guards_ready)
+            ready = more
+        for i, gc in enumerate(plan.guards):
+            if gc.handle.pointer in guards_ready:
+                gc._executor_triggered = False
+                gc.callback()
+                if self._stale:
+                    return self._retrigger(plan.guards[i + 1:], guards_ready)
+
+    @staticmethod
+    def _retrigger(guards, guards_ready):
+        for gc in guards:
+            if gc.handle.pointer in guards_ready:
+                gc.trigger()
