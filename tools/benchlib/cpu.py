@@ -387,7 +387,9 @@ def main(args):
         dead = group.dead()
         if dead:
             raise RuntimeError(f'twin(s) exited during the run: {dead}; logs in {work}')
-    report = dict(rate_hz=rate, seconds=args.seconds, executor=args.executor or 'default', graph_cpu=graph_cpu, relay_cpu=twin_cpu,
+    msgs = {n: _traffic(graph, n) for n in names}
+    msgs_twin = {n: _traffic(twins, TWIN_PREFIX + n) for n in names}
+    report = dict(rate_hz=rate, graph_msgs=msgs, relay_msgs=msgs_twin, seconds=args.seconds, executor=args.executor or 'default', graph_cpu=graph_cpu, relay_cpu=twin_cpu,
                   graph_steal=graph_steal, relay_steal=twin_steal,
                   graph_topic_rates=graph['topic_rates'], relay_topic_rates=twins['topic_rates'],
                   twins=specs_twin, recording=recording, work=str(work))
@@ -397,6 +399,14 @@ def main(args):
         print(f'\n{n}: profile {f}')
         print_profile(summarize_profile(f))
     return 0
+
+
+def _traffic(census_data, name):
+    """Messages per second a node sends and receives (its topics' rates from a census)."""
+    table = census_data['table'].get(name, {'pubs': [], 'subs': []})
+    sent = sum(census_data['node_rates'].get(name, {}).values())
+    received = sum(census_data['topic_rates'].get(t, 0.0) for t in table['subs'])
+    return sent + received
 
 
 def _shared_rate():
@@ -415,19 +425,30 @@ def print_report(r):
           f'executor {r.get("executor", "default")} '
           f'(% of one core, /proc/<pid>/stat); host steal: graph window {_pct(r["graph_steal"])}, '
           f'relay window {_pct(r["relay_steal"])}')
-    print(f'{"node":<18}{"cpu_pct":>9}{"relay_cpu_pct":>15}{"ratio":>8}')
+    print(f'{"node":<18}{"cpu_pct":>9}{"relay_cpu_pct":>15}{"ratio":>8}'
+          f'{"msgs/s":>9}{"relay msgs/s":>14}{"us/msg":>8}{"relay us/msg":>14}')
     total_g = total_r = 0.0
     for n, g in r['graph_cpu'].items():
         b = r['relay_cpu'][n]
         tag = '   (simulator, not in the total)' if n not in RUNTIME_NODES else ''
-        print(f'{n:<18}{g:>9.1f}{b:>15.1f}{g / b if b > 0 else float("inf"):>8.2f}{tag}')
+        mg, mb = r['graph_msgs'][n], r['relay_msgs'][n]
+        per = lambda cpu, m: 1e4 * cpu / m if m > 0 else float('nan')   # noqa: E731
+        print(f'{n:<18}{g:>9.1f}{b:>15.1f}{g / b if b > 0 else float("inf"):>8.2f}'
+              f'{mg:>9.0f}{mb:>14.0f}{per(g, mg):>8.0f}{per(b, mb):>14.0f}{tag}')
         if n in RUNTIME_NODES:
             total_g += g
             total_r += b
     print(f'{"runtime nodes":<18}{total_g:>9.1f}{total_r:>15.1f}{total_g / total_r:>8.2f}')
     print('topic rates (Hz)   graph  relay twins')
+    short = []
     for t in sorted(r['graph_topic_rates']):
-        print(f'  {t:<30}{r["graph_topic_rates"][t]:>7.1f}{r["relay_topic_rates"].get(t, 0.0):>7.1f}')
+        g, b = r['graph_topic_rates'][t], r['relay_topic_rates'].get(t, 0.0)
+        print(f'  {t:<30}{g:>7.1f}{b:>7.1f}')
+        if g >= MIN_RELAY_HZ and abs(b - g) > RATE_TOLERANCE * g:
+            short.append(t)
+    if short:
+        print(f'WARNING: the twins did not carry the graph\'s traffic on {", ".join(short)} '
+              '(a loaded machine?): compare us/msg, not cpu_pct')
     rec = r.get('recording')
     if rec:
         others = sum(v for n, v in rec['cpu'].items() if n in RUNTIME_NODES)

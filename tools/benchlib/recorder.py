@@ -4,15 +4,17 @@
     python -m benchlib.recorder OUT.mcap      (stops on SIGINT/SIGTERM and closes the file)
 """
 import copy
+import os
 import sys
 import time
 
 from mcap.writer import CompressionType, Writer
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 
+from slosh_common.executor import WaitSetExecutor
 from slosh_common.msgdefs import definition
 from slosh_common import qos, topics
 
@@ -57,11 +59,14 @@ class Recorder(Node):
         self.channels[name] = channel
         self.counts[name] = 0
 
-        def on_message(data, name=name, channel=channel):
-            now = time.time_ns()
-            self.writer.add_message(channel, log_time=now, data=data, publish_time=now,
-                                    sequence=self.counts[name])
-            self.counts[name] += 1
+        add, counts, clock = self.writer.add_message, self.counts, time.time_ns
+
+        def on_message(data):
+            # raw=True: the serialized bytes as they arrived, never deserialised
+            now = clock()
+            sequence = counts[name]
+            add(channel, now, data, now, sequence)
+            counts[name] = sequence + 1
 
         self.subs[name] = self.create_subscription(cls, name, on_message, profile, raw=True)
 
@@ -74,13 +79,18 @@ def main(argv=None):
         writer = Writer(f, compression=CompressionType.ZSTD)
         writer.start(profile='ros2', library='slosh-bench recorder')
         node = Recorder(writer)
+        # the nodes' executor (a fraction of rclpy.spin's cost); SLOSH_EXECUTOR=stock: rclpy's
+        executor = (SingleThreadedExecutor() if os.environ.get('SLOSH_EXECUTOR') == 'stock'
+                    else WaitSetExecutor())
+        executor.add_node(node)
         try:
-            rclpy.spin(node)
+            executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         finally:
             writer.finish()
         counts = dict(node.counts)
+        executor.remove_node(node)
         node.destroy_node()
     rclpy.try_shutdown()
     print('recorded', {k: v for k, v in counts.items() if v}, flush=True)
