@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 from pathlib import Path
 import subprocess
 import sys
@@ -46,10 +47,9 @@ CENSUS_DEPTH = 1000      # the census must not drop what the graph delivers
 TICK = os.sysconf('SC_CLK_TCK') if hasattr(os, 'sysconf') else 100
 
 
-def cpu_seconds(pid):
-    """utime + stime of the process (all its threads) in s, None if it is gone."""
+def _stat_seconds(path):
     try:
-        with open(f'/proc/{pid}/stat') as f:
+        with open(path) as f:
             text = f.read()
     except OSError:
         return None
@@ -57,20 +57,54 @@ def cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / TICK   # fields 14, 15 of proc(5)
 
 
-def measure(pids, seconds):
-    """{name: % of one core} over ``seconds`` and the host's steal fraction over that window."""
+def cpu_seconds(pid):
+    """utime + stime of the process (all its threads) in s, None if it is gone."""
+    return _stat_seconds(f'/proc/{pid}/stat')
+
+
+def thread_seconds(pid):
+    """{'main': s, 'dds': s, 'other': s}: CPU of the main thread, of Fast DDS's threads (named
+    dds.*: receive, events, discovery) and of the rest (the node's own threads, BLAS)."""
+    out = {'main': 0.0, 'dds': 0.0, 'other': 0.0}
+    try:
+        tids = os.listdir(f'/proc/{pid}/task')
+    except OSError:
+        return out
+    for tid in tids:
+        sec = _stat_seconds(f'/proc/{pid}/task/{tid}/stat')
+        try:
+            with open(f'/proc/{pid}/task/{tid}/comm') as f:
+                comm = f.read().strip()
+        except OSError:
+            continue
+        if sec is None:
+            continue
+        kind = 'main' if tid == str(pid) else 'dds' if comm.startswith('dds.') else 'other'
+        out[kind] += sec
+    return out
+
+
+def measure(pids, seconds, threads=None):
+    """{name: % of one core} over ``seconds`` and the host's steal fraction over that window;
+    with a dict ``threads``, also {name: {'main'|'dds'|'other': %}} into it."""
     from benchlib.host import CpuSteal
     with CpuSteal() as steal:
         t0 = time.monotonic()
         start = {n: cpu_seconds(p) for n, p in pids.items()}
+        start_t = {n: thread_seconds(p) for n, p in pids.items()}
         time.sleep(seconds)
         end = {n: cpu_seconds(p) for n, p in pids.items()}
+        end_t = {n: thread_seconds(p) for n, p in pids.items()}
         wall = time.monotonic() - t0
     out = {}
     for n in pids:
         if start[n] is None or end[n] is None:
             raise RuntimeError(f'{n} (pid {pids[n]}) exited during the CPU window')
         out[n] = 100.0 * (end[n] - start[n]) / wall
+        if threads is not None:
+            # a thread that ended in the window drops out of 'end': clamp at 0
+            threads[n] = {k: max(0.0, 100.0 * (end_t[n][k] - start_t[n][k]) / wall)
+                          for k in start_t[n]}
     return out, steal.fraction
 
 
@@ -337,9 +371,15 @@ def profile(pids, seconds, out_dir, rate_hz=100):
                                      str(int(seconds)), '--rate', str(rate_hz), '--native',
                                      '--threads', '--format', 'raw', '-o', str(files[n])],
                                     stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-    for p in procs.values():
-        p.wait(timeout=seconds + 60)
-    return {n: f for n, f in files.items() if f.exists()}
+    deadline = time.monotonic() + seconds + 60
+    for n, p in procs.items():
+        try:
+            p.wait(timeout=max(1.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            print(f'py-spy on {n} did not finish; stopped', flush=True)
+            p.kill()
+            p.wait()
+    return {n: f for n, f in files.items() if f.exists() and f.stat().st_size}
 
 
 def main(args):
@@ -366,7 +406,8 @@ def main(args):
         graph = _run_census(group, work / 'graph_census.json', names)
         time.sleep(1.0)
         pids = {n: group.procs[n].pid for n in names}
-        graph_cpu, graph_steal = measure(pids, args.seconds)
+        graph_threads, twin_threads = {}, {}
+        graph_cpu, graph_steal = measure(pids, args.seconds, graph_threads)
         recording = record(group, pids, args.seconds, work) if args.record else None
         profiles = profile(pids, args.profile_seconds, work) if args.profile else {}
         dead = group.dead()
@@ -382,22 +423,25 @@ def main(args):
                                           str(spec_file), n])
         time.sleep(WARMUP_S)
         pids = {n: group.procs[TWIN_PREFIX + n].pid for n in names}
-        twin_cpu, twin_steal = measure(pids, args.seconds)
+        twin_cpu, twin_steal = measure(pids, args.seconds, twin_threads)
         twins = _run_census(group, work / 'twin_census.json', [TWIN_PREFIX + n for n in names])
         dead = group.dead()
         if dead:
             raise RuntimeError(f'twin(s) exited during the run: {dead}; logs in {work}')
     msgs = {n: _traffic(graph, n) for n in names}
     msgs_twin = {n: _traffic(twins, TWIN_PREFIX + n) for n in names}
-    report = dict(rate_hz=rate, graph_msgs=msgs, relay_msgs=msgs_twin, seconds=args.seconds, executor=args.executor or 'default', graph_cpu=graph_cpu, relay_cpu=twin_cpu,
+    report = dict(rate_hz=rate, graph_threads=graph_threads, relay_threads=twin_threads,
+                  graph_msgs=msgs, relay_msgs=msgs_twin, seconds=args.seconds, executor=args.executor or 'default', graph_cpu=graph_cpu, relay_cpu=twin_cpu,
                   graph_steal=graph_steal, relay_steal=twin_steal,
                   graph_topic_rates=graph['topic_rates'], relay_topic_rates=twins['topic_rates'],
                   twins=specs_twin, recording=recording, work=str(work))
     (work / 'cpu.json').write_text(json.dumps(report, indent=1))
     print_report(report)
     for n, f in profiles.items():
-        print(f'\n{n}: profile {f}')
+        print(f'\n{n}: py-spy {f}')
         print_profile(summarize_profile(f))
+        for frame, count in top_frames(f, 6):
+            print(f'    {count:6d}  {frame}')
     return 0
 
 
@@ -449,6 +493,12 @@ def print_report(r):
     if short:
         print(f'WARNING: the twins did not carry the graph\'s traffic on {", ".join(short)} '
               '(a loaded machine?): compare us/msg, not cpu_pct')
+    if r.get('graph_threads'):
+        print('by thread (% of one core): main / Fast DDS (dds.*) / other threads')
+        for n in r['graph_cpu']:
+            g, b = r['graph_threads'][n], r['relay_threads'].get(n, {})
+            print(f'  {n:<18} graph {g["main"]:5.1f} / {g["dds"]:5.1f} / {g["other"]:5.1f}   '
+                  f'twin {b.get("main", 0):5.1f} / {b.get("dds", 0):5.1f} / {b.get("other", 0):5.1f}')
     rec = r.get('recording')
     if rec:
         others = sum(v for n, v in rec['cpu'].items() if n in RUNTIME_NODES)
@@ -461,24 +511,66 @@ def print_report(r):
 
 # --- profile summary ------------------------------------------------------------------------------
 
-NODE_CODE = ('/hexapod_driver/', '/slosh_controller/', '/slosh_sim/', '/slosh_common/',
-             '/slosh_model/')
-CONVERSION = ('convert_from_py', 'convert_to_py', '__convert', 'serialize', 'deserialize',
-              'rmw_publish', 'rmw_take', 'rcl_publish', 'rcl_take', 'eprosima', 'fastdds',
-              'fastrtps', 'Publisher::publish', 'take_message', 'create_message')
-EXECUTOR = ('rclpy/executors.py', 'rclpy/timer.py', 'rclpy/task.py', 'rclpy/waitable',
-            'rclpy/subscription.py', 'rclpy/node.py', 'rcl_wait', 'wait_set', 'WaitSet')
+NODE_CODE = ('hexapod_driver/', 'slosh_controller/', 'slosh_sim/', 'slosh_common/',
+             'slosh_model/', 'benchlib/')
+CONVERSION = ('rosidl_generator_py', 'rosidl_typesupport', 'rosidl_generator_c', 'libfastcdr',
+              'librosidl_runtime')
+MIDDLEWARE = ('libfastrtps', 'libfastdds', 'librmw', 'librcl.', 'librcutils', 'libtracetools')
+RCLPY = ('rclpy/', 'slosh_common/node_main.py', 'slosh_common/executor.py')
+CATEGORIES = ('node', 'rclpy', 'conversion', 'middleware', 'other')
+
+
+BLOCKING = re.compile(r'\.wait\(|recvfrom\(|\.recv\(|select\(|time\.sleep\(|\.poll\(')
+_lines = {}
+
+
+def _source_line(frame):
+    """The source text of a py-spy Python frame 'func (pkg/module.py:LINE)', '' if not found."""
+    m = re.search(r'\(([^()]+\.py):(\d+)\)$', frame)
+    if not m:
+        return ''
+    rel, line = m.group(1), int(m.group(2))
+    if rel not in _lines:
+        from benchlib import env as benv
+        roots = [benv.ROOT / 'tools'] + sorted(benv.INSTALL.glob('*/lib/python3*/site-packages'))
+        roots += sorted((benv.VENV / 'lib').glob('python3*/site-packages'))
+        _lines[rel] = next((r / rel for r in roots if (r / rel).is_file()), None)
+    path = _lines[rel]
+    if path is None:
+        return ''
+    try:
+        text = path.read_text().splitlines()
+        return text[line - 1] if line <= len(text) else ''
+    except OSError:
+        return ''
+
+
+def _blocked(frames):
+    """True if the innermost Python frame is at a blocking call (a wait set's wait, a socket
+    receive, select, sleep): py-spy with native frames samples those as busy."""
+    for f in reversed(frames):
+        if re.search(r'\.py:\d+\)$', f):
+            return bool(BLOCKING.search(_source_line(f)))
+    return False
 
 
 def _category(frames):
-    """'conversion' (message to / from Python, serialization, DDS), 'node' (the node's own
-    Python), 'executor' (rclpy's spin machinery) or 'other', for one sampled stack (root first)."""
-    if any(any(c in f for c in CONVERSION) for f in frames):
-        return 'conversion'
-    if any(any(c in f for c in NODE_CODE) and 'node_main.py' not in f for f in frames):
-        return 'node'
-    if any(any(c in f for c in EXECUTOR) for f in frames):
-        return 'executor'
+    """Where one sampled stack (root first) spends its time: the innermost frame that says so.
+    'conversion': message <-> Python and CDR; 'middleware': rcl / rmw / Fast DDS called from
+    Python (publish, take, wait-set set-up); 'rclpy': rclpy's Python (executor, publisher
+    wrappers) and the bench's executor; 'node': the node's own Python (numpy included);
+    'other': the interpreter, threading, libc at the root."""
+    if _blocked(frames):
+        return 'idle'
+    for f in reversed(frames):
+        if any(c in f for c in CONVERSION):
+            return 'conversion'
+        if any(c in f for c in MIDDLEWARE):
+            return 'middleware'
+        if any(c in f for c in RCLPY):
+            return 'rclpy'
+        if any(c in f for c in NODE_CODE):
+            return 'node'
     return 'other'
 
 
@@ -490,7 +582,10 @@ def summarize_profile(path):
         if not stack:
             continue
         frames = stack.split(';')
-        thread = frames[0] if frames[0].startswith(('thread', 'process')) else 'main'
+        thread = 'main'
+        if frames[0].startswith('thread'):   # 'thread (tid): name'
+            thread = frames[0].split(': ', 1)[-1]
+            frames = frames[1:]
         cat = _category(frames)
         t = out.setdefault(thread, {})
         t[cat] = t.get(cat, 0) + int(count)
@@ -512,9 +607,11 @@ def top_frames(path, n=15, code=NODE_CODE):
 
 def print_profile(summary):
     for thread, cats in summary.items():
-        total = sum(cats.values())
-        parts = ', '.join(f'{c} {100 * v / total:.0f} %' for c, v in sorted(cats.items(), key=lambda kv: -kv[1]))
-        print(f'  {thread}: {total} samples: {parts}')
+        total = sum(v for c, v in cats.items() if c != 'idle')
+        if not total:
+            continue
+        parts = ', '.join(f'{c} {100 * cats.get(c, 0) / total:.0f} %' for c in CATEGORIES)
+        print(f'  {thread}: {total} busy samples ({cats.get("idle", 0)} blocked left out): {parts}')
 
 
 if __name__ == '__main__':

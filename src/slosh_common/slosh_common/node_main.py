@@ -10,6 +10,7 @@ def run_node(factory, args=None, start=None, close=None):
     callback) was tried here and in this Jazzy build serves no lifecycle services, has no guard
     conditions, and its spin never let the main thread run again in a bare publisher /
     subscriber test."""
+    import gc
     import os
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -29,6 +30,12 @@ def run_node(factory, args=None, start=None, close=None):
         executor.add_node(node)
         if start is not None:
             start(node)
+        # what start-up built (rclpy, numpy, scipy, python-control: ~10^5 objects) lives as long
+        # as the process: out of the collector's sight, a full collection no longer walks it
+        # (SLOSH_GC_FREEZE=0: not, for measuring against it)
+        if os.environ.get('SLOSH_GC_FREEZE', '1') != '0':
+            gc.collect()
+            gc.freeze()
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
