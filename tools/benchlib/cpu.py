@@ -23,6 +23,7 @@ from __future__ import annotations
 import json
 import os
 import re
+import signal
 from pathlib import Path
 import subprocess
 import sys
@@ -345,21 +346,25 @@ def _arm(group, work, tries=3):
     raise RuntimeError(f'arming the drivers failed; logs in {work}')
 
 
-def record(group, pids, seconds, work):
+def record(group, pids, seconds, work, profile_seconds=0):
     """The recorder (every topic to MCAP) on the running graph: its CPU over ``seconds`` and
-    what the graph's nodes cost meanwhile (each subscriber adds a send per message)."""
+    what the graph's nodes cost meanwhile (each subscriber adds a send per message); then
+    py-spy on it for ``profile_seconds`` if > 0."""
     out = work / 'recording.mcap'
     group.start('recorder', [sys.executable, '-m', 'benchlib.recorder', str(out)])
     time.sleep(WARMUP_S)
-    cpu, steal = measure({**pids, 'recorder': group.procs['recorder'].pid}, seconds)
+    threads = {}
+    cpu, steal = measure({**pids, 'recorder': group.procs['recorder'].pid}, seconds, threads)
+    if profile_seconds > 0:
+        profile({'recorder': group.procs['recorder'].pid}, profile_seconds, work)
     group.stop('recorder', timeout=15.0)
     group.procs.pop('recorder')
     log = (group.log_dir / 'recorder.log').read_text(errors='replace')
-    return dict(cpu=cpu, steal=steal, bytes=out.stat().st_size if out.exists() else 0,
+    return dict(cpu=cpu, steal=steal, threads=threads['recorder'], bytes=out.stat().st_size if out.exists() else 0,
                 summary=log.strip().splitlines()[-1] if log.strip() else '')
 
 
-def profile(pids, seconds, out_dir, rate_hz=100):
+def profile(pids, seconds, out_dir, rate_hz=50):
     """py-spy (native frames, all threads) on every pid at once; {name: collapsed-stack file}."""
     spy = Path(sys.executable).with_name('py-spy')
     if not spy.exists():
@@ -371,14 +376,19 @@ def profile(pids, seconds, out_dir, rate_hz=100):
                                      str(int(seconds)), '--rate', str(rate_hz), '--native',
                                      '--threads', '--format', 'raw', '-o', str(files[n])],
                                     stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
-    deadline = time.monotonic() + seconds + 60
+    # py-spy falls behind on a loaded machine; Ctrl-C makes it write what it has
+    deadline = time.monotonic() + 3 * seconds + 30
     for n, p in procs.items():
         try:
             p.wait(timeout=max(1.0, deadline - time.monotonic()))
         except subprocess.TimeoutExpired:
-            print(f'py-spy on {n} did not finish; stopped', flush=True)
-            p.kill()
-            p.wait()
+            print(f'py-spy on {n} was late; stopped it (its samples are kept)', flush=True)
+            p.send_signal(signal.SIGINT)
+            try:
+                p.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
     return {n: f for n, f in files.items() if f.exists() and f.stat().st_size}
 
 
@@ -408,7 +418,8 @@ def main(args):
         pids = {n: group.procs[n].pid for n in names}
         graph_threads, twin_threads = {}, {}
         graph_cpu, graph_steal = measure(pids, args.seconds, graph_threads)
-        recording = record(group, pids, args.seconds, work) if args.record else None
+        recording = (record(group, pids, args.seconds, work,
+                            args.profile_seconds if args.profile else 0) if args.record else None)
         profiles = profile(pids, args.profile_seconds, work) if args.profile else {}
         dead = group.dead()
         if dead:
@@ -437,6 +448,8 @@ def main(args):
                   twins=specs_twin, recording=recording, work=str(work))
     (work / 'cpu.json').write_text(json.dumps(report, indent=1))
     print_report(report)
+    if args.record and args.profile and (work / 'recorder.collapsed').exists():
+        profiles['recorder'] = work / 'recorder.collapsed'
     for n, f in profiles.items():
         print(f'\n{n}: py-spy {f}')
         print_profile(summarize_profile(f))
@@ -502,8 +515,10 @@ def print_report(r):
     rec = r.get('recording')
     if rec:
         others = sum(v for n, v in rec['cpu'].items() if n in RUNTIME_NODES)
+        th = rec.get('threads', {})
         print(f'recorder (every topic to MCAP): {rec["cpu"]["recorder"]:.1f} % of one core '
-              f'(steal {_pct(rec["steal"])}); runtime nodes meanwhile {others:.1f} %; '
+              f'(main {th.get("main", 0):.1f}, Fast DDS {th.get("dds", 0):.1f}, other '
+              f'{th.get("other", 0):.1f}; steal {_pct(rec["steal"])}); runtime nodes meanwhile {others:.1f} %; '
               f'{rec["bytes"] / 1e6:.1f} MB; {rec["summary"][:300]}')
     print(f'RESULT graph_cpu_pct={total_g:.1f} relay_cpu_pct={total_r:.1f} '
           f'ratio={total_g / total_r:.2f} rate_hz={r["rate_hz"]:.0f}')
@@ -592,14 +607,18 @@ def summarize_profile(path):
     return out
 
 
-def top_frames(path, n=15, code=NODE_CODE):
-    """The n functions of the node's own code with the most samples (inclusive)."""
+def top_frames(path, n=15):
+    """The n lines of the node's own code with the most busy samples (inclusive)."""
     counts = {}
     for line in Path(path).read_text().splitlines():
         stack, _, count = line.rpartition(' ')
+        frames = stack.split(';')
+        if not stack or _blocked(frames):
+            continue
         seen = set()
-        for f in stack.split(';'):
-            if any(c in f for c in code) and f not in seen:
+        for f in frames:
+            if (any(c in f for c in NODE_CODE) and not any(c in f for c in RCLPY)
+                    and not f.startswith(('main (', '<module>')) and f not in seen):
                 seen.add(f)
                 counts[f] = counts.get(f, 0) + int(count)
     return sorted(counts.items(), key=lambda kv: -kv[1])[:n]

@@ -4,6 +4,7 @@
     python -m benchlib.recorder OUT.mcap      (stops on SIGINT/SIGTERM and closes the file)
 """
 import copy
+import gc
 import os
 import sys
 import time
@@ -83,6 +84,8 @@ def main(argv=None):
         executor = (SingleThreadedExecutor() if os.environ.get('SLOSH_EXECUTOR') == 'stock'
                     else WaitSetExecutor())
         executor.add_node(node)
+        gc.collect()
+        gc.freeze()   # start-up's objects out of the collector's sight (see node_main.run_node)
         try:
             executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):

@@ -8,17 +8,23 @@ list of entities once (again whenever a node adds or removes one: rclpy wakes th
 then), reuses one wait set, and calls ready timers, subscriptions and guard conditions directly,
 in the stock order (per node: timers, subscriptions, guard conditions). Everything else that is
 ready - services (lifecycle, parameters), clients and their futures, waitables such as QoS
-events, tasks, coroutine callbacks - is handed to the stock machinery, so it behaves exactly as
-before. Shutdown (SIGINT / SIGTERM through rclpy's signal guard condition, context shutdown)
+events (looked at ten times a second), tasks, coroutine callbacks - is handed to the stock
+machinery, so it behaves as before. Shutdown (SIGINT / SIGTERM through rclpy's signal guard condition, context shutdown)
 ends spin() as the stock executor does.
 """
 import inspect
+import time
 
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor, timeout_sec_to_nsec
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.event_handler import EventHandler
 from rclpy.subscription import Subscription
 
 _MESSAGE_ONLY = Subscription.CallbackType.MessageOnly
+# QoS event handlers (incompatible QoS or type, matched: about two per publisher and
+# subscription, each a few Python calls per wait) are waited on once per EVENT_POLL_S; an event
+# stays pending until taken, so it is handled at the next such wait
+EVENT_POLL_S = 0.1
 
 
 def _direct(entity):
@@ -33,7 +39,7 @@ class _Plan:
     def __init__(self, executor):
         self.timers, self.subs, self.guards = [], [], []   # (entity, handle) for direct calls
         self.slow_subs, self.slow_timers, self.slow_guards = [], [], []
-        self.services, self.clients, self.waitables = [], [], []
+        self.services, self.clients, self.waitables, self.events = [], [], [], []
         for node in executor.get_nodes():
             for tmr in node.timers:
                 (self.timers if _direct(tmr) else self.slow_timers).append(tmr)
@@ -43,14 +49,15 @@ class _Plan:
                 (self.guards if _direct(gc) else self.slow_guards).append(gc)
             self.services.extend(node.services)
             self.clients.extend(node.clients)
-            self.waitables.extend(node.waitables)
+            for w in node.waitables:
+                (self.events if isinstance(w, EventHandler) else self.waitables).append(w)
         self.own = [executor._guard, executor._sigint_gc]
         self.own_guard = executor._guard.handle.pointer
         n_events = 0
         counts = [len(self.subs) + len(self.slow_subs),
                   len(self.guards) + len(self.slow_guards) + len(self.own),
                   len(self.timers) + len(self.slow_timers), len(self.clients), len(self.services)]
-        for w in self.waitables:
+        for w in self.waitables + self.events:
             n = w.get_num_entities()
             counts[0] += n.num_subscriptions
             counts[1] += n.num_guard_conditions
@@ -69,7 +76,7 @@ class _Plan:
                               {c.handle.pointer for c in self.clients},
                               {s.handle.pointer for s in self.services})
 
-    def fill(self):
+    def fill(self, with_events):
         ws = self.wait_set
         ws.clear_entities()
         for h in self.sub_handles:
@@ -84,6 +91,9 @@ class _Plan:
             ws.add_guard_condition(h)
         for w in self.waitables:
             w.add_to_wait_set(ws)
+        if with_events:
+            for w in self.events:
+                w.add_to_wait_set(ws)
 
 
 class WaitSetExecutor(SingleThreadedExecutor):
@@ -93,6 +103,7 @@ class WaitSetExecutor(SingleThreadedExecutor):
         super().__init__(context=context)
         self._plan = None
         self._stale = True
+        self._next_event_poll = 0.0
 
     def wake(self):
         # rclpy calls this when a node gains or loses an entity, a task is created, a future
@@ -109,8 +120,17 @@ class WaitSetExecutor(SingleThreadedExecutor):
             super().spin_once(0.0)
             self._plan = _Plan(self)
         plan = self._plan
-        plan.fill()
-        plan.wait_set.wait(timeout_sec_to_nsec(timeout_sec))
+        now = time.monotonic()
+        with_events = now >= self._next_event_poll
+        if with_events:
+            self._next_event_poll = now + EVENT_POLL_S
+        plan.fill(with_events)
+        timeout_ns = timeout_sec_to_nsec(timeout_sec)
+        if not with_events and plan.events:
+            # wake for the next look at the events (spin_once may return without work)
+            poll_ns = max(0, int((self._next_event_poll - now) * 1e9))
+            timeout_ns = poll_ns if timeout_ns < 0 else min(timeout_ns, poll_ns)
+        plan.wait_set.wait(timeout_ns)
         if self._is_shutdown:
             return
         if not self._context.ok():
@@ -127,7 +147,8 @@ class WaitSetExecutor(SingleThreadedExecutor):
         if (self._stale or any(p in entities for p in timers_ready + subs_ready + guards_ready)
                 or (clients and any(p in clients for p in ws.get_ready_entities('client')))
                 or (services and any(p in services for p in ws.get_ready_entities('service')))
-                or any(w.is_ready(ws) for w in plan.waitables)):
+                or any(w.is_ready(ws) for w in plan.waitables)
+                or (with_events and any(w.is_ready(ws) for w in plan.events))):
             # the stock executor takes what is ready for it (its own wait, timeout 0); its
             # handlers trigger its guard condition, which brings us back here until done
             self._stale = False
