@@ -84,8 +84,9 @@ def main(argv=None):
         executor = (SingleThreadedExecutor() if os.environ.get('SLOSH_EXECUTOR') == 'stock'
                     else WaitSetExecutor())
         executor.add_node(node)
-        gc.collect()
-        gc.freeze()   # start-up's objects out of the collector's sight (see node_main.run_node)
+        if os.environ.get('SLOSH_GC_FREEZE', '1') != '0':
+            gc.collect()
+            gc.freeze()   # start-up's objects out of the collector's sight (node_main.run_node)
         try:
             executor.spin()
         except (KeyboardInterrupt, ExternalShutdownException):
