@@ -346,22 +346,37 @@ def _arm(group, work, tries=3):
     raise RuntimeError(f'arming the drivers failed; logs in {work}')
 
 
+RECORDER_VARIANTS = {
+    # before: rclpy's executor, no frozen start-up objects; after: what the recorder does now
+    'stock': ['SLOSH_EXECUTOR=stock', 'SLOSH_GC_FREEZE=0'],
+    'default': ['SLOSH_EXECUTOR=waitset', 'SLOSH_GC_FREEZE=1'],
+}
+
+
 def record(group, pids, seconds, work, profile_seconds=0):
-    """The recorder (every topic to MCAP) on the running graph: its CPU over ``seconds`` and
-    what the graph's nodes cost meanwhile (each subscriber adds a send per message); then
-    py-spy on it for ``profile_seconds`` if > 0."""
-    out = work / 'recording.mcap'
-    group.start('recorder', [sys.executable, '-m', 'benchlib.recorder', str(out)])
-    time.sleep(WARMUP_S)
-    threads = {}
-    cpu, steal = measure({**pids, 'recorder': group.procs['recorder'].pid}, seconds, threads)
-    if profile_seconds > 0:
-        profile({'recorder': group.procs['recorder'].pid}, profile_seconds, work)
-    group.stop('recorder', timeout=15.0)
-    group.procs.pop('recorder')
-    log = (group.log_dir / 'recorder.log').read_text(errors='replace')
-    return dict(cpu=cpu, steal=steal, threads=threads['recorder'], bytes=out.stat().st_size if out.exists() else 0,
-                summary=log.strip().splitlines()[-1] if log.strip() else '')
+    """The recorder (every topic to MCAP) on the running graph, once as it was (rclpy's
+    executor) and once as it is, one after the other: its CPU over ``seconds``, what the graph's
+    nodes cost meanwhile (each subscriber adds a send per message), then py-spy on the second
+    for ``profile_seconds`` if > 0."""
+    out = {}
+    for variant, env in RECORDER_VARIANTS.items():
+        mcap = work / f'recording_{variant}.mcap'
+        name = f'recorder_{variant}'
+        # `env` execs the recorder in place: the pid is the recorder's
+        proc = group.start(name, ['env'] + env + [sys.executable, '-m', 'benchlib.recorder',
+                                                  str(mcap)])
+        time.sleep(WARMUP_S)
+        threads = {}
+        cpu, steal = measure({**pids, 'recorder': proc.pid}, seconds, threads)
+        if profile_seconds > 0 and variant == 'default':
+            profile({'recorder': proc.pid}, profile_seconds, work)
+        group.stop(name, timeout=15.0)
+        group.procs.pop(name)
+        log = (group.log_dir / f'{name}.log').read_text(errors='replace')
+        out[variant] = dict(cpu=cpu, steal=steal, threads=threads['recorder'],
+                            bytes=mcap.stat().st_size if mcap.exists() else 0,
+                            summary=log.strip().splitlines()[-1] if log.strip() else '')
+    return out
 
 
 def profile(pids, seconds, out_dir, rate_hz=50):
@@ -512,14 +527,16 @@ def print_report(r):
             g, b = r['graph_threads'][n], r['relay_threads'].get(n, {})
             print(f'  {n:<18} graph {g["main"]:5.1f} / {g["dds"]:5.1f} / {g["other"]:5.1f}   '
                   f'twin {b.get("main", 0):5.1f} / {b.get("dds", 0):5.1f} / {b.get("other", 0):5.1f}')
-    rec = r.get('recording')
-    if rec:
-        others = sum(v for n, v in rec['cpu'].items() if n in RUNTIME_NODES)
-        th = rec.get('threads', {})
-        print(f'recorder (every topic to MCAP): {rec["cpu"]["recorder"]:.1f} % of one core '
-              f'(main {th.get("main", 0):.1f}, Fast DDS {th.get("dds", 0):.1f}, other '
-              f'{th.get("other", 0):.1f}; steal {_pct(rec["steal"])}); runtime nodes meanwhile {others:.1f} %; '
-              f'{rec["bytes"] / 1e6:.1f} MB; {rec["summary"][:300]}')
+    rec = r.get('recording') or {}
+    msgs = sum(r['graph_topic_rates'].values())
+    for variant, v in rec.items():
+        others = sum(x for n, x in v['cpu'].items() if n in RUNTIME_NODES)
+        th, c = v.get('threads', {}), v['cpu']['recorder']
+        print(f'recorder ({variant}: {" ".join(RECORDER_VARIANTS.get(variant, []))}), every topic '
+              f'to MCAP: {c:.1f} % of one core ({1e4 * c / msgs:.0f} us/msg at {msgs:.0f} msgs/s; '
+              f'main {th.get("main", 0):.1f}, Fast DDS {th.get("dds", 0):.1f}; steal '
+              f'{_pct(v["steal"])}); runtime nodes meanwhile {others:.1f} %; '
+              f'{v["bytes"] / 1e6:.1f} MB')
     print(f'RESULT graph_cpu_pct={total_g:.1f} relay_cpu_pct={total_r:.1f} '
           f'ratio={total_g / total_r:.2f} rate_hz={r["rate_hz"]:.0f}')
 
