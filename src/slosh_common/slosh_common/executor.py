@@ -104,6 +104,7 @@ class WaitSetExecutor(SingleThreadedExecutor):
         self._plan = None
         self._stale = True
         self._next_event_poll = 0.0
+        self._pending = []
 
     def wake(self):
         # rclpy calls this when a node gains or loses an entity, a task is created, a future
@@ -120,6 +121,12 @@ class WaitSetExecutor(SingleThreadedExecutor):
             super().spin_once(0.0)
             self._plan = _Plan(self)
         plan = self._plan
+        if self._pending:
+            # subscriptions left undrained when a callback changed the entities: they may not
+            # be reported ready again, so take from them before waiting
+            pending, self._pending = self._pending, []
+            self._dispatch(plan, [], [s for s in pending if s in plan.subs], [])
+            return
         now = time.monotonic()
         with_events = now >= self._next_event_poll
         if with_events:
@@ -139,7 +146,8 @@ class WaitSetExecutor(SingleThreadedExecutor):
         timers_ready = ws.get_ready_entities('timer')
         subs_ready = ws.get_ready_entities('subscription')
         guards_ready = ws.get_ready_entities('guard_condition')
-        self._dispatch(plan, timers_ready, subs_ready, guards_ready)
+        self._dispatch(plan, timers_ready,
+                       [sub for sub in plan.subs if sub.handle.pointer in subs_ready], guards_ready)
         entities, clients, services = plan.slow_pointers
         for gc in plan.slow_guards:
             if gc.handle.pointer in guards_ready:
@@ -155,22 +163,24 @@ class WaitSetExecutor(SingleThreadedExecutor):
             super().spin_once(0.0)
             self._plan = None
 
-    def _dispatch(self, plan, timers_ready, subs_ready, guards_ready):
-        """Call the ready direct callbacks; stop when one changed the nodes' entities (what is
-        left is still ready at the next wait, guard conditions are re-triggered)."""
+    def _dispatch(self, plan, timers_ready, ready, guards_ready):
+        """Call the ready direct callbacks (``ready``: the subscriptions); stop when one changed
+        the nodes' entities (timers stay ready, guard conditions are re-triggered, the
+        subscriptions not yet drained are taken from first at the next spin_once)."""
         for tmr in plan.timers:
             handle = tmr.handle
             if handle.pointer in timers_ready and handle.is_timer_ready():
                 handle.call_timer()
                 tmr.callback()
                 if self._stale:
+                    self._pending = list(ready)
                     return self._retrigger(plan.guards, guards_ready)
-        # one message per ready subscription and round, rounds until they are empty: the
-        # middleware reports a reader ready once per arrival burst, not while samples remain
-        ready = [sub for sub in plan.subs if sub.handle.pointer in subs_ready]
+        # one message per ready subscription and round, rounds until they are empty: taking
+        # one per wait lost half the messages at 200 Hz (the wait did not report the reader
+        # ready again while samples remained)
         while ready:
             more = []
-            for sub in ready:
+            for i, sub in enumerate(ready):
                 taken = sub.handle.take_message(sub.msg_type, sub.raw)
                 if taken is None:
                     continue
@@ -180,6 +190,7 @@ class WaitSetExecutor(SingleThreadedExecutor):
                 else:
                     sub.callback(*taken)
                 if self._stale:
+                    self._pending = more + ready[i + 1:]
                     return self._retrigger(plan.guards, guards_ready)
             ready = more
         for i, gc in enumerate(plan.guards):

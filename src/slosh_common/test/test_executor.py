@@ -115,6 +115,25 @@ def test_timers_subscriptions_and_guard_conditions(graph):
     assert not errors
 
 
+def test_messages_queued_behind_a_callback_that_adds_an_entity_still_arrive(graph):
+    probe, peer, peer_exec, thread, context, errors = graph
+    got, made = [], []
+
+    def on_message(msg):
+        got.append(msg.sec)
+        if not made:   # a new entity mid-burst: the executor looks at the nodes again
+            made.append(probe.create_timer(10.0, lambda: None))
+            time.sleep(0.05)   # the rest of the burst queues up meanwhile
+
+    probe.create_subscription(Time, '/executor_probe/burst', on_message, 50)
+    pub = peer.create_publisher(Time, '/executor_probe/burst', 50)
+    assert wait_for(lambda: pub.get_subscription_count() == 1)
+    for sec in range(20):
+        pub.publish(Time(sec=sec))
+    assert wait_for(lambda: len(got) == 20)
+    assert got == list(range(20)) and not errors
+
+
 def test_lifecycle_and_parameter_services(graph):
     probe, peer, peer_exec, thread, context, errors = graph
     result = call(peer, peer_exec, ChangeState, '/executor_probe/change_state',
