@@ -7,7 +7,8 @@ from benchlib import cpu
 
 
 def stat_text(name, utime, stime):
-    # pid (comm) state ppid pgrp session tty_nr tpgid flags minflt cminflt majflt cmajflt utime stime
+    # pid (comm) state ppid pgrp session tty_nr tpgid flags minflt cminflt majflt cmajflt
+    # utime stime ...
     return f'4242 ({name}) S 1 4242 4242 0 -1 4194304 10 0 0 0 {utime} {stime} 0 0 20 0 9 0\n'
 
 

@@ -245,8 +245,10 @@ def main(argv=None):
     q.set_defaults(func=cmd_latency)
 
     q = sub.add_parser('cpu', help='CPU of each node against a bare relay twin with its traffic')
-    q.add_argument('--rate', type=float, default=None, help='control rate in Hz (default: bench.yaml)')
-    q.add_argument('--seconds', type=float, default=20.0, help='s of each measuring window (default 20)')
+    q.add_argument('--rate', type=float, default=None,
+                   help='control rate in Hz (default: bench.yaml)')
+    q.add_argument('--seconds', type=float, default=20.0,
+                   help='s of each measuring window (default 20)')
     q.add_argument('--case', default='600L', help='plant case (default 600L)')
     q.add_argument('--controller', default=None, help='controller file (default: the case\'s)')
     q.add_argument('--executor', choices=('waitset', 'stock', 'events'), default=None,
@@ -257,7 +259,8 @@ def main(argv=None):
                    help='also measure the recorder (every topic to MCAP) on the graph')
     q.add_argument('--profile', action='store_true',
                    help='also run py-spy on every node after the window and summarise it')
-    q.add_argument('--profile-seconds', type=float, default=15.0, help='s of profiling (default 15)')
+    q.add_argument('--profile-seconds', type=float, default=15.0,
+                   help='s of profiling (default 15)')
     q.set_defaults(func=cmd_cpu)
 
     q = sub.add_parser('faults', help='fault campaign through the whole graph', add_help=False)

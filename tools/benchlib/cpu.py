@@ -126,13 +126,15 @@ def census(out, seconds, node_names):
         rclpy.spin_once(node, timeout_sec=0.2)
         present = {n for n, _ in node.get_node_names_and_namespaces()}
         if set(node_names) <= present:
-            table = {n: {'pubs': sorted(t for t, _ in node.get_publisher_names_and_types_by_node(n, '/')
-                                        if t in known),
-                         'subs': sorted(t for t, _ in node.get_subscriber_names_and_types_by_node(n, '/')
-                                        if t in known)} for n in node_names}
+            pubs = node.get_publisher_names_and_types_by_node
+            subs = node.get_subscriber_names_and_types_by_node
+            table = {n: {'pubs': sorted(t for t, _ in pubs(n, '/') if t in known),
+                         'subs': sorted(t for t, _ in subs(n, '/') if t in known)}
+                     for n in node_names}
             if all(v['pubs'] or v['subs'] for v in table.values()):
                 break
-    missing = [n for n in node_names if not table.get(n, {}).get('pubs') and not table.get(n, {}).get('subs')]
+    missing = [n for n in node_names
+               if not table.get(n, {}).get('pubs') and not table.get(n, {}).get('subs')]
     if missing:
         raise SystemExit(f'census: no endpoints seen for {missing}')
 
@@ -168,7 +170,8 @@ def census(out, seconds, node_names):
             if name == topics.ACCELERATION_COMMAND.name:
                 count, sample = counts.get((name, n), 0), samples.get((name, n))
             else:
-                count, sample = counts.get((name, None), 0) / len(publishers), samples.get((name, None))
+                count = counts.get((name, None), 0) / len(publishers)
+                sample = samples.get((name, None))
             node_rates[n][name] = count / wall
             if sample is not None:
                 node_samples[n][name] = bytes(sample).hex()
@@ -457,7 +460,8 @@ def main(args):
     msgs = {n: _traffic(graph, n) for n in names}
     msgs_twin = {n: _traffic(twins, TWIN_PREFIX + n) for n in names}
     report = dict(rate_hz=rate, graph_threads=graph_threads, relay_threads=twin_threads,
-                  graph_msgs=msgs, relay_msgs=msgs_twin, seconds=args.seconds, executor=args.executor or 'default', graph_cpu=graph_cpu, relay_cpu=twin_cpu,
+                  graph_msgs=msgs, relay_msgs=msgs_twin, seconds=args.seconds,
+                  executor=args.executor or 'default', graph_cpu=graph_cpu, relay_cpu=twin_cpu,
                   graph_steal=graph_steal, relay_steal=twin_steal,
                   graph_topic_rates=graph['topic_rates'], relay_topic_rates=twins['topic_rates'],
                   twins=specs_twin, recording=recording, work=str(work))
@@ -526,7 +530,8 @@ def print_report(r):
         for n in r['graph_cpu']:
             g, b = r['graph_threads'][n], r['relay_threads'].get(n, {})
             print(f'  {n:<18} graph {g["main"]:5.1f} / {g["dds"]:5.1f} / {g["other"]:5.1f}   '
-                  f'twin {b.get("main", 0):5.1f} / {b.get("dds", 0):5.1f} / {b.get("other", 0):5.1f}')
+                  f'twin {b.get("main", 0):5.1f} / {b.get("dds", 0):5.1f} / '
+                  f'{b.get("other", 0):5.1f}')
     rec = r.get('recording') or {}
     msgs = sum(r['graph_topic_rates'].values())
     for variant, v in rec.items():

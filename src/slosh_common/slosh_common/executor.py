@@ -9,8 +9,8 @@ then), reuses one wait set, and calls ready timers, subscriptions and guard cond
 in the stock order (per node: timers, subscriptions, guard conditions). Everything else that is
 ready - services (lifecycle, parameters), clients and their futures, waitables such as QoS
 events (looked at ten times a second), tasks, coroutine callbacks - is handed to the stock
-machinery, so it behaves as before. Shutdown (SIGINT / SIGTERM through rclpy's signal guard condition, context shutdown)
-ends spin() as the stock executor does.
+machinery, so it behaves as before. Shutdown (SIGINT / SIGTERM through rclpy's signal guard
+condition, context shutdown) ends spin() as the stock executor does.
 """
 import inspect
 import time
