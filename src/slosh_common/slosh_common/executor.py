@@ -175,9 +175,9 @@ class WaitSetExecutor(SingleThreadedExecutor):
                 if self._stale:
                     self._pending = list(ready)
                     return self._retrigger(plan.guards, guards_ready)
-        # one message per ready subscription and round, rounds until they are empty: taking
-        # one per wait lost half the messages at 200 Hz (the wait did not report the reader
-        # ready again while samples remained)
+        # one message per ready subscription and round, rounds until they are empty: the wait
+        # does not report a reader ready again while samples remain (one take per wait loses
+        # messages; docs/performance.md)
         while ready:
             more = []
             for i, sub in enumerate(ready):
