@@ -74,7 +74,8 @@ def figure_mu_design(dm: DesignModel, controllers: dict, path, full=None, seed: 
         a.loglog(fhz, np.abs(mu_bounds.freqresp(full, omega)[0, 0]), 'k--', lw=1.2,
                  label=_label('mu full order', full))
     for j, (name, K) in enumerate(controllers.items()):
-        a.loglog(fhz, np.abs(mu_bounds.freqresp(K, omega)[0, 0]), color=f'C{j}', label=_label(name, K))
+        a.loglog(fhz, np.abs(mu_bounds.freqresp(K, omega)[0, 0]), color=f'C{j}',
+                 label=_label(name, K))
     a.set(title='controller |K(j2$\\pi$f)|', xlabel='f (Hz)', ylabel='(m/s$^2$) / N')
     a.axvline(f0, color='0.5', lw=0.6, ls=':')
     a.legend(fontsize=8)

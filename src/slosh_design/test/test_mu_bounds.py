@@ -37,7 +37,8 @@ def test_lower_bound_on_slicot_example_is_certified_and_tight():
     # Delta is structured: real scalars real, block-diagonal; norm 1/lb; I - Z Delta singular
     assert abs(Delta[0, 0].imag) < 1e-12 and abs(Delta[1, 1].imag) < 1e-12
     assert np.linalg.norm(Delta, 2) == pytest.approx(1 / lb, rel=1e-9)
-    assert abs(np.linalg.det(np.eye(6) - SLICOT_Z @ Delta)) < 1e-8 * abs(np.linalg.det(SLICOT_Z @ Delta) + 1)
+    residual = abs(np.linalg.det(np.eye(6) - SLICOT_Z @ Delta))
+    assert residual < 1e-8 * abs(np.linalg.det(SLICOT_Z @ Delta) + 1)
 
 
 def test_rank_one_complex_scalars_closed_form():
@@ -102,7 +103,8 @@ def test_real_scalar_block_of_a_real_number_is_its_magnitude(m):
 
 def test_real_scalar_block_of_a_complex_number_has_no_destabilising_real_delta():
     M = np.array([[0.5 + 0.2j]])
-    assert mu_bounds.mu_lower(M, REAL1)[0] == 0.0        # mu = 0: no real delta with 1 - delta m = 0
+    # mu = 0: no real delta with 1 - delta m = 0
+    assert mu_bounds.mu_lower(M, REAL1)[0] == 0.0
     assert mu_bounds.mu_upper(M, REAL1)[0] >= 0.0        # a valid (here conservative) bound
 
 
@@ -161,11 +163,13 @@ def test_lower_bound_below_upper_bound_with_a_checked_perturbation(st):
         ub = mu_bounds.mu_upper(M, st)[0]
         lb, Delta = mu_bounds.mu_lower(M, st)
         assert 0.0 <= lb <= ub * (1 + 1e-7)
-        assert ub <= mu_bounds.mu_upper(M, st, refine=False)[0] * (1 + 1e-12)   # refining never raises
+        # refining never raises the bound
+        assert ub <= mu_bounds.mu_upper(M, st, refine=False)[0] * (1 + 1e-12)
         if lb > 0:
             _check_perturbation(M, st, lb, Delta)
         # mu is bounded by the complex mu (reals as complex) and by the largest singular value
-        assert ub <= mu_bounds.mu_upper(M, st.as_complex())[0] * (1 + 1e-6) + 1e-12 or st.has_repeated_real
+        complex_ub = mu_bounds.mu_upper(M, st.as_complex())[0]
+        assert ub <= complex_ub * (1 + 1e-6) + 1e-12 or st.has_repeated_real
         assert lb <= np.linalg.norm(M, 2) * (1 + 1e-9)
 
 
