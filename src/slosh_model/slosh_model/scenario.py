@@ -3,7 +3,7 @@
 Plain Python: the sequencer node plays a Scenario; the bench evaluates recordings with the
 metric functions here.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 import math
 from pathlib import Path
 
@@ -19,19 +19,62 @@ class ScenarioError(ValueError):
 
 @dataclass(frozen=True)
 class Excitation:
-    """Hexapod acceleration profile a(t) for 0 <= t < duration; position and velocity return to
-    their start values at the end (sine) or end at rest (step)."""
+    """Hexapod acceleration profile a(t) for 0 <= t < duration, continuous everywhere (zero at
+    both ends), ending at rest where it started.
+
+    ``sine``: a tapered sine about the start position, ``x = X w(t) sin(omega t)`` for whole
+    cycles, with the envelope ``w`` rising from 0 to 1 as a raised cosine over ``taper`` seconds
+    (a whole number of half cycles), flat, and falling back symmetrically. ``w`` and ``w'`` are
+    zero at both ends and ``sin`` is zero at every ramp junction, so ``a = x''`` is continuous
+    and zero at start and end, and x, v end at 0: sampled and held by the bridge, the platform
+    ends the excitation at rest near the centre (a jump in a would leave a velocity error of
+    the order of the jump times the sampling jitter). ``step``: x = D/2 (1 - cos(pi t / T)),
+    a smooth position step (the acceleration jumps at its ends; it is not a slosh build-up)."""
     kind: str             # 'sine', 'step', 'none'
     duration: float       # s
     amplitude: float      # m: position amplitude X (sine) or step distance (step)
     omega: float = 0.0    # rad/s (sine)
+    taper: float = 0.0    # s, raised-cosine ramp of the sine's envelope at each end (0: one
+                          # cycle or half the duration)
+
+    def __post_init__(self):
+        if self.kind == 'sine':
+            if not (self.omega > 0 and self.duration > 0):
+                raise ScenarioError('a sine excitation needs omega > 0 and a duration > 0')
+            half = math.pi / self.omega
+            if self.taper == 0.0:      # default: one cycle, or half the duration if shorter
+                object.__setattr__(self, 'taper', min(2 * half, 0.5 * self.duration))
+            for name, value in (('duration', self.duration), ('taper', self.taper)):
+                if abs(value / half - round(value / half)) > 1e-6:
+                    raise ScenarioError(f'sine excitation: {name} {value} s is not a whole '
+                                        f'number of half cycles ({half:.6g} s)')
+            if round(self.duration / half) % 2:
+                raise ScenarioError('sine excitation: duration must be whole cycles')
+            if not 0.0 < self.taper <= 0.5 * self.duration + 1e-12:
+                raise ScenarioError(f'sine excitation: taper {self.taper} s must be in '
+                                    f'(0, duration / 2]')
+
+    def _envelope(self, t):
+        """w, w', w'' of the sine's envelope at t (0 <= t <= duration)."""
+        tr = self.taper
+        if t < tr:
+            s, sign = t, 1.0
+        elif t > self.duration - tr:
+            s, sign = self.duration - t, -1.0
+        else:
+            return 1.0, 0.0, 0.0
+        c = math.pi / tr
+        return (0.5 * (1.0 - math.cos(c * s)), sign * 0.5 * c * math.sin(c * s),
+                0.5 * c * c * math.cos(c * s))
 
     def acceleration(self, t):
         if not 0.0 <= t < self.duration or self.kind == 'none':
             return 0.0
         if self.kind == 'sine':
-            # x = X (1 - cos w t): starts and ends at rest after whole cycles
-            return self.amplitude * self.omega ** 2 * math.cos(self.omega * t)
+            w, dw, ddw = self._envelope(t)
+            om = self.omega
+            sn, cs = math.sin(om * t), math.cos(om * t)
+            return self.amplitude * (ddw * sn + 2.0 * dw * om * cs - w * om * om * sn)
         # step: x = D/2 (1 - cos(pi t / T))
         w = math.pi / self.duration
         return 0.5 * self.amplitude * w ** 2 * math.cos(w * t)
@@ -39,10 +82,26 @@ class Excitation:
     def position(self, t):
         t = min(max(t, 0.0), self.duration)
         if self.kind == 'sine':
-            return self.amplitude * (1.0 - math.cos(self.omega * t))
+            return self.amplitude * self._envelope(t)[0] * math.sin(self.omega * t)
         if self.kind == 'step':
             return 0.5 * self.amplitude * (1.0 - math.cos(math.pi * t / self.duration))
         return 0.0
+
+    def slosh_gain(self, omega0):
+        """First-mode slosh amplitude (m) this profile leaves per metre of X in an undamped
+        oscillator ``Delta'' + omega0^2 Delta = -a`` starting at rest (sine only). Since x and
+        x' vanish at both ends, integrating by parts twice gives
+        ``sqrt(Delta^2 + Delta'^2 / omega0^2) = omega0 |int_0^T x(s) exp(i omega0 s) ds|``."""
+        from scipy.integrate import quad
+        if self.kind != 'sine':
+            raise ScenarioError('slosh_gain is defined for sine excitations')
+        unit = replace(self, amplitude=1.0)
+        n = max(50, int(4 * self.duration * max(omega0, self.omega) / math.pi))
+        re = quad(lambda s: unit.position(s) * math.cos(omega0 * s), 0.0, self.duration,
+                  limit=n)[0]
+        im = quad(lambda s: unit.position(s) * math.sin(omega0 * s), 0.0, self.duration,
+                  limit=n)[0]
+        return omega0 * math.hypot(re, im)
 
 
 @dataclass(frozen=True)
@@ -68,13 +127,20 @@ def load_scenario(name_or_path, case):
         kind = ex['kind']
         if kind == 'sine':
             cycles = int(ex['cycles'])
+            if cycles < 1:
+                raise ScenarioError(f'{path}: a sine excitation needs at least one cycle')
             omega = case.omega0 * float(ex.get('frequency_ratio', 1.0))
+            # envelope ramps: taper_cycles (default 1) at each end, at most half the cycles
+            taper_cycles = min(float(ex.get('taper_cycles', 1.0)), cycles / 2.0)
+            period = 2 * math.pi / omega
+            excitation = Excitation('sine', cycles * period, 1.0, omega, taper_cycles * period)
             if 'amplitude' in ex:
                 amplitude = float(ex['amplitude'])
             else:
-                # at resonance the slosh amplitude grows by pi X per cycle (undamped)
-                amplitude = float(ex['target_slosh_amplitude']) / (math.pi * cycles)
-            excitation = Excitation('sine', cycles * 2 * math.pi / omega, amplitude, omega)
+                # X that builds the target slosh at the nominal omega0 (undamped, from rest)
+                amplitude = (float(ex['target_slosh_amplitude'])
+                             / excitation.slosh_gain(case.omega0))
+            excitation = replace(excitation, amplitude=amplitude)
         elif kind == 'step':
             excitation = Excitation('step', float(ex['duration']), float(ex['distance']))
         elif kind == 'none':

@@ -2,9 +2,10 @@
 # the liquid moves freely, the controller engages at a force maximum and damps it.
 name: standard
 excitation:
-  kind: sine                     # hexapod position x = X (1 - cos(w0 t)) for whole cycles
-  cycles: 5
-  target_slosh_amplitude: 0.063  # m; X = target / (pi cycles) at the nominal w0 (the truth is
+  kind: sine                     # tapered sine x = X w(t) sin(w0 t) for whole cycles, envelope
+  cycles: 5                      # w: raised-cosine ramps of taper_cycles at each end
+  taper_cycles: 1
+  target_slosh_amplitude: 0.063  # m; X builds it at the nominal w0 (the truth is
                                  # detuned from the nominal, so less is reached)
 free_motion: 10.0                # s
 engage_mode: at_force_maximum    # or immediate
