@@ -42,8 +42,8 @@ import time
 import numpy as np
 
 from hexapod_driver import wire
-from hexapod_driver.command_shaper import (SOURCE_CONTROLLER, SOURCE_STROKE_LOOP, CommandShaper,
-                                           ShaperParameters)
+from hexapod_driver.command_shaper import (SOURCE_CONTROLLER, SOURCE_EXCITATION,
+                                           SOURCE_STROKE_LOOP, CommandShaper, ShaperParameters)
 from hexapod_driver.load_cell_pipeline import LoadCellPipeline, block_size_for
 from hexapod_driver.load_cells import default_geometry
 from slosh_controller import controller_file
@@ -136,9 +136,11 @@ def load_controller(name, dt):
 
 
 def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopConfig(),
-             rig_config=None, record=False):
+             rig_config=None, record=False, excitation=None, engage_mode=MODE_AT_MAXIMUM):
     """One closed-loop run on ``plant`` (a PlantCase; the rig simulates it as is). ``case`` is
-    the nominal design case, ``controller`` a ``controller_file.ControllerFile``."""
+    the nominal design case, ``controller`` a ``controller_file.ControllerFile``.
+    ``excitation``: None or a callable t -> (acceleration, its time) or None, the sequencer's
+    latest command (``batch_vector.ExcitationSource``); ``engage_mode``: engage logic mode."""
     dt_ctl = 1.0 / loop.control_rate_hz
     cfg = rig_config or RigConfig()
     cfg = replace(cfg, fluid_model=fluid_model, seed=seed,
@@ -190,7 +192,7 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
         # --- one control period, in the order the graph's messages flow ---
         est = estimator.step(float(blk.wrench[0]), applied_a)
         if not armed and t >= loop.settle_s:
-            logic.arm(MODE_AT_MAXIMUM)
+            logic.arm(engage_mode)
             armed = True
         if logic.update(est.slosh_force, est.valid):
             ctl.engage()
@@ -201,6 +203,8 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
         command = ctl.step(est.slosh_force, est.valid)
         shaper.set_command(SOURCE_CONTROLLER, command, t)
         shaper.set_command(SOURCE_STROKE_LOOP, stroke_cmd, t)
+        if excitation is not None and excitation(t) is not None:
+            shaper.set_command(SOURCE_EXCITATION, *excitation(t))
         out = shaper.step(t)
         applied_a = out.acceleration
         stroke_cmd = stroke.command(out.position, out.velocity)

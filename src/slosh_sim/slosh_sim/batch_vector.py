@@ -1,0 +1,728 @@
+"""Vectorised closed-loop batch simulation: many plants at once, numpy arrays over the plants.
+
+The same closed loop as ``slosh_sim.batch.simulate`` (rig 1 kHz -> load cells -> block average
+and 6x6 wrench -> estimator -> engage logic -> controller file's discretisation -> command
+bridge (sum of sources, NL block, stroke-safe envelope) -> after the loop latency the rig drive
+-> tank + fluid; the stroke loop answers every applied setpoint), with every core's arithmetic
+written over a vector of runs instead of one run. Each run has its own plant (k, m_r, modes,
+drive delay), noise seed, initial slosh, arm instant and end; the design side (estimator,
+stroke loop, controller) is the same for all. ``simulate_many`` returns one
+``batch.RunResult`` per run, equal to ``batch.simulate`` on that run up to round-off.
+
+Fluids: ``linear`` and ``two_mode`` (exact ZOH per mode, per plant coefficients from
+``fluid.LinearModes``) and ``pendulum`` (RK4) are vectorised; ``multimodal`` is stepped per
+plant (its models, one per run, in a loop; the rest of the loop stays vectorised).
+
+Scope (checked, else ValueError): the controller runs with the batch's node defaults (no engage
+ramp, cold start, a state that can cancel the feed-through); inputs are always valid (the batch
+has no faults); setpoints arrive every control period, so the drive's watchdog never acts.
+
+A run may also play an excitation as the graph's sequencer does (``Schedule.excitation``: the
+profile's value at the sequencer's ticks, held by the bridge as its excitation source) and
+engage immediately instead of at a force maximum (``Schedule.engage_mode``).
+"""
+from dataclasses import dataclass, replace
+import math
+import time as _time
+
+import numpy as np
+from scipy.linalg import expm
+
+from hexapod_driver.command_shaper import (LIMIT_ACCELERATION, LIMIT_JERK, LIMIT_STROKE,
+                                           LIMIT_VELOCITY, ShaperParameters, _POSITION_MARGIN,
+                                           _REST_VELOCITY, CommandShaper)
+from hexapod_driver.load_cell_pipeline import block_size_for
+from hexapod_driver.load_cells import LoadCellGeometry, default_geometry
+from slosh_controller.engage_logic import EngageLogic, MODE_AT_MAXIMUM, MODE_IMMEDIATE
+from slosh_controller.estimator import SloshEstimator
+from slosh_controller.linear_controller import LinearController
+from slosh_controller.stroke_loop import StrokeLoop
+from slosh_sim.batch import LoopConfig, RunResult
+from slosh_sim.drive import HexapodDrive
+from slosh_sim.fluid import LinearModes, Pendulum, make_fluid_model
+from slosh_sim.rig import RigConfig
+
+__all__ = ['Schedule', 'ExcitationSource', 'simulate_many', 'VECTOR_FLUIDS']
+
+VECTOR_FLUIDS = ('linear', 'two_mode', 'pendulum')     # vectorised; others per plant
+_EPS_T = 1e-9
+
+
+class ExcitationSource:
+    """The sequencer's excitation command on the rig clock: ticks at ``start + k / rate_hz``;
+    a tick at elapsed time e sends ``excitation.acceleration(e)`` while e < duration, the first
+    tick after it 0.0. ``__call__(t)`` gives the bridge's latest (command, tick time) at t, or
+    None before the first tick."""
+
+    def __init__(self, excitation, start=0.0, rate_hz=100.0):
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ValueError(f'excitation rate must be positive, got {rate_hz!r}')
+        self.excitation = excitation
+        self.start = float(start)
+        self.rate_hz = float(rate_hz)
+
+    def tick(self, t):
+        """Index of the newest tick at time t (-1 before the first)."""
+        return math.floor((t - self.start) * self.rate_hz + 1e-9)
+
+    def __call__(self, t):
+        k = self.tick(t)
+        if k < 0:
+            return None
+        elapsed = k / self.rate_hz
+        ex = self.excitation
+        value = ex.acceleration(elapsed) if elapsed < ex.duration else 0.0
+        return value, self.start + elapsed
+
+    @property
+    def end(self):
+        """Rig time of the tick that ends the excitation (the free motion starts)."""
+        return self.start + math.ceil(self.excitation.duration * self.rate_hz - 1e-9) / self.rate_hz
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """What a run does, on the rig clock. Scalars apply to every run, sequences give one value
+    per run. Default: ``batch.simulate``'s run (initial slosh, armed at ``settle_s``, engage at
+    the next force maximum)."""
+    initial_amplitude: object = None    # m, first-mode slosh at start (None: the loop's)
+    arm_time: object = None             # s, engage logic armed (None: loop.settle_s)
+    engage_mode: str = MODE_AT_MAXIMUM  # or MODE_IMMEDIATE
+    excitation: object = None           # ExcitationSource or None
+
+
+def _per_run(value, n, default):
+    if value is None:
+        value = default
+    arr = np.asarray(value, dtype=float)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f'need one finite value per run ({n}), got {value!r}')
+    return arr
+
+
+# --- fluids -----------------------------------------------------------------------------------
+
+class _LinearVec:
+    def __init__(self, plants, n_modes, dt, amp):
+        models = [LinearModes(p, n_modes) for p in plants]
+        self.k1 = np.array([p.k for p in plants])
+        # per mode: (P,) arrays of the ZOH coefficients (the matrices of
+        # LinearModes._discretisation, one batched expm) and the force parameters
+        self.phi = []
+        for i in range(n_modes):
+            aug = np.zeros((len(plants), 3, 3))
+            for j, m in enumerate(models):
+                md = m.modes[i]
+                aug[j] = np.array([[0.0, 1.0, 0.0], [-md.k / md.mass, -md.c / md.mass, -1.0],
+                                   [0.0, 0.0, 0.0]]) * dt
+            self.phi.append(expm(aug)[:, :2, :].reshape(len(plants), 6).T.copy())
+        self.par = [np.array([m._params[i] for m in models]).T for i in range(n_modes)]
+        self.m_rigid = np.array([m.m_rigid for m in models])
+        self.h_rigid = np.array([m.h_rigid for m in models])
+        self.m_liquid = np.array([m.m_liquid for m in models])
+        self.g = np.array([m.g for m in models])
+        self.d = [np.zeros(len(plants)) for _ in range(n_modes)]
+        self.v = [np.zeros(len(plants)) for _ in range(n_modes)]
+        self.d[0] = amp.copy()
+        self.a = np.zeros(len(plants))
+
+    def step(self, acc):
+        for i, (a00, a01, b0, a10, a11, b1) in enumerate(self.phi):
+            d, v = self.d[i], self.v[i]
+            self.d[i] = a00 * d + a01 * v + b0 * acc
+            self.v[i] = a10 * d + a11 * v + b1 * acc
+        self.a = acc
+
+    def force(self):
+        a = self.a
+        fx = -self.m_rigid * a
+        my = -self.m_rigid * self.h_rigid * a
+        for i, (mass, k, c, height) in enumerate(self.par):
+            spring = k * self.d[i] + c * self.v[i]
+            fx = fx + spring
+            my = my + (height * spring + self.g * mass * self.d[i])
+        return fx, -self.m_liquid * self.g, my
+
+    def amplitude(self):
+        e = 0.0
+        for i, (mass, k, _, _) in enumerate(self.par):
+            e = e + (0.5 * mass * self.v[i] ** 2 + 0.5 * k * self.d[i] ** 2)
+        return np.sqrt(2.0 * e / self.k1)
+
+
+class _PendulumVec:
+    def __init__(self, plants, amp):
+        models = [Pendulum(p) for p in plants]
+        for m, a in zip(models, amp):
+            m.reset(displacement=float(a))
+        if any(m.substeps != 1 for m in models):
+            raise ValueError('vector pendulum: one RK4 step per rig step only')
+        f = lambda name: np.array([getattr(m, name) for m in models])     # noqa: E731
+        self.gv, self.mass, self.length = f('g'), f('m'), f('length')
+        self.height, self.damping = f('height'), f('damping')
+        self.m_rigid, self.h_rigid = f('m_rigid'), f('h_rigid')
+        self.k1 = np.array([p.k for p in plants])
+        self.theta, self.omega = f('theta'), f('omega')
+        self.a = np.zeros(len(plants))
+
+    def _tdd(self, th, om, acc):
+        return -(self.gv * np.sin(th) + acc * np.cos(th)) / self.length - self.damping * om
+
+    def step(self, acc, h):
+        th, om = self.theta, self.omega
+        f = self._tdd
+        k1t, k1w = om, f(th, om, acc)
+        k2t, k2w = om + 0.5 * h * k1w, f(th + 0.5 * h * k1t, om + 0.5 * h * k1w, acc)
+        k3t, k3w = om + 0.5 * h * k2w, f(th + 0.5 * h * k2t, om + 0.5 * h * k2w, acc)
+        k4t, k4w = om + h * k3w, f(th + h * k3t, om + h * k3w, acc)
+        self.theta = th + h / 6.0 * (k1t + 2 * k2t + 2 * k3t + k4t)
+        self.omega = om + h / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w)
+        self.a = acc
+
+    def force(self):
+        th, om, a = self.theta, self.omega, self.a
+        s, c = np.sin(th), np.cos(th)
+        al = self._tdd(th, om, a)
+        ln = self.length
+        x = ln * s
+        z = self.height + ln * (1.0 - c)
+        ax = a + ln * (al * c - om * om * s)
+        az = ln * (al * s + om * om * c)
+        fx_s = -self.mass * ax
+        fz_s = -self.mass * (self.gv + az)
+        fx = -self.m_rigid * a + fx_s
+        fz = -self.m_rigid * self.gv + fz_s
+        my = -self.m_rigid * self.h_rigid * a + (z * fx_s - x * fz_s)
+        return fx, fz, my
+
+    def amplitude(self):
+        ln = self.length
+        e = 0.5 * self.mass * (ln * self.omega) ** 2 + self.mass * self.gv * ln * (1.0 - np.cos(self.theta))
+        return np.sqrt(2.0 * e / self.k1)
+
+
+class _PerPlant:
+    """Fallback: one scalar fluid model per run, stepped in a loop."""
+
+    def __init__(self, name, plants, amp):
+        self.models = [make_fluid_model(name, p) for p in plants]
+        for m, a in zip(self.models, amp):
+            m.reset(displacement=float(a), velocity=0.0)
+
+    def step(self, acc, dt):
+        for m, a in zip(self.models, acc.tolist()):
+            m.step(dt, a)
+
+    def force(self):
+        f = np.array([m.force() for m in self.models])
+        return f[:, 0], f[:, 1], f[:, 2]
+
+    def amplitude(self):
+        return np.array([m.truth().amplitude for m in self.models])
+
+
+# --- bridge -----------------------------------------------------------------------------------
+
+def _step_violation(x, v, a, x1, v1, stroke, vmax):
+    bad = np.where(np.abs(v1) > vmax, LIMIT_VELOCITY, 0)
+    bad = np.where((bad == 0) & (np.abs(x1) > stroke), LIMIT_STROKE, bad)
+    cross = (a != 0.0) & (((v > 0.0) & (v1 < 0.0)) | ((v < 0.0) & (v1 > 0.0)))
+    if np.any(cross & (bad == 0)):
+        with np.errstate(divide='ignore', invalid='ignore'):
+            ext = np.abs(x - v * v / (2.0 * a)) > stroke
+        bad = np.where((bad == 0) & cross & ext, LIMIT_STROKE, bad)
+    return bad
+
+
+class _ShaperVec:
+    """``CommandShaper`` in MODE_RUN over a vector of runs (the batch never stops the bridge)."""
+
+    def __init__(self, params, n):
+        self.p = params
+        ref = CommandShaper(params)
+        self.max_brake_steps = ref._max_brake_steps
+        self.x = np.full(n, ref.x)
+        self.v = np.zeros(n)
+        self.a = np.zeros(n)
+        self.limit_counts = {b: np.zeros(n, dtype=int) for b in
+                             (LIMIT_ACCELERATION, LIMIT_JERK, LIMIT_VELOCITY, LIMIT_STROKE)}
+
+    def brake(self, v, a_prev):
+        p = self.p
+        d, a_lim = p.max_delta, p.acceleration
+        r = -v / p.dt
+        q = np.abs(r) / d
+        n = np.maximum(np.ceil((np.sqrt(8.0 * q + 1.0) - 1.0) / 2.0) - 1, 0.0)
+        a_star = np.where(q > 0.0, np.copysign((np.abs(r) + d * n * (n + 1) / 2.0) / (n + 1), r),
+                          0.0)
+        low = np.maximum(-a_lim, a_prev - d)
+        high = np.minimum(a_lim, a_prev + d)
+        inv = low > high
+        if np.any(inv):
+            c = np.maximum(-a_lim, np.minimum(a_lim, a_prev))
+            low = np.where(inv, c, low)
+            high = np.where(inv, c, high)
+        return np.minimum(np.maximum(a_star, low), high)
+
+    def violation(self, x, v, a, margin=_POSITION_MARGIN):
+        p = self.p
+        stroke = p.stroke - margin
+        vmax, dt, d, a_lim = p.velocity, p.dt, p.max_delta, p.acceleration
+        out = np.zeros(len(x), dtype=int)
+        x1, v1 = x + v * dt + 0.5 * a * dt * dt, v + a * dt
+        bad = _step_violation(x, v, a, x1, v1, stroke, vmax)
+        out[:] = bad
+        idx = np.flatnonzero(bad == 0)
+        x, v, a = x1[idx], v1[idx], a[idx]
+        for _ in range(self.max_brake_steps):
+            if idx.size == 0:
+                return out
+            rest = (np.abs(v) <= _REST_VELOCITY) & (np.abs(a) <= d)
+            r = -v / dt
+            q = np.abs(r) / d
+            n = np.maximum(np.ceil((np.sqrt(8.0 * q + 1.0) - 1.0) / 2.0) - 1, 0.0)
+            a_star = np.copysign((np.abs(r) + d * n * (n + 1) / 2.0) / (n + 1), r)
+            low = np.where(a - d > -a_lim, a - d, -a_lim)
+            high = np.where(a + d < a_lim, a + d, a_lim)
+            dead = ~rest & (low <= a_star) & (a_star <= high)
+            m = np.abs(a_star)
+            travel = (n + 1) * v * dt + np.copysign(
+                dt * dt * (m * (n + 1) ** 2 / 2.0 - d * n * (n + 1) * (2 * n + 1) / 12.0), a_star)
+            out[idx[rest]] = np.where(np.abs(x[rest]) + np.abs(v[rest]) * dt <= stroke, 0,
+                                      LIMIT_STROKE)
+            out[idx[dead]] = np.where(np.abs(x[dead] + travel[dead]) <= stroke, 0, LIMIT_STROKE)
+            cont = ~rest & ~dead
+            idx, x, v = idx[cont], x[cont], v[cont]
+            a = np.where(a_star < low, low, high)[cont]
+            x1, v1 = x + v * dt + 0.5 * a * dt * dt, v + a * dt
+            bad = _step_violation(x, v, a, x1, v1, stroke, vmax)
+            out[idx] = bad
+            keep = bad == 0
+            idx, x, v, a = idx[keep], x1[keep], v1[keep], a[keep]
+        out[idx] = LIMIT_STROKE
+        return out
+
+    def step(self, requested):
+        p = self.p
+        d = p.max_delta
+        limits = np.zeros(len(requested), dtype=int)
+        target = requested
+        over = np.abs(target) > p.acceleration
+        target = np.where(over, np.copysign(p.acceleration, target), target)
+        limits |= np.where(over, LIMIT_ACCELERATION, 0)
+        low = np.maximum(-p.acceleration, self.a - d)
+        high = np.minimum(p.acceleration, self.a + d)
+        inv = low > high
+        if np.any(inv):
+            c = np.maximum(-p.acceleration, np.minimum(p.acceleration, self.a))
+            low, high = np.where(inv, c, low), np.where(inv, c, high)
+        clip = (target < low) | (target > high)
+        target = np.where(clip, np.minimum(np.maximum(target, low), high), target)
+        limits |= np.where(clip, LIMIT_JERK, 0)
+        bad = self.violation(self.x, self.v, target)
+        applied = target.copy()
+        bi = np.flatnonzero(bad)
+        if bi.size:
+            limits[bi] |= bad[bi]
+            xs, vs = self.x[bi], self.v[bi]
+            safe = self.brake(vs, self.a[bi])
+            fallback = self.violation(xs, vs, safe, margin=0.5 * _POSITION_MARGIN) != 0
+            lo, hi = safe.copy(), target[bi].copy()
+            active = ~fallback
+            for _ in range(30):
+                if not np.any(active):
+                    break
+                ai = np.flatnonzero(active)
+                mid = 0.5 * (lo[ai] + hi[ai])
+                unsafe = self.violation(xs[ai], vs[ai], mid) != 0
+                hi[ai] = np.where(unsafe, mid, hi[ai])
+                lo[ai] = np.where(unsafe, lo[ai], mid)
+                active[ai] = np.abs(hi[ai] - lo[ai]) > 1e-4 * d
+            applied[bi] = np.where(fallback, safe, lo)
+        x1 = self.x + self.v * p.dt + 0.5 * applied * p.dt * p.dt
+        v1 = self.v + applied * p.dt
+        if not np.all((np.abs(x1) <= p.stroke) & (np.abs(v1) <= p.velocity)):
+            raise RuntimeError('vector shaper: a state left the envelope (the scalar shaper would '
+                               'hard-clamp it; never expected)')
+        self.x, self.v, self.a = x1, v1, applied
+        for bit, count in self.limit_counts.items():
+            count += (limits & bit) != 0
+        return x1, v1, applied
+
+
+# --- drive ------------------------------------------------------------------------------------
+
+class _DriveVec:
+    """``HexapodDrive`` for setpoints that arrive without stamps at the same rig steps for every
+    run (the batch's case), each run with its own delay."""
+
+    def __init__(self, plants, limits, tracking_hz, dt, ring=256):
+        n = len(plants)
+        bw = {p.rig.drive_bandwidth_hz for p in plants}
+        if len(bw) != 1:
+            raise ValueError('vector drive: one drive bandwidth for all runs')
+        ref = HexapodDrive(bandwidth_hz=bw.pop(), limits=limits, tracking_hz=tracking_hz)
+        self.phi = ref._transition(dt)
+        self.w = ref.w_track
+        self.lim = limits
+        self.delay = np.array([p.rig.drive_delay_s for p in plants])
+        self.ring = ring
+        self.spx, self.spv, self.spa = (np.zeros((ring, n)) for _ in range(3))   # setpoints
+        self.sp_time = np.zeros(ring)          # arrival times (common to all runs)
+        self.count = 0                         # setpoints received
+        self.active = np.full(n, -1)           # index of the active setpoint (-1: start hold)
+        self.t0 = np.zeros(n)
+        self.xa, self.va, self.aa = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.ref = (np.zeros(n), np.zeros(n), np.zeros(n))
+        self.x, self.v, self.a = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.limited = np.zeros(n, dtype=bool)
+
+    def command(self, arrival, x, v, a):
+        """One setpoint of each run (arrays), arriving at rig time ``arrival`` (common)."""
+        i = self.count % self.ring
+        if self.count - self.active.min() >= self.ring - 1:
+            raise RuntimeError('vector drive: setpoint ring overflow (delay too long)')
+        self.sp_time[i] = arrival
+        self.spx[i], self.spv[i], self.spa[i] = x, v, a
+        self.count += 1
+
+    def step(self, t, dt):
+        # the next setpoint becomes active when its effective time (arrival + delay) is reached
+        nxt = self.active + 1
+        has = nxt < self.count
+        if np.any(has):
+            j = nxt % self.ring
+            eff = self.sp_time[j] + self.delay
+            go = has & (eff <= t + _EPS_T)
+            if np.any(go):
+                gi = np.flatnonzero(go)
+                jj = j[gi]
+                self.active[gi] = nxt[gi]
+                self.t0[gi] = eff[gi]
+                self.xa[gi] = self.spx[jj, gi]
+                self.va[gi] = self.spv[jj, gi]
+                self.aa[gi] = self.spa[jj, gi]
+        s = np.where(t > self.t0, t - self.t0, 0.0)
+        x_in = self.xa + self.va * s + 0.5 * self.aa * s * s
+        v_in = self.va + self.aa * s
+        a_in = self.aa
+        x_f, v_f, a_f = self.ref
+        (p00, _, _, p03, p04, p05), (p11, _, _, p14, p15), (p22, _, _, p25) = self.phi
+        ref_new = (p00 * x_f + p03 * x_in + p04 * v_in + p05 * a_in,
+                   p11 * v_f + p14 * v_in + p15 * a_in,
+                   p22 * a_f + p25 * a_in)
+        self.ref = ref_new
+        a_ff = (ref_new[1] - v_f) / dt
+        w = self.w
+        error = x_f - self.x
+        v_corr = np.minimum(0.5 * w * np.abs(error), np.sqrt(self.lim.acceleration * np.abs(error)))
+        a_cmd = a_ff + 2.0 * w * (v_f + np.copysign(v_corr, error) - self.v)
+        self._move(a_cmd, dt)
+
+    def _move(self, a_cmd, dt):
+        lim = self.lim
+        x, v = self.x, self.v
+        a = a_cmd
+        limited = np.abs(a) > lim.acceleration
+        a = np.where(limited, np.copysign(lim.acceleration, a), a)
+        v_new = v + a * dt
+        vl = np.abs(v_new) > lim.velocity
+        if np.any(vl):
+            av = (np.copysign(lim.velocity, v_new) - v) / dt
+            av = np.maximum(-lim.acceleration, np.minimum(lim.acceleration, av))
+            a = np.where(vl, av, a)
+            limited |= vl
+            v_new = v + a * dt
+        direction = np.copysign(1.0, v_new)
+        remaining = lim.stroke - direction * (x + v * dt + 0.5 * a * dt * dt)
+        guard = ((v_new != 0.0) & (v_new * v_new / (2.0 * lim.acceleration) >= remaining)
+                 & (direction * a > -lim.acceleration))
+        if np.any(guard):
+            a = np.where(guard, -direction * lim.acceleration, a)
+            limited |= guard
+            v_new = v + a * dt
+        x_new = x + v * dt + 0.5 * a * dt * dt
+        hard = np.abs(x_new) > lim.stroke
+        if np.any(hard):
+            x_new = np.where(hard, np.copysign(lim.stroke, x_new), x_new)
+            a = np.where(hard, (0.0 - v) / dt, a)
+            v_new = np.where(hard, 0.0, v_new)
+            limited |= hard
+        self.x, self.v, self.a = x_new, v_new, a
+        self.limited = limited
+
+
+# --- the loop ---------------------------------------------------------------------------------
+
+def _check_controller(ctl):
+    if ctl.engage_ramp_s != 0.0 or ctl.state_init != 'zero' or not ctl._can_cancel:
+        raise ValueError('vector batch: the controller must run cold-started without an engage '
+                         'ramp, with a state that cancels its feed-through (the batch defaults)')
+
+
+def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, loop=LoopConfig(),
+                  rig_config=None, schedule=Schedule(), record=False):
+    """One closed-loop run per plant of ``plants`` (PlantCases; the rig simulates each as is),
+    all at once. ``case``: the nominal design case; ``controller``: a ControllerFile; ``seeds``:
+    one rig seed per run (default 0); ``schedule``: see :class:`Schedule`. ``record``: keep
+    each run's amplitude and platform position (``result.trace_t``, ``.trace_amp``, ``.trace_x``,
+    every control period). Returns a list of ``batch.RunResult`` (``.speed`` on the first:
+    simulated seconds per wall second, all runs together)."""
+    wall0 = _time.perf_counter()
+    plants = list(plants)
+    n = len(plants)
+    if n < 1:
+        raise ValueError('simulate_many: no plant')
+    seeds = [0] * n if seeds is None else [int(s) for s in seeds]
+    if len(seeds) != n:
+        raise ValueError(f'simulate_many: {len(seeds)} seeds for {n} plants')
+    if schedule.engage_mode not in (MODE_AT_MAXIMUM, MODE_IMMEDIATE):
+        raise ValueError(f'engage mode {schedule.engage_mode!r}')
+    amp0 = _per_run(schedule.initial_amplitude, n, loop.initial_amplitude)
+    arm_time = _per_run(schedule.arm_time, n, loop.settle_s)
+    dt_ctl = 1.0 / loop.control_rate_hz
+    cfg = replace(rig_config or RigConfig(), fluid_model=fluid_model)
+    geometry = default_geometry() if cfg.geometry_path is None else \
+        LoadCellGeometry.load(cfg.geometry_path)
+    dt = cfg.dt
+    block = block_size_for(1.0 / dt, loop.control_rate_hz)
+    latency_steps = max(0, int(round(loop.loop_latency_s / dt)))
+    if latency_steps >= block:
+        raise ValueError('vector batch: loop latency must be shorter than a control period')
+    if loop.lowpass_cutoff_hz:
+        raise ValueError('vector batch: no force-sensor low-pass')
+    if cfg.brake_timeout_s <= block * dt:
+        raise ValueError('vector batch: the drive watchdog would act between setpoints')
+
+    # rig: structure, cell map, offsets and noise per run
+    m_struct = np.array([p.m_r - (p.m_liquid - p.m_s) for p in plants])
+    if np.any(m_struct <= 0):
+        raise ValueError('a plant leaves no structural mass')
+    g = np.array([p.g for p in plants])
+    unit = geometry.forces(np.eye(6))
+    px, pz, pm = unit[0], unit[2], unit[4]            # cell forces per unit Fx, Fz, My
+    rngs = [np.random.default_rng(s) for s in seeds]
+    if cfg.cell_offsets is not None:
+        offsets = np.tile(np.asarray(cfg.cell_offsets, dtype=float), (n, 1))
+    else:
+        offsets = np.array([r.normal(0.0, cfg.cell_offset, 6) for r in rngs])
+    noisy = cfg.noise > 0
+    noise_block = None
+    noise_index = 1000
+    if noisy:          # the rig's first sample (at reset) used row 0 of the first block
+        noise_block = np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs], axis=1)
+        noise_index = 1
+    wx = geometry.matrix[0]                            # Fx row of the calibration
+
+    # fluid
+    if fluid_model in ('linear', 'two_mode'):
+        fluid = _LinearVec(plants, 1 if fluid_model == 'linear' else 2, dt, amp0)
+        fstep = fluid.step
+    elif fluid_model == 'pendulum':
+        fluid = _PendulumVec(plants, amp0)
+        fstep = lambda acc: fluid.step(acc, dt)            # noqa: E731
+    else:
+        fluid = _PerPlant(fluid_model, plants, amp0)
+        fstep = lambda acc: fluid.step(acc, dt)            # noqa: E731
+    drive = _DriveVec(plants, cfg.limits, cfg.tracking_hz, dt)
+
+    # design side: the real cores give the coefficients
+    est = SloshEstimator.from_case(case, dt_ctl)
+    model = est.model
+    pieces = model._pieces
+    n_est = model._c.shape[1]
+    x_est = np.zeros((n_est, n))
+    hist_len = model._history.maxlen
+    hist = np.zeros((hist_len, n))                     # oldest .. newest applied accelerations
+    c_est = model._c[0]
+    logic_ref = EngageLogic(dt_ctl, window_s=loop.engage_window_s, min_force=loop.engage_min_force,
+                            rise_threshold=loop.engage_rise_threshold,
+                            timeout_s=loop.engage_timeout_s)
+    win = logic_ref.window
+    cv, cs, cc = logic_ref._c_value, logic_ref._c_slope, logic_ref._c_curv
+    fbuf = np.zeros((n, win))
+    fcount = 0
+    ctl_ref = LinearController.from_discretisation(controller.discrete(dt_ctl),
+                                                   output_limit=loop.output_limit,
+                                                   fade_s=loop.fade_s)
+    _check_controller(ctl_ref)
+    A, B, C, D = ctl_ref.a, ctl_ref.b, ctl_ref.c, float(ctl_ref.d[0, 0])
+    c_pinv = ctl_ref._c_pinv[:, 0]
+    nk = ctl_ref.order
+    xk = np.zeros((n, nk))
+    stroke = StrokeLoop.for_case(case, loop.stroke_ratio, loop.stroke_zeta, loop.stroke_limit)
+    sw, sz, slim = stroke.omega, stroke.zeta, stroke.output_limit
+    lim = loop.setpoint_limits
+    shaper = _ShaperVec(ShaperParameters.from_rate(
+        loop.control_rate_hz, stroke=lim.stroke, velocity=lim.velocity,
+        acceleration=lim.acceleration, jerk=loop.jerk_limit), n)
+    exc = schedule.excitation
+
+    # run state
+    applied_a = np.zeros(n)
+    stroke_cmd = np.zeros(n)
+    armed = np.zeros(n, dtype=bool)
+    logic_armed = np.zeros(n, dtype=bool)
+    armed_time = np.zeros(n)
+    rising = np.zeros(n, dtype=bool)
+    sign_prev = np.zeros(n)
+    engaged = np.zeros(n, dtype=bool)
+    engage_time = np.full(n, math.nan)
+    amp_engage = np.full(n, math.nan)
+    t_end = np.full(n, math.inf)
+    done = np.zeros(n, dtype=bool)
+    max_stroke = np.zeros(n)
+    peak_accel = np.zeros(n)
+    last_above = np.full(n, -1)            # rig step index of the last sample >= 10 % after engage
+    final_step = np.zeros(n, dtype=int)
+    final_amp = np.full(n, math.nan)
+    violations = np.zeros(n, dtype=int)
+    max_steps = np.round((arm_time + loop.engage_timeout_s + loop.control_s + 1.0) / dt).astype(int)
+    pending = []                           # (rig step of arrival, x, v, a)
+    rec = ([], [], []) if record else None
+    cell_sum = None
+    blk_count = 0
+    step = 0
+    while not np.all(done):
+        while pending and pending[0][0] <= step:
+            _, x, v, a = pending.pop(0)
+            drive.command(step * dt, x, v, a)
+        # --- rig step ---
+        drive.step(step * dt, dt)
+        acc = drive.a
+        fstep(acc)
+        step += 1
+        t = step * dt
+        fx_l, fz_l, my_l = fluid.force()
+        fx = m_struct * acc - fx_l
+        fz = m_struct * g - fz_l
+        my = m_struct * cfg.structure_cg_height * acc - (my_l + cfg.tank_bottom_height * fx_l)
+        cells = px * fx[:, None] + pz * fz[:, None] + pm * my[:, None]
+        cells = cells + offsets
+        if noisy:
+            if noise_index >= 1000:
+                noise_block = np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs], axis=1)
+                noise_index = 0
+            cells = cells + noise_block[noise_index]
+            noise_index += 1
+        amp = fluid.amplitude()
+        live = ~done
+        np.maximum(max_stroke, np.where(live, np.abs(drive.x), 0.0), out=max_stroke)
+        np.maximum(peak_accel, np.where(live, np.abs(acc), 0.0), out=peak_accel)
+        above = live & engaged & (amp >= 0.1 * amp_engage)
+        last_above[above] = step
+        final_amp = np.where(live, amp, final_amp)
+        final_step = np.where(live, step, final_step)
+        cell_sum = cells.copy() if cell_sum is None else cell_sum + cells
+        blk_count += 1
+        timed_out = live & (step >= max_steps)
+        if blk_count < block:
+            done |= timed_out
+            continue
+        mean = cell_sum / block
+        cell_sum = None
+        blk_count = 0
+        force_x = mean @ wx
+        # --- estimator ---
+        hist = np.vstack((hist[1:], applied_a))
+        for ad, bd, lag in pieces:
+            x_est = ad @ x_est + bd * hist[-1 - lag]
+        a_model = c_est @ x_est
+        slosh = est.m_r * a_model - force_x
+        # --- engage logic ---
+        newly = ~armed & (t >= arm_time) & live
+        if np.any(newly):
+            armed |= newly
+            logic_armed |= newly
+            armed_time[newly] = 0.0
+            rising[newly] = False
+        fbuf = np.concatenate((fbuf[:, 1:], slosh[:, None]), axis=1)
+        fcount += 1
+        fire = np.zeros(n, dtype=bool)
+        if np.any(logic_armed):
+            if schedule.engage_mode == MODE_IMMEDIATE:
+                fire = logic_armed.copy()
+            else:
+                armed_time = np.where(logic_armed, armed_time + logic_ref.dt, armed_time)
+                tout = logic_armed & (loop.engage_timeout_s > 0) & \
+                    (armed_time >= loop.engage_timeout_s - 1e-12)
+                fire |= tout
+                if fcount >= win:
+                    value = fbuf @ cv
+                    slope = fbuf @ cs
+                    curv = fbuf @ cc
+                    chk = logic_armed & ~tout
+                    sign = np.where(value != 0, np.copysign(1.0, value), 0.0)
+                    changed = chk & (sign != sign_prev)
+                    sign_prev = np.where(chk, sign, sign_prev)
+                    rising &= ~changed
+                    rate = sign * slope
+                    cv_ = sign * curv
+                    big = np.abs(value) >= loop.engage_min_force
+                    with np.errstate(divide='ignore', invalid='ignore'):
+                        to_vertex = np.where(cv_ < 0, rate / -cv_, math.inf)
+                    hit = chk & rising & big & ((rate <= 0.0) | (to_vertex <= 0.5 * logic_ref.dt))
+                    fire |= hit
+                    rising |= chk & ~hit & (rate > loop.engage_rise_threshold) & big
+            logic_armed &= ~fire
+        if np.any(fire):
+            engaged |= fire
+            engage_time[fire] = t
+            amp_engage[fire] = amp[fire]
+            last_above[fire] = step
+            t_end[fire] = t + loop.control_s
+        # --- controller (cold start: x = pinv(C) (0 - D u) with the first input) ---
+        if nk:
+            xk[fire] = c_pinv[None, :] * (0.0 - D * slosh[fire])[:, None]
+            y = xk @ C[0] + D * slosh
+        else:
+            y = D * slosh
+        out = np.where(engaged, y, 0.0)
+        out = np.where(np.abs(out) > loop.output_limit, np.copysign(loop.output_limit, out), out)
+        if nk:
+            xk = np.where(engaged[:, None], xk @ A.T + slosh[:, None] * B[:, 0], xk)
+        # --- bridge ---
+        requested = 0.0 + out + stroke_cmd
+        if exc is not None:
+            cmd = exc(t)
+            if cmd is not None and t - cmd[1] <= 0.5:
+                requested = requested + cmd[0]
+        xo, vo, ao = shaper.step(requested)
+        applied_a = ao
+        stroke_cmd = -(sw * sw * (xo - stroke.centre) + 2.0 * sz * sw * vo)
+        stroke_cmd = np.maximum(-slim, np.minimum(slim, stroke_cmd))
+        viol = ((np.abs(xo) > lim.stroke * (1 + 1e-9)) | (np.abs(vo) > lim.velocity * (1 + 1e-9))
+                | (np.abs(ao) > lim.acceleration * (1 + 1e-9)))
+        violations += viol & live
+        pending.append((step + latency_steps, xo.copy(), vo.copy(), ao.copy()))
+        if record:
+            rec[0].append(t)
+            rec[1].append(amp.copy())
+            rec[2].append(drive.x.copy())
+        done |= timed_out | (live & (t >= t_end))
+    wall = _time.perf_counter() - wall0
+    results = []
+    for i, p in enumerate(plants):
+        r = RunResult(fluid_model, {}, seeds[i], bool(engaged[i]), period=p.period)
+        r.max_stroke = float(max_stroke[i])
+        r.peak_accel = float(peak_accel[i])
+        r.final_amplitude = float(final_amp[i])
+        r.limit_violations = int(violations[i])
+        r.shaper_limit_counts = {str(b): int(c[i]) for b, c in shaper.limit_counts.items()}
+        if engaged[i]:
+            r.engage_time = float(engage_time[i])
+            r.amplitude_at_engage = float(amp_engage[i])
+            if last_above[i] == final_step[i]:
+                r.cycles_to_10pct = math.inf
+            else:
+                r.cycles_to_10pct = ((last_above[i] + 1) * dt - r.engage_time) / p.period
+        if record:
+            r.trace_t = np.asarray(rec[0])
+            r.trace_amp = np.array([a[i] for a in rec[1]])
+            r.trace_x = np.array([x[i] for x in rec[2]])
+        results.append(r)
+    sim_seconds = float(np.sum(final_step) * dt)
+    results[0].speed = sim_seconds / wall if wall > 0 else math.inf
+    return results

@@ -1,0 +1,90 @@
+"""The vectorised batch simulator against the scalar one (``batch.simulate``, one run at a time
+through the real cores): the same plants, seeds and schedule give the same runs to 1e-9."""
+import math
+
+import numpy as np
+import pytest
+
+from slosh_controller import controller_file
+from slosh_controller.engage_logic import MODE_IMMEDIATE
+from slosh_model.plant_case import load_case
+from slosh_model.scenario import load_scenario
+from slosh_sim import batch
+from slosh_sim.batch_vector import ExcitationSource, Schedule, simulate_many
+
+
+@pytest.fixture(scope='module')
+def case():
+    return load_case('600L')
+
+
+@pytest.fixture(scope='module')
+def cf():
+    return controller_file.load(controller_file.find('mu_600L'), expected_dt=0.005)
+
+
+def plants(case, n, seed=2):
+    """Box corners first (k, m_r, delay at their ends), then random plants."""
+    unc = case.uncertainty
+    lo, hi = unc['delay']
+    out = [case.scaled(k=1 + unc['k'], m_r=1 - unc['m_r'], drive_delay_s=hi),
+           case.scaled(k=1 - unc['k'], m_r=1 + unc['m_r'], drive_delay_s=lo)]
+    out += [p for _, p in batch.random_plants(case, n, np.random.default_rng(seed))]
+    return out[:n]
+
+
+def assert_same(scalar, vector):
+    for s, v in zip(scalar, vector):
+        assert v.engaged == s.engaged
+        assert v.engage_time == pytest.approx(s.engage_time, abs=1e-12)
+        for name in ('amplitude_at_engage', 'max_stroke', 'peak_accel', 'final_amplitude'):
+            assert getattr(v, name) == pytest.approx(getattr(s, name), rel=1e-9, abs=1e-12), name
+        assert v.cycles_to_10pct == pytest.approx(s.cycles_to_10pct, abs=1e-9)
+        assert v.limit_violations == s.limit_violations
+        assert v.shaper_limit_counts == s.shaper_limit_counts
+
+
+@pytest.mark.parametrize('fluid, n, control_s', [('linear', 3, 3.0), ('pendulum', 2, 2.0),
+                                                 ('two_mode', 2, 2.0), ('multimodal', 2, 1.0)])
+def test_vector_equals_scalar_batch(case, cf, fluid, n, control_s):
+    loop = batch.LoopConfig(control_s=control_s, initial_amplitude=0.07)
+    ps = plants(case, n)
+    seeds = [11 + i for i in range(n)]
+    vector = simulate_many(case, ps, cf, fluid, seeds, loop)
+    scalar = [batch.simulate(case, p, cf, fluid, s, loop) for p, s in zip(ps, seeds)]
+    assert all(r.engaged for r in scalar)
+    assert_same(scalar, vector)
+    assert vector[0].speed > 0
+
+
+def test_vector_equals_scalar_with_excitation_and_immediate_engage(case, cf):
+    """The graph-like schedule: the sequencer's 100 Hz tapered sine through the bridge, then an
+    immediate engage at a different instant in each run; arm instants differ per run."""
+    ex = load_scenario('standard', case).excitation
+    source = ExcitationSource(ex, start=0.2, rate_hz=100.0)
+    arm = source.end + np.array([0.3, 0.75])
+    loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.0, settle_s=float(arm.max()))
+    ps = plants(case, 2)
+    vector = simulate_many(case, ps, cf, 'linear', [5, 6], loop,
+                           schedule=Schedule(initial_amplitude=0.0, arm_time=arm,
+                                             engage_mode=MODE_IMMEDIATE, excitation=source))
+    scalar = []
+    for p, s, a in zip(ps, [5, 6], arm):
+        lp = batch.LoopConfig(control_s=2.0, initial_amplitude=0.0, settle_s=float(a))
+        scalar.append(batch.simulate(case, p, cf, 'linear', s, lp, excitation=source,
+                                     engage_mode=MODE_IMMEDIATE))
+    assert_same(scalar, vector)
+    for r, a in zip(vector, arm):       # immediate: at the first control period after arming
+        assert a <= r.engage_time < a + 0.005 + 1e-9
+        assert r.amplitude_at_engage > 0.03     # the excitation built the slosh
+
+
+def test_excitation_source_holds_the_sequencer_ticks(case):
+    ex = load_scenario('standard', case).excitation
+    src = ExcitationSource(ex, start=1.0, rate_hz=100.0)
+    assert src(0.999) is None
+    assert src(1.0) == (ex.acceleration(0.0), 1.0)
+    value, tick = src(1.2345)
+    assert tick == pytest.approx(1.23) and value == ex.acceleration(0.23)
+    assert src(src.end + 0.001)[0] == 0.0
+    assert src.end == pytest.approx(1.0 + math.ceil(ex.duration * 100) / 100)
