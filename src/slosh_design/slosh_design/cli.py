@@ -12,6 +12,9 @@
     batch FILE [FILE ...] [--plants 50] [--fluids linear,pendulum]
                                       closed-loop batch simulation (slosh_sim.batch, no ROS) on
                                       random uncertain plants; RESULT cycles_p95=... stroke_p95=...
+    verify FILE [--case C] [--plants N] [--seed S] [--fluids ...] [--scenario ...] [--plant ...]
+                                      time-domain verification over the box (slosh_design.verify):
+                                      RESULT controller=.. cycles_p95=.. zeta_min=.. worst=..
     compare-dkpy [--case 600L]        dkpy's D-K (complex blocks only) next to ours, same problem
 
 FILE is a controller file path or the name of a shipped one (mu_600L, first_600L, ...).
@@ -334,6 +337,72 @@ def cmd_analyze(args):
     return 0
 
 
+def cmd_verify(args):
+    from . import verify as vf
+    case, cfs = _load_files([args.file], args.case)
+    cf = cfs[0]
+    from slosh_controller import controller_file
+    cf = controller_file.load(cf.path, expected_dt=0.005)
+    if args.plants < 0:
+        raise ValueError(f'--plants must be >= 0, got {args.plants}')
+    plants = ([vf.parse_plant(args.plant, case)] if args.plant
+              else vf.box_plants(case, args.plants, args.seed))
+    fluids = _fluids(args.fluids)
+    scenarios = tuple(s.strip() for s in args.scenario.split(',') if s.strip())
+    bad = [s for s in scenarios if s not in vf.SCENARIOS]
+    if bad or not scenarios:
+        raise ValueError(f'--scenario: {bad or args.scenario!r}; have {", ".join(vf.SCENARIOS)}')
+    phases = 1 if args.as_graph else args.phases
+    print(f'verify {cf.name} ({cf.structure}, order {cf.order}) on {case.name}: {len(plants)} '
+          f'plants x {",".join(fluids)} x {",".join(scenarios)} x '
+          f'{"the graph schedule" if args.as_graph else f"{phases} engage instants"}', flush=True)
+    res = vf.verify(cf, case, plants, fluids, scenarios, phases, free_motion=args.free_motion,
+                    control_s=args.control_s, as_graph=args.as_graph, seed=args.seed,
+                    linear_checks=not args.no_linear,
+                    say=lambda m: print(m, flush=True))
+    st = res.statistics()
+    for fluid in fluids:
+        for sc in scenarios:
+            rs = [r.result for r in res.runs if r.fluid == fluid and r.scenario == sc]
+            from .analysis import run_statistics
+            s = run_statistics([r.cycles_to_10pct for r in rs], [r.max_stroke for r in rs])
+            print(f'  {fluid:10s} {sc:8s} cycles p50 {_fmt(s["cycles_p50"], 2)} p95 '
+                  f'{_fmt(s["cycles_p95"], 2)} max {_fmt(s["cycles_max"], 2)} | stroke max '
+                  f'{s["stroke_max"]:.4f} m | engaged {sum(r.engaged for r in rs)}/{len(rs)}, '
+                  f'violations {sum(r.limit_violations for r in rs)}')
+    if not args.no_linear:
+        at = ', '.join(f'{k}={v:.4g}' for k, v in res.zeta_at.items())
+        print(f'  linear loop: slosh pole damping ratio min {res.zeta_min:.4f} at {at}; '
+              f'higher modes slowest decay {res.higher_mode_decay_min:.4f} 1/s')
+    print('  batch speed (simulated s per wall s, all runs of a fluid at once): ' +
+          ', '.join(f'{f} {sp:.0f} ({n} runs)' for f, (sp, n) in res.speeds.items()) +
+          f'; {res.seconds:.0f} s in all')
+    if args.figures != 'none':
+        from .verify_plots import figure_cycles_over_box
+        path = figure_cycles_over_box(res, Path(args.figures) / f'{cf.name}_verify.png')
+        print(f'figure {path}')
+    if args.json:
+        import math
+
+        def clean(v):
+            return None if isinstance(v, float) and not math.isfinite(v) else v
+        doc = {'controller': cf.name, 'case': case.name, 'seed': args.seed,
+               'statistics': {k: clean(v) for k, v in st.items()},
+               'zeta_min': clean(res.zeta_min), 'zeta_at': res.zeta_at,
+               'higher_mode_decay_min': clean(res.higher_mode_decay_min),
+               'speeds': {f: {'simulated_s_per_wall_s': sp, 'runs': n}
+                          for f, (sp, n) in res.speeds.items()},
+               'runs': [{'label': r.label, 'cycles_to_10pct': clean(r.result.cycles_to_10pct),
+                         'max_stroke': r.result.max_stroke, 'engaged': r.result.engaged,
+                         'engage_time': clean(r.result.engage_time),
+                         'amplitude_at_engage': clean(r.result.amplitude_at_engage)}
+                        for r in res.runs]}
+        Path(args.json).write_text(json.dumps(doc, indent=1))
+        print(f'wrote {args.json}')
+    print(res.result_line())
+    return 0
+
+
 def cmd_compare_dkpy(args):
     from .compare import compare_dkpy
     compare_dkpy(_case(args.case), print, iterations=args.iterations, fit_order=args.fit_order)
@@ -395,6 +464,31 @@ def build_parser():
                    'the controller engages at the next force maximum after 0.5 s')
     q.add_argument('--json', help='write statistics and runs here')
     q.set_defaults(func=cmd_batch)
+    q = sub.add_parser('verify', help='time-domain verification over the uncertainty box '
+                       '(vectorised batch simulation)')
+    q.add_argument('file', metavar='FILE', help='controller file or shipped name')
+    q.add_argument('--case', help="case (default: the file's)")
+    q.add_argument('--plants', type=int, default=8, help='random plants besides the 8 box '
+                   'corners and the nominal plant (default 8)')
+    q.add_argument('--seed', type=int, default=0, help='seed of the random plants and the noise')
+    q.add_argument('--plant', help='one given plant instead of the box: k=1.15,m_r=0.9,delay=0.03 '
+                   '(k, m_r relative, delay in s)')
+    q.add_argument('--fluids', '--fluid', default=','.join(
+        ('linear', 'pendulum', 'two_mode', 'multimodal')), help='fluid models (comma list)')
+    q.add_argument('--scenario', default='standard,large', help='standard, large or both')
+    q.add_argument('--phases', type=int, default=4, help='engage instants spread over one '
+                   'slosh period (default 4)')
+    q.add_argument('--free-motion', type=float, default=1.0, help='s of free motion between '
+                   'the excitation and the first engage instant (default 1)')
+    q.add_argument('--control-s', type=float, default=8.0, help='s of control after engage')
+    q.add_argument('--as-graph', action='store_true', help="the graph's schedule: the scenario "
+                   "file's free motion and control time, tare, engage at the force maximum")
+    q.add_argument('--no-linear', action='store_true', help='skip zeta_min and the higher-mode '
+                   'check (linear loop)')
+    q.add_argument('--figures', default='runs/verify', help="directory of the figure ('none': "
+                   'no figure)')
+    q.add_argument('--json', help='write statistics and every run here')
+    q.set_defaults(func=cmd_verify)
     q = sub.add_parser('compare-dkpy', help='dkpy next to ours on the same problem')
     q.add_argument('--case', default='600L')
     q.add_argument('--iterations', type=int, default=3, help="dkpy's D-K iterations")

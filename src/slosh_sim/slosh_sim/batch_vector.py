@@ -9,9 +9,10 @@ drive delay), noise seed, initial slosh, arm instant and end; the design side (e
 stroke loop, controller) is the same for all. ``simulate_many`` returns one
 ``batch.RunResult`` per run, equal to ``batch.simulate`` on that run up to round-off.
 
-Fluids: ``linear`` and ``two_mode`` (exact ZOH per mode, per plant coefficients from
-``fluid.LinearModes``) and ``pendulum`` (RK4) are vectorised; ``multimodal`` is stepped per
-plant (its models, one per run, in a loop; the rest of the loop stays vectorised).
+Fluids: ``linear`` and ``two_mode`` (exact ZOH per mode, per plant coefficients as
+``fluid.LinearModes``), ``pendulum`` (RK4) and ``multimodal`` in a cylinder (AB2 on batched
+solves, per run restoring term and damping) are vectorised; any other registered model is
+stepped per run (one scalar model each, in a loop; the rest of the loop stays vectorised).
 
 Scope (checked, else ValueError): the controller runs with the batch's node defaults (no engage
 ramp, cold start, a state that can cancel the feed-through); inputs are always valid (the batch
@@ -44,7 +45,7 @@ from slosh_sim.rig import RigConfig
 
 __all__ = ['Schedule', 'ExcitationSource', 'simulate_many', 'VECTOR_FLUIDS']
 
-VECTOR_FLUIDS = ('linear', 'two_mode', 'pendulum')     # vectorised; others per plant
+VECTOR_FLUIDS = ('linear', 'two_mode', 'pendulum', 'multimodal')   # others: per plant
 _EPS_T = 1e-9
 
 
@@ -89,6 +90,8 @@ class Schedule:
     arm_time: object = None             # s, engage logic armed (None: loop.settle_s)
     engage_mode: str = MODE_AT_MAXIMUM  # or MODE_IMMEDIATE
     excitation: object = None           # ExcitationSource or None
+    excitation_scale: object = None     # factor on the excitation's command per run (None: 1)
+    tare_samples: int = 0               # force-sensor tare over the first samples (0: none)
 
 
 def _per_run(value, n, default):
@@ -201,6 +204,114 @@ class _PendulumVec:
         ln = self.length
         e = 0.5 * self.mass * (ln * self.omega) ** 2 + self.mass * self.gv * ln * (1.0 - np.cos(self.theta))
         return np.sqrt(2.0 * e / self.k1)
+
+
+class _MultimodalVec:
+    """``fluid_multimodal`` (Adams-Bashforth 2, the default integrator) over a vector of runs:
+    the coefficient matrices are the geometry's (one tank for all runs, one scalar model builds
+    them); the restoring term (the plant's k through the wave gravity), the modal damping and
+    the reference k are per run, scaled from that model's. The batched solves are numpy's."""
+
+    def __init__(self, plants, amp):
+        geo = {(p.tank.radius, p.tank.height, p.fill_height, p.rho, p.g) for p in plants}
+        if len(geo) != 1:
+            raise ValueError('vector multimodal: the runs need one tank geometry')
+        ref = make_fluid_model('multimodal', plants[0])
+        if ref.integrator != 'ab2':
+            raise ValueError('vector multimodal: AB2 integrator only')
+        # the plant's k enters as the wave gravity g_wave = g k / k_geometry (potential term
+        # gN ~ g_wave, frequencies ~ sqrt(g_wave)); damping 2 zeta sqrt(omega_1 omega_i)
+        ratio = np.array([p.k for p in plants]) / plants[0].k
+        zr = np.array([p.zeta for p in plants]) / plants[0].zeta
+        self.gN = ref._gN[None, :] * ratio[:, None]
+        self.damp = ref._damp[None, :] * (zr * np.sqrt(ratio))[:, None]
+        self.k_ref = np.array([p.k for p in plants])
+        y0 = {}
+        for a in set(float(x) for x in amp):
+            ref.reset(displacement=a, velocity=0.0)
+            y0[a] = ref.y.copy()
+        self.y = np.array([y0[float(a)] for a in amp])
+        self.nm, self.nj = ref._nm, ref._nj
+        self.M, self.Qn = ref._M, ref._Qn
+        self.mlam, self.LN, self.G01 = ref._mlam, ref._LN, ref._G01
+        self.m_liquid, self.depth, self.g = ref.m_liquid, ref.depth, ref.g
+        self.prev = None
+        self.dt = None
+        self.a = np.zeros(len(plants))
+        self.cache = self._core(self.y)
+        self.mom_prev = None
+        self.mom = self._momenta()
+
+    def _core(self, y):
+        nm, nj = self.nm, self.nj
+        n = len(y)
+        beta, rr = y[:, :nm], y[:, nm:]
+        z = np.empty((n, nm + nm * nm + 1))
+        z[:, :nm] = beta
+        z[:, nm:-1] = (beta[:, :, None] * beta[:, None, :]).reshape(n, nm * nm)
+        z[:, -1] = 1.0
+        lin = z @ self.M.T
+        jm = lin[:, :nj].reshape(n, nm, nm)
+        am = lin[:, nj:].reshape(n, nm, nm)
+        y1 = (rr[:, :, None] * rr[:, None, :]).reshape(n, nm * nm)
+        yv = np.concatenate((y1, (y1[:, :, None] * beta[:, None, :]).reshape(n, -1)), axis=1)
+        ar = np.einsum('pij,pj->pi', am, rr)
+        d = np.zeros((n, 2, 2 * nm))
+        d[:, 0, :nm] = np.linalg.solve(jm, ar[:, :, None])[:, :, 0]
+        rhs = np.stack((yv @ self.Qn - self.gN * beta, np.broadcast_to(self.mlam, (n, nm))),
+                       axis=2)
+        sol = np.linalg.solve(jm.transpose(0, 2, 1), rhs)
+        d[:, 0, nm:] = sol[:, :, 0] - self.damp * rr
+        d[:, 1, nm:] = sol[:, :, 1]
+        return ar, d
+
+    def _momenta(self):
+        nm = self.nm
+        beta, rr = self.y[:, :nm], self.y[:, nm:]
+        bdot = self.cache[1][:, 0, :nm]
+        lam, rho_n = self.LN
+        g = rr @ self.G01
+        return (bdot @ lam, (beta * bdot) @ rho_n, g[:, 0] + np.sum(g[:, 1:] * beta, axis=1),
+                beta @ lam, 0.5 * self.m_liquid * self.depth + 0.5 * ((beta * beta) @ rho_n))
+
+    def step(self, acc, dt):
+        y0 = self.y
+        d = self.cache[1]
+        a = acc[:, None]
+        if self.prev is not None:
+            d_prev, h0 = self.prev
+            c = 0.5 * dt / h0
+            w = dt * (1.0 + c)
+            self.prev = (d, dt)
+            self.y = (y0 + (w * d[:, 0] + (a * w) * d[:, 1])
+                      - ((dt * c) * d_prev[:, 0] + (a * (dt * c)) * d_prev[:, 1]))
+        else:
+            self.prev = (d, dt)
+            dm = self._core(y0 + (0.5 * dt) * (d[:, 0] + a * d[:, 1]))[1]
+            self.y = y0 + dt * (dm[:, 0] + a * dm[:, 1])
+        if not np.all(np.isfinite(self.y)):
+            raise ValueError('multimodal state became non-finite (amplitude far outside the '
+                             'model range)')
+        self.a = acc
+        self.dt = dt
+        self.cache = self._core(self.y)
+        self.mom_prev = self.mom
+        self.mom = self._momenta()
+
+    def force(self):
+        p0, pz0, h0, mx0, mz0 = self.mom_prev
+        p1, pz1, h1, mx1, mz1 = self.mom
+        inv = 1.0 / self.dt
+        a, m = self.a, self.m_liquid
+        return (-m * a - (p1 - p0) * inv, -m * self.g - (pz1 - pz0) * inv,
+                0.5 * (self.g * (mx0 + mx1) - a * (mz0 + mz1)) - (h1 - h0) * inv)
+
+    def amplitude(self):
+        nm = self.nm
+        beta = self.y[:, :nm]
+        e = 0.5 * (np.sum(self.y[:, nm:] * self.cache[0], axis=1)
+                   + np.sum(self.gN * (beta * beta), axis=1))
+        return np.sqrt(np.maximum(2.0 * e / self.k_ref, 0.0))
 
 
 class _PerPlant:
@@ -523,6 +634,9 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     elif fluid_model == 'pendulum':
         fluid = _PendulumVec(plants, amp0)
         fstep = lambda acc: fluid.step(acc, dt)            # noqa: E731
+    elif fluid_model == 'multimodal' and all(p.tank.kind == 'cylinder' for p in plants):
+        fluid = _MultimodalVec(plants, amp0)
+        fstep = lambda acc: fluid.step(acc, dt)            # noqa: E731
     else:
         fluid = _PerPlant(fluid_model, plants, amp0)
         fstep = lambda acc: fluid.step(acc, dt)            # noqa: E731
@@ -559,6 +673,10 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         loop.control_rate_hz, stroke=lim.stroke, velocity=lim.velocity,
         acceleration=lim.acceleration, jerk=loop.jerk_limit), n)
     exc = schedule.excitation
+    exc_scale = _per_run(schedule.excitation_scale, n, 1.0)
+    tare_n = int(schedule.tare_samples)
+    tare_sum = np.zeros((n, 6))
+    tare_offsets = np.zeros((n, 6))
 
     # run state
     applied_a = np.zeros(n)
@@ -615,6 +733,10 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         last_above[above] = step
         final_amp = np.where(live, amp, final_amp)
         final_step = np.where(live, step, final_step)
+        if step <= tare_n:
+            tare_sum = tare_sum + cells
+            if step == tare_n:
+                tare_offsets = tare_sum / tare_n
         cell_sum = cells.copy() if cell_sum is None else cell_sum + cells
         blk_count += 1
         timed_out = live & (step >= max_steps)
@@ -622,6 +744,8 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
             done |= timed_out
             continue
         mean = cell_sum / block
+        if tare_n:
+            mean = mean - tare_offsets
         cell_sum = None
         blk_count = 0
         force_x = mean @ wx
@@ -688,7 +812,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         if exc is not None:
             cmd = exc(t)
             if cmd is not None and t - cmd[1] <= 0.5:
-                requested = requested + cmd[0]
+                requested = requested + exc_scale * cmd[0]
         xo, vo, ao = shaper.step(requested)
         applied_a = ao
         stroke_cmd = -(sw * sw * (xo - stroke.centre) + 2.0 * sz * sw * vo)
