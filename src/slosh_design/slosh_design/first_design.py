@@ -290,6 +290,19 @@ def design(case, spec=DesignSpec(), start=(0.2, 2.0, 6.0), maxiter=300):
                          'message': str(res.message)})
 
 
+def higher_mode_record(case, K):
+    """The controller file's ``design.higher_modes`` record, with the keys the mu and fixed
+    designs write: ``analysis.higher_mode_decay`` (slowest decay of the modes n >= 2 over the
+    box; the controller node warns when it is negative), the modes, and ``constrained``
+    (False: this design does not constrain them). None for a case with one mode."""
+    from .analysis import higher_mode_decay
+    hm = higher_mode_decay(case, K)
+    if hm is None:
+        return None
+    return {'modes': [{'n': m.n, 'omega_rad_s': m.omega, 'mass_kg': m.mass, 'zeta': m.zeta}
+                      for m in case.modes[1:]], **hm, 'constrained': False}
+
+
 def to_document(result, case, name=None):
     spec = result.spec
     worst = result.worst
@@ -308,6 +321,7 @@ def to_document(result, case, name=None):
         'worst_case': worst.as_dict(),
         'corners': {k: v.as_dict() for k, v in result.corners.items()},
         'optimiser': result.optimiser,
+        'higher_modes': higher_mode_record(case, result.controller),
     }
     return controller_file.make_document(name or f'first_{case.name}', 'first', case,
                                          result.controller, design=design_data,

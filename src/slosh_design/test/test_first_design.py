@@ -115,3 +115,45 @@ def test_cli_writes_a_valid_file(tmp_path):
     c = cf.load(out, expected_dt=0.005)
     assert c.structure == 'first' and c.name == 'first_600L'
     assert c.design['params']['zeta_n'] > 0 and 'worst_case' in c.design
+
+
+SHIPPED = ('mu_600L', 'mu_1100L', 'fixed_600L', 'fixed_1100L', 'first_600L', 'first_1100L')
+
+
+@pytest.mark.parametrize('name', SHIPPED)
+def test_every_shipped_file_carries_the_higher_mode_record_and_warns_by_it(name):
+    """The same record in every file (the node's load warning reads it): the slowest decay of
+    the modes n >= 2, the open-loop decay, whether the design constrained them (and the modes,
+    where listed)."""
+    from slosh_controller import controller_file
+    cf = controller_file.load(controller_file.find(name))
+    hm = cf.design['higher_modes']
+    assert {'open_loop_decay_1_s', 'closed_loop_slowest_decay_1_s', 'constrained'} <= set(hm)
+    # open-loop decay of the modes: zeta_n omega_n of the case's own modes n >= 2 (Dodge)
+    from slosh_model.plant_case import load_case
+    case = load_case(cf.case_name)
+    assert hm['open_loop_decay_1_s'] == pytest.approx(
+        min(m.zeta * m.omega for m in case.modes[1:]), rel=1e-9)
+    if 'modes' in hm:
+        assert [m['n'] for m in hm['modes']] == [m.n for m in case.modes[1:]]
+    assert (cf.higher_mode_warning() is not None) == (hm['closed_loop_slowest_decay_1_s'] < 0)
+
+
+def test_first_design_record_is_the_analysis_of_its_controller():
+    """The first_600L record against the higher-mode poles of its loop, recomputed at the
+    record's worst point directly (poles of the loop with the modes n >= 2, in their band)."""
+    import control as ct
+    import numpy as np
+    from slosh_controller import controller_file
+    from slosh_design.lft_model import build_design_model
+    from slosh_model.plant_case import load_case
+    cf = controller_file.load(controller_file.find('first_600L'))
+    hm = cf.design['higher_modes']
+    dm = build_design_model(load_case('600L'), higher_modes=True)
+    G = dm.physical.sample(hm['at'])
+    guy = G[G.output_labels.index('y'), G.input_labels.index('u')]
+    p = ct.poles(ct.feedback(guy, cf.sys_c(), sign=+1))
+    lo, hi = hm['band_rad_s']
+    sel = p[(np.abs(p) >= lo) & (np.abs(p) <= hi)]
+    assert -np.max(sel.real) == pytest.approx(hm['closed_loop_slowest_decay_1_s'], rel=1e-6)
+    assert hm['closed_loop_slowest_decay_1_s'] < 0      # first_600L lets a mode grow there
