@@ -468,8 +468,8 @@ def build_parser():
                        '(vectorised batch simulation)')
     q.add_argument('file', metavar='FILE', help='controller file or shipped name')
     q.add_argument('--case', help="case (default: the file's)")
-    q.add_argument('--plants', type=int, default=8, help='random plants besides the 8 box '
-                   'corners and the nominal plant (default 8)')
+    q.add_argument('--plants', type=int, default=4, help='random plants besides the 8 box '
+                   'corners and the nominal plant (default 4)')
     q.add_argument('--seed', type=int, default=0, help='seed of the random plants and the noise')
     q.add_argument('--plant', help='one given plant instead of the box: k=1.15,m_r=0.9,delay=0.03 '
                    '(k, m_r relative, delay in s)')

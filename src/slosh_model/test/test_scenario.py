@@ -52,7 +52,7 @@ def test_sine_scenario_reaches_the_target_slosh_amplitude_at_resonance():
     sol = solve_ivp(lambda t, y: [y[1], -w ** 2 * y[0] - ex.acceleration(t)], (0, ex.duration),
                     [0.0, 0.0], max_step=1e-3, rtol=1e-9, atol=1e-12)
     amplitude = math.hypot(sol.y[0, -1], sol.y[1, -1] / w)
-    assert amplitude == pytest.approx(0.063, rel=1e-4)
+    assert amplitude == pytest.approx(0.066, rel=1e-4)
     assert 2 * ex.amplitude < 0.04          # the excitation itself stays well inside the stroke
 
 

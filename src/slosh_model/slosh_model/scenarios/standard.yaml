@@ -5,8 +5,9 @@ excitation:
   kind: sine                     # tapered sine x = X w(t) sin(w0 t) for whole cycles, envelope
   cycles: 5                      # w: raised-cosine ramps of taper_cycles at each end
   taper_cycles: 1
-  target_slosh_amplitude: 0.063  # m; X builds it at the nominal w0 (the truth is
-                                 # detuned from the nominal, so less is reached)
+  target_slosh_amplitude: 0.066  # m; X builds it at the nominal w0 (the truth is
+                                 # detuned from the nominal: ~0.059 m is reached, as the
+                                 # untapered 0.063 m profile did)
 free_motion: 10.0                # s
 engage_mode: at_force_maximum    # or immediate
 control: 10.0                    # s
