@@ -374,8 +374,9 @@ def cmd_verify(args):
         at = ', '.join(f'{k}={v:.4g}' for k, v in res.zeta_at.items())
         print(f'  linear loop: slosh pole damping ratio min {res.zeta_min:.4f} at {at}; '
               f'higher modes slowest decay {res.higher_mode_decay_min:.4f} 1/s')
-    print('  batch speed (simulated s per wall s, all runs of a fluid at once): ' +
-          ', '.join(f'{f} {sp:.0f} ({n} runs)' for f, (sp, n) in res.speeds.items()) +
+    print('  batch speed (simulated s per wall s | per CPU s, all runs of a fluid at once): ' +
+          ', '.join(f'{f} {sp:.0f} | {cpu:.0f} ({n} runs)'
+                    for f, (sp, n, cpu) in res.speeds.items()) +
           f'; {res.seconds:.0f} s in all')
     if args.figures != 'none':
         from .verify_plots import figure_cycles_over_box
@@ -390,8 +391,8 @@ def cmd_verify(args):
                'statistics': {k: clean(v) for k, v in st.items()},
                'zeta_min': clean(res.zeta_min), 'zeta_at': res.zeta_at,
                'higher_mode_decay_min': clean(res.higher_mode_decay_min),
-               'speeds': {f: {'simulated_s_per_wall_s': sp, 'runs': n}
-                          for f, (sp, n) in res.speeds.items()},
+               'speeds': {f: {'simulated_s_per_wall_s': sp, 'simulated_s_per_cpu_s': cpu,
+                              'runs': n} for f, (sp, n, cpu) in res.speeds.items()},
                'runs': [{'label': r.label, 'cycles_to_10pct': clean(r.result.cycles_to_10pct),
                          'max_stroke': r.result.max_stroke, 'engaged': r.result.engaged,
                          'engage_time': clean(r.result.engage_time),

@@ -165,7 +165,7 @@ class VerifyResult:
     controller: str
     case: str
     runs: list
-    speeds: dict                    # fluid -> (simulated s per wall s, runs at once)
+    speeds: dict        # fluid -> (simulated s per wall s, runs at once, per CPU s)
     zeta_min: float = math.nan
     zeta_at: dict = field(default_factory=dict)
     higher_mode_decay_min: float = math.nan
@@ -210,7 +210,8 @@ def scenario_excitation(case, name):
 
 
 def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_motion=1.0,
-           control_s=8.0, as_graph=False, seed=0, linear_checks=True, say=print):
+           control_s=8.0, as_graph=False, seed=0, linear_checks=True, say=print,
+           zeta_points=(5, 3, 3)):
     """Every plant x fluid x scenario x engage instant through the vectorised batch
     simulation (one call per fluid: all its runs at once). ``as_graph``: the graph's schedule
     (the scenario file's free motion and control time, engage at the force maximum, tare).
@@ -259,17 +260,17 @@ def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_
         res = simulate_many(case, [cases[s[0]] for s in runs_spec], cf, fluid, seeds, loop,
                             schedule=schedule)
         wall = time.perf_counter() - w0
-        speeds[fluid] = (res[0].speed, len(res))
+        speeds[fluid] = (res[0].speed, len(res), res[0].cpu_speed)
         st = [r.cycles_to_10pct for r in res]
         say(f'  {fluid:10s} {len(res)} runs at once, {wall:.0f} s wall: batch speed '
-            f'{res[0].speed:.0f} simulated s per wall s; cycles p50 {np.median(st):.2f} max '
-            f'{max(st):.2f}')
+            f'{res[0].speed:.0f} simulated s per wall s ({res[0].cpu_speed:.0f} per CPU s); '
+            f'cycles p50 {np.median(st):.2f} max {max(st):.2f}')
         runs += [Run(s[0], fluid, s[1], s[2], r) for s, r in zip(runs_spec, res)]
     out = VerifyResult(cf.name, case.name, runs, speeds)
     if linear_checks:
         from .analysis import higher_mode_decay
         K = cf.sys_c()
-        out.zeta_min, out.zeta_at = slosh_damping_over_box(case, K)
+        out.zeta_min, out.zeta_at = slosh_damping_over_box(case, K, zeta_points)
         hm = higher_mode_decay(case, K)
         if hm is not None:
             out.higher_mode_decay_min = hm['closed_loop_slowest_decay_1_s']

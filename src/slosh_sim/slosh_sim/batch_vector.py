@@ -580,8 +580,10 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     one rig seed per run (default 0); ``schedule``: see :class:`Schedule`. ``record``: keep
     each run's amplitude and platform position (``result.trace_t``, ``.trace_amp``, ``.trace_x``,
     every control period). Returns a list of ``batch.RunResult`` (``.speed`` on the first:
-    simulated seconds per wall second, all runs together)."""
+    simulated seconds per wall second, all runs together; ``.cpu_speed``: per CPU second of
+    this process, which a loaded machine does not change as much)."""
     wall0 = _time.perf_counter()
+    cpu0 = _time.process_time()
     plants = list(plants)
     n = len(plants)
     if n < 1:
@@ -827,6 +829,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
             rec[2].append(drive.x.copy())
         done |= timed_out | (live & (t >= t_end))
     wall = _time.perf_counter() - wall0
+    cpu = _time.process_time() - cpu0
     results = []
     for i, p in enumerate(plants):
         r = RunResult(fluid_model, {}, seeds[i], bool(engaged[i]), period=p.period)
@@ -849,4 +852,5 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         results.append(r)
     sim_seconds = float(np.sum(final_step) * dt)
     results[0].speed = sim_seconds / wall if wall > 0 else math.inf
+    results[0].cpu_speed = sim_seconds / cpu if cpu > 0 else math.inf
     return results
