@@ -213,7 +213,7 @@ def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_
            control_s=8.0, as_graph=False, seed=0, linear_checks=True, say=print,
            zeta_points=(5, 3, 3)):
     """Every plant x fluid x scenario x engage instant through the vectorised batch
-    simulation (one call per fluid: all its runs at once). ``as_graph``: the graph's schedule
+    simulation (one call: all runs at once, the fluids side by side). ``as_graph``: the graph's schedule
     (the scenario file's free motion and control time, engage at the force maximum, tare).
     Returns a :class:`VerifyResult`."""
     from slosh_controller.engage_logic import MODE_AT_MAXIMUM, MODE_IMMEDIATE
@@ -254,18 +254,18 @@ def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_
     cases = {p: p.case(case) for p in plants}
     rng = np.random.default_rng(seed)
     seeds = [int(s) for s in rng.integers(0, 2 ** 31 - 1, len(runs_spec))]
-    runs, speeds = [], {}
-    for fluid in fluids:
-        w0 = time.perf_counter()
-        res = simulate_many(case, [cases[s[0]] for s in runs_spec], cf, fluid, seeds, loop,
-                            schedule=schedule)
-        wall = time.perf_counter() - w0
-        speeds[fluid] = (res[0].speed, len(res), res[0].cpu_speed)
-        st = [r.cycles_to_10pct for r in res]
-        say(f'  {fluid:10s} {len(res)} runs at once, {wall:.0f} s wall: batch speed '
-            f'{res[0].speed:.0f} simulated s per wall s ({res[0].cpu_speed:.0f} per CPU s); '
-            f'cycles p50 {np.median(st):.2f} max {max(st):.2f}')
-        runs += [Run(s[0], fluid, s[1], s[2], r) for s, r in zip(runs_spec, res)]
+    # every fluid's runs in one call: the loop's cost is per step, not per run
+    spec_all = [(s, fluid) for fluid in fluids for s in runs_spec]
+    w0 = time.perf_counter()
+    res = simulate_many(case, [cases[s[0]] for s, _ in spec_all], cf, [f for _, f in spec_all],
+                        seeds * len(fluids), loop, schedule=replace(
+                            schedule, arm_time=list(schedule.arm_time) * len(fluids),
+                            excitation_scale=list(schedule.excitation_scale) * len(fluids)))
+    wall = time.perf_counter() - w0
+    speeds = {'+'.join(fluids): (res[0].speed, len(res), res[0].cpu_speed)}
+    say(f'  {len(res)} runs at once ({len(fluids)} fluids), {wall:.0f} s wall: batch speed '
+        f'{res[0].speed:.0f} simulated s per wall s ({res[0].cpu_speed:.0f} per CPU s)')
+    runs = [Run(s[0], fluid, s[1], s[2], r) for (s, fluid), r in zip(spec_all, res)]
     out = VerifyResult(cf.name, case.name, runs, speeds)
     if linear_checks:
         from .analysis import higher_mode_decay

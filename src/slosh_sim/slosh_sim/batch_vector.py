@@ -334,6 +334,47 @@ class _PerPlant:
         return np.array([m.truth().amplitude for m in self.models])
 
 
+def _make_fluid(name, plants, dt, amp):
+    """The vector model of fluid ``name`` for these runs; ``step(acc)`` advances dt."""
+    if name in ('linear', 'two_mode'):
+        return _LinearVec(plants, 1 if name == 'linear' else 2, dt, amp)
+    if name == 'pendulum':
+        f = _PendulumVec(plants, amp)
+    elif name == 'multimodal' and all(p.tank.kind == 'cylinder' for p in plants):
+        f = _MultimodalVec(plants, amp)
+    else:
+        f = _PerPlant(name, plants, amp)
+    step = f.step
+    f.step = lambda acc: step(acc, dt)
+    return f
+
+
+class _Grouped:
+    """Runs with different fluid models: each group's vector model on its runs, the outputs
+    scattered back into arrays over all runs."""
+
+    def __init__(self, groups, n):
+        self.groups = groups
+        self.n = n
+
+    def step(self, acc):
+        for idx, f in self.groups.values():
+            f.step(acc[idx])
+
+    def force(self):
+        out = [np.empty(self.n) for _ in range(3)]
+        for idx, f in self.groups.values():
+            for o, v in zip(out, f.force()):
+                o[idx] = v
+        return tuple(out)
+
+    def amplitude(self):
+        out = np.empty(self.n)
+        for idx, f in self.groups.values():
+            out[idx] = f.amplitude()
+        return out
+
+
 # --- bridge -----------------------------------------------------------------------------------
 
 def _step_violation(x, v, a, x1, v1, stroke, vmax):
@@ -576,7 +617,8 @@ def _check_controller(ctl):
 def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, loop=LoopConfig(),
                   rig_config=None, schedule=Schedule(), record=False):
     """One closed-loop run per plant of ``plants`` (PlantCases; the rig simulates each as is),
-    all at once. ``case``: the nominal design case; ``controller``: a ControllerFile; ``seeds``:
+    all at once; ``fluid_model``: a name, or one name per run (runs of several fluids share
+    the loop). ``case``: the nominal design case; ``controller``: a ControllerFile; ``seeds``:
     one rig seed per run (default 0); ``schedule``: see :class:`Schedule`. ``record``: keep
     each run's amplitude and platform position (``result.trace_t``, ``.trace_amp``, ``.trace_x``,
     every control period). Returns a list of ``batch.RunResult`` (``.speed`` on the first:
@@ -629,19 +671,21 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         noise_index = 1
     wx = geometry.matrix[0]                            # Fx row of the calibration
 
-    # fluid
-    if fluid_model in ('linear', 'two_mode'):
-        fluid = _LinearVec(plants, 1 if fluid_model == 'linear' else 2, dt, amp0)
-        fstep = fluid.step
-    elif fluid_model == 'pendulum':
-        fluid = _PendulumVec(plants, amp0)
-        fstep = lambda acc: fluid.step(acc, dt)            # noqa: E731
-    elif fluid_model == 'multimodal' and all(p.tank.kind == 'cylinder' for p in plants):
-        fluid = _MultimodalVec(plants, amp0)
-        fstep = lambda acc: fluid.step(acc, dt)            # noqa: E731
+    # fluid: one model name for all runs, or one per run (grouped, one vector model a group)
+    names = [fluid_model] * n if isinstance(fluid_model, str) else list(fluid_model)
+    if len(names) != n:
+        raise ValueError(f'simulate_many: {len(names)} fluid models for {n} plants')
+    cfg = replace(cfg, fluid_model=names[0])
+    groups = {}
+    for i, name in enumerate(names):
+        groups.setdefault(name, []).append(i)
+    if len(groups) == 1:
+        fluid = _make_fluid(names[0], plants, dt, amp0)
     else:
-        fluid = _PerPlant(fluid_model, plants, amp0)
-        fstep = lambda acc: fluid.step(acc, dt)            # noqa: E731
+        fluid = _Grouped({name: (np.array(idx), _make_fluid(name, [plants[i] for i in idx], dt,
+                                                           amp0[idx]))
+                          for name, idx in groups.items()}, n)
+    fstep = fluid.step
     drive = _DriveVec(plants, cfg.limits, cfg.tracking_hz, dt)
 
     # design side: the real cores give the coefficients
@@ -832,7 +876,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     cpu = _time.process_time() - cpu0
     results = []
     for i, p in enumerate(plants):
-        r = RunResult(fluid_model, {}, seeds[i], bool(engaged[i]), period=p.period)
+        r = RunResult(names[i], {}, seeds[i], bool(engaged[i]), period=p.period)
         r.max_stroke = float(max_stroke[i])
         r.peak_accel = float(peak_accel[i])
         r.final_amplitude = float(final_amp[i])

@@ -88,3 +88,14 @@ def test_excitation_source_holds_the_sequencer_ticks(case):
     assert tick == pytest.approx(1.23) and value == ex.acceleration(0.23)
     assert src(src.end + 0.001)[0] == 0.0
     assert src.end == pytest.approx(1.0 + math.ceil(ex.duration * 100) / 100)
+
+
+def test_runs_of_several_fluids_in_one_call_equal_their_own_calls(case, cf):
+    loop = batch.LoopConfig(control_s=1.0, initial_amplitude=0.07)
+    ps = plants(case, 2)
+    mixed = simulate_many(case, ps + ps, cf, ['linear', 'linear', 'pendulum', 'pendulum'],
+                          [1, 2, 1, 2], loop)
+    alone = (simulate_many(case, ps, cf, 'linear', [1, 2], loop)
+             + simulate_many(case, ps, cf, 'pendulum', [1, 2], loop))
+    assert [r.fluid_model for r in mixed] == ['linear', 'linear', 'pendulum', 'pendulum']
+    assert_same(alone, mixed)
