@@ -62,8 +62,15 @@ def settling_time(t, amplitude, t_start, fraction=0.1, reference=None):
     i = above[-1]
     if i == len(t) - 1:
         return Settling(NOT_SETTLED, a0, REASON_ABOVE_AT_END)
-    crossing = t[i] + (a[i] - level) / (a[i] - a[i + 1]) * (t[i + 1] - t[i])
+    crossing = interpolated_crossing(t[i], a[i], t[i + 1], a[i + 1], level)
     return Settling(max(float(crossing) - t_start, 0.0), a0)
+
+
+def interpolated_crossing(t_above, a_above, t_below, a_below, level):
+    """Where the straight line from the last sample at or above ``level`` to the next one (below
+    it) crosses ``level``: the settling instant of :func:`settling_time`, also for callers that
+    keep only those two samples (the vectorised batch simulation). Works on arrays too."""
+    return t_above + (a_above - level) / (a_above - a_below) * (t_below - t_above)
 
 
 def cycles_to_fraction(t, amplitude, t_start, period, fraction=0.1, reference=None):
