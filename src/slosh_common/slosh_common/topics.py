@@ -31,6 +31,9 @@ HEXAPOD_FEEDBACK = Topic('/hexapod/feedback', 'slosh_msgs/msg/HexapodFeedback', 
 CONTROLLER_STATUS = Topic('/controller/status', 'slosh_msgs/msg/ControllerStatus', STATUS)
 EXPERIMENT_EVENTS = Topic('/experiment/events', 'slosh_msgs/msg/ExperimentEvent', STATUS)
 SIM_TRUTH = Topic('/sim/truth', 'slosh_msgs/msg/SimTruth', SENSOR)
+# Simulated time (rig_sim with clock 'sim'): nodes with use_sim_time read it (rclpy's TimeSource
+# subscribes by itself, best effort); nothing in the nodes names it
+CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', SENSOR)
 DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', STATUS)
 # Safety (issue 4): publishing data=true latches the bridge's emergency stop (controlled stop)
 EMERGENCY_STOP = Topic('/hexapod/emergency_stop', 'std_msgs/msg/Bool', COMMAND)
@@ -38,7 +41,7 @@ HEXAPOD_STATE = Topic('/hexapod/state', 'slosh_msgs/msg/HexapodState', STATUS)
 
 ALL_TOPICS = (WRENCH, LOAD_CELLS, SLOSH_ESTIMATE, ACCELERATION_COMMAND, HEXAPOD_SETPOINT,
               HEXAPOD_FEEDBACK, CONTROLLER_STATUS, EXPERIMENT_EVENTS, SIM_TRUTH, DIAGNOSTICS,
-              EMERGENCY_STOP, HEXAPOD_STATE)
+              EMERGENCY_STOP, HEXAPOD_STATE, CLOCK)
 
 
 @dataclass(frozen=True)

@@ -44,6 +44,8 @@ class RigConfig:
     dt: float = 0.001                      # s, rig step (1 kHz)
     seed: int = 0
     noise: float = 0.5                     # N, standard deviation of each cell's white noise
+    noise_start_s: float = 0.0             # s, rig time from which the noise is on (drawn from
+                                           # the start all the same: the stream is per tick)
     cell_offset: float = 2.0               # N, standard deviation of the per-cell offsets
     cell_offsets: tuple = None             # N, explicit offsets (overrides cell_offset)
     structure_cg_height: float = 0.5       # m, tank structure's centre of mass above the cells
@@ -59,7 +61,7 @@ class RigConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f'rig {name} must be positive and finite, got {value!r}')
-        for name in ('noise', 'cell_offset'):
+        for name in ('noise', 'cell_offset', 'noise_start_s'):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f'rig {name} must be non-negative and finite, got {value!r}')
@@ -175,7 +177,10 @@ class Rig:
         fx, fz, my = w[0], w[2], w[4]
         cells_true = tuple(px * fx + pz * fz + pm * my for px, pz, pm in self._per_wrench)
         if self.config.noise > 0:
-            cells = tuple(c + o + n for c, o, n in zip(cells_true, self._offsets, self._noise()))
+            noise = self._noise()
+            if self.steps * self.config.dt < self.config.noise_start_s - 1e-9:
+                noise = (0.0,) * 6
+            cells = tuple(c + o + n for c, o, n in zip(cells_true, self._offsets, noise))
         else:
             cells = tuple(c + o for c, o in zip(cells_true, self._offsets))
         return RigSample(time=self.time, position=drive.position, velocity=drive.velocity,

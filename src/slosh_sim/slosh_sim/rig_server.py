@@ -48,6 +48,7 @@ import time
 
 from hexapod_driver import wire
 from slosh_sim.drive import DriveLimits
+from slosh_sim.lockstep import Lockstep
 
 LIMIT_TOLERANCE = 1e-9      # relative: a setpoint exactly at the limit is not a violation
 # SO_TIMESTAMPNS (= SCM_TIMESTAMPNS) of asm-generic Linux (x86_64, aarch64); Python does not name it
@@ -74,6 +75,10 @@ class ServerConfig:
     feedback_every: int = 1                           # ticks per HXFB datagram
     setpoint_limits: DriveLimits = DriveLimits(stroke=0.045, velocity=0.35, acceleration=3.0)
     max_lag_s: float = 0.5                            # s behind schedule before a restart
+    lockstep_period_ticks: int = 0                    # simulated time: ticks per control period
+                                                      # (0: real time on the wall clock)
+    lockstep_timeout_s: float = 1.0                   # s (wall) to wait for an answer
+    sim_epoch_s: float = 1.0                          # s, simulated time of rig tick 0
 
 
 class RigServer:
@@ -87,7 +92,8 @@ class RigServer:
         self._last_source_time = None        # source_sample_time of the previous setpoint
         self.repeated_source_time = 0        # setpoints whose source time was not new
         self.deadline_misses = 0             # ticks run more than one period late
-        self.fault_until = {name: 0.0 for name in FAULTS}   # monotonic end time of each fault
+        self.fault_until = {name: 0.0 for name in FAULTS}   # end time of each fault
+        self.fault_from = {name: 0.0 for name in FAULTS}    # start time of each fault
         self.fault_ticks = {name: 0 for name in FAULTS}     # ticks the fault acted on
         self.faults_started = {name: 0 for name in FAULTS}
         self._frozen_cells = None
@@ -118,6 +124,22 @@ class RigServer:
         self.sock_in = None
         self.sock_out = None
         self.kernel_stamps = False
+        # simulated time (lockstep): the rig's tick count is the clock, sim time = epoch + t
+        self.lockstep = (Lockstep(config.lockstep_period_ticks, config.lockstep_timeout_s)
+                         if config.lockstep_period_ticks else None)
+        self.epoch = float(config.sim_epoch_s)
+        self.on_tick = None                  # lockstep: called with (sim time, RigSample) per tick
+        self.sim_wall_s = 0.0                # lockstep: wall seconds the loop ran
+        self.answer_results = {}
+
+    @property
+    def sim_time(self):
+        """s, simulated time of the newest tick (lockstep)."""
+        return self.epoch + self.rig.steps * self.dt
+
+    def _fault_clock(self):
+        """The clock faults are scheduled on: simulated time in lockstep, else monotonic."""
+        return self.sim_time if self.lockstep is not None else time.monotonic()
 
     # --- sockets --------------------------------------------------------------------------------
     def open(self):
@@ -172,8 +194,30 @@ class RigServer:
             else:
                 self.repeated_source_time += 1
         self._last_source_time = sp.source_sample_time
+        if self.lockstep is not None:
+            self._apply_lockstep(sp)
+            return sp
         self._inbox.append((arrival_wall, arrival_mono, sp))
         return sp
+
+    def _apply_lockstep(self, sp):
+        """Simulated time: a setpoint acts at once, at the present rig time (the rig waits for
+        it), valid at its stamp (the sender's clock is the simulated clock; taken to the
+        microsecond, so the trajectory does not depend on rounding in the sender's grid); if
+        it carries the sample time of a block end, it answers that block."""
+        rig = self.rig
+        stamp = round((sp.time - self.epoch) * 1e6) * 1e-6
+        rig.setpoint(sp.position, sp.velocity, sp.acceleration, at=rig.time, stamp=stamp,
+                     sequence=sp.sequence)
+        if sp.source_sample_time > 0.0:
+            ticks = (sp.source_sample_time - self.epoch) / self.dt
+            block = int(round(ticks))
+            if abs(ticks - block) > 1e-3:
+                result = 'off_grid'
+                self.lockstep.off_grid += 1
+            else:
+                result = self.lockstep.answer(block, time.monotonic())
+            self.answer_results[result] = self.answer_results.get(result, 0) + 1
 
     def _check_limits(self, sp):
         violated = False
@@ -195,9 +239,11 @@ class RigServer:
             self._rig_limit_since_feedback = True
 
     # --- fault injection -------------------------------------------------------------------------
-    def set_fault(self, name, duration_s, now_mono=None):
-        """Start fault ``name`` (one of FAULTS) for ``duration_s`` seconds from now; 0 ends it.
-        ValueError for an unknown name or a duration outside [0, MAX_FAULT_S]."""
+    def set_fault(self, name, duration_s, now_mono=None, start=None):
+        """Start fault ``name`` (one of FAULTS) for ``duration_s`` seconds from now (or from
+        ``start``, on the faults' clock, if that is later: a fault scheduled in simulated time
+        acts from that very tick); 0 ends it. ValueError for an unknown name or a duration
+        outside [0, MAX_FAULT_S]."""
         if name not in FAULTS:
             raise ValueError(f'unknown fault {name!r}; known: {", ".join(FAULTS)}')
         try:
@@ -207,21 +253,26 @@ class RigServer:
         if not 0.0 <= duration <= MAX_FAULT_S:     # also refuses NaN
             raise ValueError(f'fault {name}: duration must be in [0, {MAX_FAULT_S:g}] s, got '
                              f'{duration_s!r}')
-        now = time.monotonic() if now_mono is None else now_mono
+        now = self._fault_clock() if now_mono is None else now_mono
+        begin = now if start is None or start <= now else float(start)
         if duration > 0.0:
-            if name == 'frozen_sensor' and not self.fault_active(name, now):
+            if name == 'frozen_sensor' and not self.fault_active(name, now) and begin == now:
                 self._frozen_cells = self._last_cells
+            elif name == 'frozen_sensor' and begin > now:
+                self._frozen_cells = None          # the cells of the tick before it starts
             self.faults_started[name] += 1
-        self.fault_until[name] = now + duration if duration > 0.0 else 0.0
+        self.fault_from[name] = begin if duration > 0.0 else 0.0
+        self.fault_until[name] = begin + duration if duration > 0.0 else 0.0
 
     def fault_active(self, name, now_mono=None):
-        now = time.monotonic() if now_mono is None else now_mono
-        return now < self.fault_until[name]
+        now = self._fault_clock() if now_mono is None else now_mono
+        return self.fault_from[name] <= now < self.fault_until[name]
 
     def active_faults(self, now_mono=None):
         """{name: seconds left} of the faults acting now."""
-        now = time.monotonic() if now_mono is None else now_mono
-        return {n: until - now for n, until in self.fault_until.items() if now < until}
+        now = self._fault_clock() if now_mono is None else now_mono
+        return {n: until - now for n, until in self.fault_until.items()
+                if self.fault_from[n] <= now < until}
 
     def _apply_inbox(self, scheduled_mono):
         """Setpoints that arrived up to the end of this step (T_k), each at its arrival (rig time
@@ -249,14 +300,21 @@ class RigServer:
         self._apply_inbox(scheduled_mono)
         sample = self.rig.step()
         stamp = time.time() - max(time.monotonic() - scheduled_mono, 0.0)   # wall time of T_k
+        return self._emit(sample, stamp, scheduled_mono)
+
+    def _emit(self, sample, stamp, fault_now):
+        """After a rig step: LCEL (with the active faults at ``fault_now``, on the faults'
+        clock), HXFB when due, the snapshot."""
+        scheduled_mono = fault_now
         self.ticks += 1
         self._limited_since_feedback |= sample.drive_limited
         cells = sample.cells
         check = True
-        if self.fault_until['nan_burst'] and scheduled_mono < self.fault_until['nan_burst']:
+        if self.fault_until['nan_burst'] and self.fault_active('nan_burst', scheduled_mono):
             cells, check = _NAN_CELLS, False
             self.fault_ticks['nan_burst'] += 1
-        elif self.fault_until['frozen_sensor'] and scheduled_mono < self.fault_until['frozen_sensor']:
+        elif self.fault_until['frozen_sensor'] and self.fault_active('frozen_sensor',
+                                                                     scheduled_mono):
             if self._frozen_cells is None:
                 self._frozen_cells = tuple(cells)
             cells = self._frozen_cells
@@ -267,7 +325,7 @@ class RigServer:
                    self.config.load_cell_address)
         self.load_cell_sequence = wire.next_sequence(self.load_cell_sequence)
         feedback_lost = (self.fault_until['feedback_loss']
-                         and scheduled_mono < self.fault_until['feedback_loss'])
+                         and self.fault_active('feedback_loss', scheduled_mono))
         if feedback_lost and self.ticks % self.config.feedback_every == 0:
             self.fault_ticks['feedback_loss'] += 1
         elif self.ticks % self.config.feedback_every == 0:
@@ -350,6 +408,51 @@ class RigServer:
                 next_tick += dt
             self.thread_cpu_s = time.thread_time() - cpu0
 
+    def tick_lockstep(self):
+        """Simulated time: one rig step; LCEL stamped with the simulated time of the tick."""
+        sample = self.rig.step()
+        t = self.sim_time
+        self.lockstep.ticked(self.rig.steps)
+        self._emit(sample, t, t)
+        if self.on_tick is not None:
+            self.on_tick(t, sample)
+        return sample
+
+    def run_lockstep(self, stop_event):
+        """Simulated time, until ``stop_event`` is set: tick as fast as the loop answers
+        (``lockstep.Lockstep``); unlocked (before the first answer, after a time-out) at the
+        wall clock's pace. Never spins: a blocked wait sleeps in ``select`` on the setpoint
+        socket."""
+        ls, dt, sock = self.lockstep, self.dt, self.sock_in
+        cpu0 = time.thread_time()
+        wall0 = time.monotonic()
+        next_tick = wall0 + dt
+        while not stop_event.is_set():
+            self._drain()
+            now = time.monotonic()
+            if ls.locked and ls.due():
+                self.tick_lockstep()
+                next_tick = now + dt
+            elif not ls.locked:
+                wait = next_tick - now
+                if wait > 0:
+                    if select.select([sock], [], [], wait)[0]:
+                        continue
+                    now = time.monotonic()
+                if now - next_tick > self.config.max_lag_s:
+                    self.overruns += 1
+                    next_tick = now
+                self.tick_lockstep()
+                next_tick += dt
+            else:
+                give_up = ls.waiting(now)
+                if now < give_up:
+                    select.select([sock], [], [], min(give_up - now, 0.05))
+                elif ls.timed_out(now):
+                    next_tick = now
+            self.thread_cpu_s = time.thread_time() - cpu0
+            self.sim_wall_s = time.monotonic() - wall0
+
     # --- what the node publishes ----------------------------------------------------------------
     def snapshot(self):
         return self.snapshot_value
@@ -387,10 +490,20 @@ class RigServer:
             'latency_samples': len(self.latencies),
             'repeated_source_time': self.repeated_source_time,
             'kernel_timestamps': self.kernel_stamps, 'deadline_misses': self.deadline_misses,
+            **(self.lockstep_counters() if self.lockstep is not None else {}),
             **{f'fault_{k}_ticks': v for k, v in self.fault_ticks.items()},
             **{f'fault_{k}_started': v for k, v in self.faults_started.items()},
             'last_error': self.last_error,
         }
+
+    def lockstep_counters(self):
+        c = self.lockstep.counters()
+        sim = self.rig.steps * self.dt
+        c.update(sim_time_s=sim, sim_wall_s=self.sim_wall_s,
+                 lockstep_timeout_times_s=[self.epoch + k * self.dt
+                                           for k in self.lockstep.timeout_ticks],
+                 sim_speed=sim / self.sim_wall_s if self.sim_wall_s > 0 else 0.0)
+        return c
 
     def latency_stats(self, since_wall=None):
         """(count, p50, p99, max) in s of the loop latencies that arrived after ``since_wall``

@@ -16,6 +16,7 @@ from rclpy.node import Node
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rosgraph_msgs.msg import Clock
 from slosh_msgs.msg import SimTruth
 
 from slosh_common import qos, topics
@@ -79,6 +80,19 @@ PARAMETERS = (
     ('max_setpoint_age', 0.1, _float(0.001, 10.0, 's: a setpoint arriving later than this after '
                                      'its send time runs from its arrival instead (counted as '
                                      'stamp_stale; the trajectory then jumps)')),
+    ('clock', 'wall', _text("'wall': the rig runs in real time; 'sim': simulated time in lockstep "
+                            'with the graph (publishes /clock; the other nodes run with '
+                            'use_sim_time)')),
+    ('lockstep_timeout_s', 1.0, _float(0.001, 600.0, "s (wall) the rig waits in clock 'sim' for "
+                                       'the setpoint answering a control period before it moves on '
+                                       '(counted, the run is then invalid)')),
+    ('clock_period_s', 0.01, _float(0.001, 1.0, "s of simulated time between /clock messages "
+                                    "(clock 'sim'; a multiple of the rig period)")),
+    ('noise_start_s', 0.0, _float(0.0, 1.0e6, 's of rig time before which the cells carry no '
+                                  'noise (a quiet start: a tare or start-up whose instant depends '
+                                  'on the host then sees the same samples)')),
+    ('summary_file', '', _text('file for the rig counters (JSON), written on shutdown; empty: '
+                               'none')),
     ('latency_log', '', _text('file for all loop latencies (JSON list of [arrival time, latency] '
                               'in s), written on shutdown; empty: none')),
 )
@@ -91,6 +105,7 @@ FAULT_PARAMETERS = {
                             'this is set (0 ends it)'),
 }
 assert sorted(f for f, _ in FAULT_PARAMETERS.values()) == sorted(FAULTS)
+FAULT_START = 'fault.start_time'
 
 
 def _stamp(seconds):
@@ -111,14 +126,24 @@ class RigSim(Node):
                              f'{", ".join(FLUID_MODELS)}')
         rig_config = RigConfig(
             fluid_model=p['fluid_model'], dt=1.0 / p['rate_hz'], seed=p['seed'], noise=p['noise'],
-            cell_offset=p['cell_offset'], structure_cg_height=p['structure_cg_height'],
+            cell_offset=p['cell_offset'], noise_start_s=p['noise_start_s'],
+            structure_cg_height=p['structure_cg_height'],
             tank_bottom_height=p['tank_bottom_height'], initial_amplitude=p['initial_amplitude'],
             limits=DriveLimits(p['rig_limits.stroke'], p['rig_limits.velocity'],
                                p['rig_limits.acceleration']),
             brake_timeout_s=p['brake_timeout'], geometry_path=p['geometry_file'] or None)
         self.rig = Rig(case, rig_config)
         self.rig.drive.max_stamp_age_s = p['max_setpoint_age']   # not part of RigConfig
+        if p['clock'] not in ('wall', 'sim'):
+            raise ValueError(f"clock must be 'wall' or 'sim', got {p['clock']!r}")
+        self.sim = p['clock'] == 'sim'
+        period_ticks = int(round(p['rate_hz'] / p['control_rate_hz']))
+        if self.sim and abs(period_ticks * p['control_rate_hz'] - p['rate_hz']) > 1e-6:
+            raise ValueError(f'clock sim needs rate_hz ({p["rate_hz"]:g}) to be a multiple of '
+                             f'control_rate_hz ({p["control_rate_hz"]:g})')
         server_config = ServerConfig(
+            lockstep_period_ticks=period_ticks if self.sim else 0,
+            lockstep_timeout_s=p['lockstep_timeout_s'],
             load_cell_address=(p['load_cell_address'], p['load_cell_port']),
             setpoint_address=(p['setpoint_address'], p['setpoint_port']),
             setpoint_peer=p['setpoint_peer'], setpoint_peer_port=p['setpoint_peer_port'],
@@ -129,18 +154,28 @@ class RigSim(Node):
         self.server = RigServer(self.rig, server_config).open()
         for name, (_, text) in FAULT_PARAMETERS.items():
             self.declare_parameter(name, 0.0, _float(0.0, MAX_FAULT_S, text))
+        self.declare_parameter(FAULT_START, 0.0, _float(0.0, 2.0 ** 31, (
+            "clock 'sim': simulated time (s) from which the faults set with it act (set both in "
+            'one call; 0 or a time passed: from the moment they are set)')))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._latency_since = time.time()
         self.truth_pub = qos.publisher(self, topics.SIM_TRUTH)
         self.diag_pub = qos.publisher(self, topics.DIAGNOSTICS)
-        self.create_timer(1.0 / p['truth_rate_hz'], self._publish_truth)
+        if self.sim:
+            self.clock_pub = qos.publisher(self, topics.CLOCK)
+            self._clock_every = max(1, int(round(p['clock_period_s'] * p['rate_hz'])))
+            self._truth_every = max(1, int(round(p['rate_hz'] / p['truth_rate_hz'])))
+            self.server.on_tick = self._on_sim_tick
+        else:
+            self.create_timer(1.0 / p['truth_rate_hz'], self._publish_truth)
         self.create_timer(1.0, self._publish_diagnostics)
         self._cpu = (time.monotonic(), process_cpu_seconds(), 0.0)
         self.cpu_percent = 0.0
         self.loop_cpu_percent = 0.0
         gc.freeze()       # the set-up's objects out of the collector: shorter pauses in the loop
         self.stop_event = threading.Event()
-        self.thread = threading.Thread(target=self.server.run, args=(self.stop_event,),
+        self.thread = threading.Thread(target=self.server.run_lockstep if self.sim else
+                                       self.server.run, args=(self.stop_event,),
                                        name='rig_loop', daemon=True)
         self.thread.start()
         plant = self.rig.plant
@@ -154,16 +189,23 @@ class RigSim(Node):
 
     def _on_set_parameters(self, params):
         """Fault parameters act at once; everything else was fixed at start (read at start only)."""
+        start = None
         for param in params:
+            if param.name == FAULT_START:
+                start = float(param.value) if self.sim and param.value > 0 else None
+                continue
             if param.name in FAULT_PARAMETERS:
                 continue
             return SetParametersResult(successful=False, reason=(
                 f'{param.name} is read at start only; the run-time parameters are '
-                f'{", ".join(FAULT_PARAMETERS)}'))
+                f'{", ".join(FAULT_PARAMETERS)}, {FAULT_START}'))
         for param in params:
+            if param.name == FAULT_START:
+                continue
             fault, _ = FAULT_PARAMETERS[param.name]
             try:
-                self.server.set_fault(fault, param.value)
+                self.server.set_fault(fault, param.value,
+                                      start=start)
             except ValueError as err:
                 return SetParametersResult(successful=False, reason=str(err))
             if param.value > 0:
@@ -172,8 +214,18 @@ class RigSim(Node):
                 self.get_logger().info(f'fault ended: {fault}')
         return SetParametersResult(successful=True)
 
-    def _publish_truth(self):
-        snap = self.server.take_snapshot()     # None: no tick since the last one published
+    def _on_sim_tick(self, t, sample):
+        """Simulated time (the rig's loop thread): /clock and /sim/truth on the tick grid."""
+        steps = self.rig.steps
+        if steps % self._clock_every == 0:
+            msg = Clock()
+            msg.clock = _stamp(t)
+            self.clock_pub.publish(msg)
+        if steps % self._truth_every == 0:
+            self._publish_truth((t, sample))
+
+    def _publish_truth(self, snap=None):
+        snap = snap or self.server.take_snapshot()     # None: no tick since the last one published
         if snap is None:
             return
         stamp, s = snap
@@ -227,7 +279,7 @@ class RigSim(Node):
         status.message = '; '.join(problems) or 'running'
         status.values = [KeyValue(key=k, value=str(v)) for k, v in counters.items()]
         msg = DiagnosticArray()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = _stamp(self.server.sim_time) if self.sim else self.get_clock().now().to_msg()
         msg.status = [status]
         self.diag_pub.publish(msg)
 
@@ -240,6 +292,12 @@ class RigSim(Node):
             self.server.write_latency_log(path)
             print(f'[rig_sim] wrote {len(self.server.latencies)} loop latencies to {path}', flush=True)
         c = self.server.counters()
+        if self.params['summary_file']:
+            import json
+            with open(self.params['summary_file'], 'w') as f:
+                json.dump({k: v for k, v in c.items()
+                           if isinstance(v, (int, float, str, bool, list))},
+                          f, indent=1)
         print(  # the context may be shut down already (SIGINT): no rosout logger here
             f'[rig_sim] stopped: {c["ticks"]} ticks, {c["setpoints_received"]} setpoints, '
             f'{c["limit_violations"]} limit violations, {c["overruns"]} overruns, '
