@@ -22,6 +22,7 @@ command_bridge:
     return_velocity: 0.01       # m/s, slow return to centre (only when asked: /hexapod/return_to_centre)
     return_acceleration: 0.05   # m/s^2
     watchdog_periods: 1.5       # step k runs by t0 + (k - 1 + this) dt if no controller command ran it
+    source_lag_periods: 4.0     # a stroke-loop or excitation command acts this many periods after its stamp (order-free)
     max_catch_up_s: 0.1         # s; more steps due at once (a stall): run, only the newest sent (counted)
     max_stall_s: 1.0            # s; a longer stall re-anchors the time grid; armed: controlled stop
     command_timeout_periods: 200.0  # periods (1 s) without a controller command while armed -> controlled stop

@@ -63,6 +63,7 @@ from hexapod_driver.command_shaper import (MODE_RETURNING, MODE_RUN, MODE_STOPPE
 from hexapod_driver.step_clock import StepClock
 
 MAX_STAMP = 2.0 ** 31     # s; stamps must fit builtin_interfaces/Time
+_STAMP_TOLERANCE = 1e-6   # s: a command stamped on the step grid acts in that step (rounding)
 
 (STATE_UNCONFIGURED, STATE_WAITING_FOR_RIG, STATE_HOLDING, STATE_ARMED, STATE_STOPPING,
  STATE_RETURNING, STATE_EMERGENCY_STOP, STATE_FINALIZED) = range(8)
@@ -132,10 +133,11 @@ class Change:
 
 class BridgeCore:
     def __init__(self, params, safety=None, watchdog_periods=1.5, max_catch_up=None, phase=0.5,
-                 frame_id=None, max_stall=1.0):
+                 frame_id=None, max_stall=1.0, source_lag=None):
         """``max_catch_up``: most steps sent at once (default: 0.1 s worth); ``max_stall`` (s):
         after a longer stall the grid is re-anchored (and an armed bridge stops); ``frame_id``:
-        the frame commands must carry (None: not checked)."""
+        the frame commands must carry (None: not checked); ``source_lag``: {source: s}, a
+        stamped command acts from the first step stamped ``lag`` after it (default 0)."""
         self.params = params
         self.safety = safety or SafetyParameters()
         self.frame_id = frame_id
@@ -185,6 +187,10 @@ class BridgeCore:
         self.watchdog_stops = 0
         self.estops = 0
         self.last_problem = ''         # the latest input dropped, or arming refused
+        self.source_lag = dict(source_lag or {})   # source -> s after its stamp a command acts
+        self._queued = {}              # source -> deque of (effective time, value, stamp)
+        self.late_commands = {}        # source -> commands that arrived after their step
+        self.max_command_lateness = 0.0   # s, how long after their step they came
         self.last_stop_reason = ''     # the latest watchdog stop
 
     # ---- state ----------------------------------------------------------------------------
@@ -416,11 +422,15 @@ class BridgeCore:
             if last is not None and stamp <= last:
                 return self._drop('sequence', f'command stamp {stamp!r} not after {last!r} '
                                               f'(source {source}: duplicate or out of order)')
-        if not self.shaper.set_command(source, value, now):
+        if not math.isfinite(value):
+            self.shaper.set_command(source, value, now)     # refused and counted by the shaper
             self.last_problem = f'non-finite command {acceleration!r} (source {source})'
-            return []                                   # counted by the shaper
-        if stamp is not None:
+            return []
+        if stamp is None:
+            self.shaper.set_command(source, value, now)     # unstamped: acts from the next step
+        else:
             self._last_stamp[source] = stamp
+            self._queue_command(source, value, stamp)
         self.last_source_rx[source] = now
         if not self.armed:
             self.ignored_commands += 1
@@ -433,10 +443,35 @@ class BridgeCore:
             self._pending_stamp = stamp
         if not (self.configured and self.synced) or self.finalized or not math.isfinite(now):
             return []
+        # the steps due: by the later of arrival and stamp (a clock that reached the receiver
+        # after the data, as simulated time may, does not hold the step back)
+        due = now if stamp is None else max(now, stamp)
         if self.idle:
-            self.clock.rephase(now)
+            self.clock.rephase(due)
         anchors = self.clock.re_anchors
-        return self._run_all(self.clock.on_command(now), now, anchors)
+        return self._run_all(self.clock.on_command(due), now, anchors)
+
+    def _queue_command(self, source, value, stamp):
+        """A stamped command acts from the first step stamped at or after ``stamp + lag`` of
+        its source (controller: 0), whatever the order in which the sources' commands arrive;
+        one arriving after that step ran is late: counted, it acts from the next step."""
+        effective = stamp + self.source_lag.get(source, 0.0) - _STAMP_TOLERANCE
+        last = self.clock.last_stamp
+        if last is not None and last >= effective:
+            self.late_commands[source] = self.late_commands.get(source, 0) + 1
+            self.max_command_lateness = max(self.max_command_lateness, last - effective)
+            effective = -math.inf
+        queue = self._queued.setdefault(source, deque())
+        queue.append((effective, value, stamp))
+
+    def _apply_queued(self, step_stamp):
+        """Before the step stamped ``step_stamp``: each source's newest queued command due."""
+        for source, queue in self._queued.items():
+            latest = None
+            while queue and queue[0][0] <= step_stamp:
+                latest = queue.popleft()
+            if latest is not None:
+                self.shaper.set_command(source, latest[1], latest[2])
 
     def feedback(self, fb, now):
         """A decoded HXFB datagram (peer, format and sequence checked by the caller) received at
@@ -543,6 +578,7 @@ class BridgeCore:
         return out
 
     def _run(self, step, now):
+        self._apply_queued(step.stamp)
         fresh = step.send and self._pending_stamp is not None   # a silent step leaves it pending
         if fresh:
             self.source_sample_time = self._pending_stamp
@@ -585,6 +621,10 @@ class BridgeCore:
                  limit_hits=self.limit_hits, last_problem=self.last_problem or 'none',
                  last_stop_reason=self.last_stop_reason or 'none')
         c.update({f'dropped_{k}': v for k, v in self.drops.items()})
+        c.update({f'late_commands_{name}': self.late_commands.get(source, 0)
+                  for source, name in zip(SOURCES, ('controller', 'stroke_loop', 'excitation'))})
+        c['late_commands'] = sum(self.late_commands.values())
+        c['max_command_lateness_s'] = self.max_command_lateness
         c.update(self.clock.counters())
         c.update(self.shaper.counters())
         return c

@@ -48,7 +48,7 @@ from slosh_common.node_main import run_node
 from hexapod_driver import wire
 from hexapod_driver.bridge_core import (STATE_ARMED, STATE_EMERGENCY_STOP, STATE_HOLDING, STATE_NAMES,
                                         STATE_WAITING_FOR_RIG, BridgeCore, SafetyParameters)
-from hexapod_driver.command_shaper import ShaperParameters
+from hexapod_driver.command_shaper import SOURCE_EXCITATION, SOURCE_STROKE_LOOP, ShaperParameters
 from slosh_common.diagnostics import Diagnostics
 from slosh_common.params import declare, declare_shared
 from slosh_common.stamps import stamp_ok, to_seconds, to_time
@@ -102,6 +102,10 @@ class CommandBridgeNode(LifecycleNode):
                            0.001, 10.0, read_only=True)
         max_stall_s = d('max_stall_s', 1.0, 's; after a longer stall the time grid is re-anchored '
                         'and an armed bridge makes a controlled stop', 0.01, 60.0, read_only=True)
+        source_lag = d('source_lag_periods', 4.0, 'periods after its stamp a stroke-loop or '
+                       'excitation command acts (the controller\'s: at once); what a step uses '
+                       'then depends on the stamps, not on which source arrived first (one that '
+                       'comes later is counted as late)', 0.0, 100.0, read_only=True)
         dt = 1.0 / self.control_rate
         safety = SafetyParameters(
             command_timeout=d('command_timeout_periods', 20.0, 'periods without a controller command '
@@ -140,7 +144,9 @@ class CommandBridgeNode(LifecycleNode):
         self.dt = self.params.dt
         self.core = BridgeCore(self.params, safety, self.watchdog_periods,
                                max(1, round(max_catch_up_s / self.dt)), frame_id=self.frame_id,
-                               max_stall=max(max_stall_s, max_catch_up_s))
+                               max_stall=max(max_stall_s, max_catch_up_s),
+                               source_lag={SOURCE_STROKE_LOOP: source_lag * self.dt,
+                                           SOURCE_EXCITATION: source_lag * self.dt})
         self._lock = threading.RLock()
         self._lifecycle = 'unconfigured'
         self.sent = 0
@@ -338,15 +344,9 @@ class CommandBridgeNode(LifecycleNode):
 
     # ---- sending, state -------------------------------------------------------------------
     def _send(self, setpoints):
+        # the graph gets the setpoint (estimator: applied acceleration) before the rig does:
+        # the rig's next samples, and the wrench made from them, come after it
         for sp in setpoints:
-            try:
-                data = wire.encode_setpoint(sp.sequence, sp.stamp, sp.position, sp.velocity,
-                                            sp.acceleration, sp.source_sample_time)
-                self.tx.sendto(data, (self.rig_address, self.rig_port))
-                self.sent += 1
-            except (OSError, AttributeError, wire.DatagramError) as error:
-                self.send_errors += 1
-                self.fb_last_error = f'send: {error}'
             msg = HexapodSetpoint()
             msg.header.stamp = to_time(sp.stamp)
             msg.header.frame_id = self.frame_id
@@ -361,6 +361,14 @@ class CommandBridgeNode(LifecycleNode):
                 self.setpoint_pub.publish(msg)
             except Exception:  # noqa: BLE001 - the context goes away at shutdown: keep braking
                 self.publish_errors += 1
+            try:
+                data = wire.encode_setpoint(sp.sequence, sp.stamp, sp.position, sp.velocity,
+                                            sp.acceleration, sp.source_sample_time)
+                self.tx.sendto(data, (self.rig_address, self.rig_port))
+                self.sent += 1
+            except (OSError, AttributeError, wire.DatagramError) as error:
+                self.send_errors += 1
+                self.fb_last_error = f'send: {error}'
 
     def _after(self, publish=False):
         """Log and publish the state changes the core recorded (``publish``: publish the state
@@ -476,10 +484,10 @@ class CommandBridgeNode(LifecycleNode):
             if not self.core.feedback(fb, self._now()):
                 return
         self.fb_received += 1
-        mono = time.monotonic()
-        if mono - self._fb_published_at < 0.999 / self.feedback_max_rate:
+        now = self._now()
+        if 0.0 <= now - self._fb_published_at < 0.999 / self.feedback_max_rate:
             return
-        self._fb_published_at = mono
+        self._fb_published_at = now
         self.fb_published += 1
         msg = HexapodFeedback()
         msg.header.stamp = to_time(fb.time)
@@ -582,6 +590,7 @@ class CommandBridgeNode(LifecycleNode):
         with self._lock:
             if self.core.configured and not self.core.finalized:
                 self.core.disarm(self._now(), 'shutting down')
+        # on the wall clock: at shutdown a simulated clock may have stopped with its simulator
         deadline = time.monotonic() + self.shutdown_stop_timeout
         while (self._io_thread is not None and not self.core.at_rest
                and time.monotonic() < deadline):

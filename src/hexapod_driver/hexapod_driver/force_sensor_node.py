@@ -19,6 +19,7 @@ datagram (peer, format, sequence, range checks: dropped and counted). /force_sen
 them from then on. /diagnostics once per ``diagnostics_period``, with the lifecycle state.
 """
 import threading
+import time
 
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from geometry_msgs.msg import WrenchStamped
@@ -35,6 +36,7 @@ from slosh_common.udp import udp_socket
 
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
+TARE_STREAM_WAIT_S = 10.0   # s of process time a tare waits for a load-cell stream that stopped
 
 
 class ForceSensorNode(LifecycleNode):
@@ -198,8 +200,7 @@ class ForceSensorNode(LifecycleNode):
             self.get_logger().warning(response.message)
             return response
         done = self.pipeline.request_tare(n)
-        timeout = 3.0 * n / self.sample_rate + 1.0
-        if done.wait(timeout):
+        if self._wait_for_tare(done, 3.0 * n / self.sample_rate + 1.0):
             response.success = True
             response.message = f'tare over {n} samples: ' + tare_wrench_text(self.geometry,
                                                                               self.pipeline.offsets)
@@ -207,10 +208,30 @@ class ForceSensorNode(LifecycleNode):
         else:
             self.pipeline.cancel_tare()
             response.success = False
+            timeout = 3.0 * n / self.sample_rate + 1.0
             response.message = (f'tare failed: fewer than {n} load-cell samples in {timeout:.1f} s '
                                 f'(last problem: {self.pipeline.last_error or "none"})')
             self.get_logger().warn(response.message)
         return response
+
+    def _wait_for_tare(self, done, timeout):
+        """Wait for the tare's samples: ``timeout`` s of the samples' own time (the rig's clock,
+        which this callback does not hold up: the receive thread feeds the pipeline), at most
+        TARE_STREAM_WAIT_S of the process's time if the stream has stopped altogether."""
+        start = self.pipeline.last_sample_time
+        stopped_at = time.monotonic()
+        last = start
+        while not done.wait(0.02):
+            now = self.pipeline.last_sample_time
+            if now is not None and start is None:
+                start = now
+            if start is not None and now is not None and now - start > timeout:
+                return False
+            if now != last:
+                last, stopped_at = now, time.monotonic()
+            elif time.monotonic() - stopped_at > TARE_STREAM_WAIT_S:
+                return False
+        return True
 
     # ---- diagnostics ----------------------------------------------------------------------
     def _on_diagnostics(self):

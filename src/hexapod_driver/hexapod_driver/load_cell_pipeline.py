@@ -5,8 +5,10 @@ Per datagram: peer check, decode (wire.DatagramError -> dropped, counted), seque
 (offsets subtracted; a tare request averages the next N raw samples), optional first-order
 low-pass at the sample rate, box-car block average of ``block_size`` samples (without the
 low-pass the offsets are subtracted from the block mean: a tare completing inside a block applies
-to the whole block). When a block is
-complete, ``feed`` returns a ``Block`` stamped with the sample time of its newest sample.
+to the whole block). Blocks are aligned on the sender's sequence counter (a block starts with a
+sequence number divisible by ``block_size``; samples before such a start are skipped, counted in
+``unaligned``), so which samples make a block does not depend on when the driver started. When
+a block is complete, ``feed`` returns a ``Block`` stamped with the sample time of its newest sample.
 
 Thread-safe between one feeding thread and callers of ``request_tare``/``counters``. No rclpy here.
 """
@@ -68,6 +70,7 @@ class LoadCellPipeline:
         self.dropped_sequence = 0
         self.dropped_range = 0
         self.blocks = 0
+        self.unaligned = 0
         self.last_error = ''
         self.last_sample_time = None
 
@@ -127,6 +130,9 @@ class LoadCellPipeline:
         self.last_sample_time = sample.time
         if self._tare_needed:
             self._tare_step(raw)
+        if self._raw.count == 0 and sample.sequence % self.block_size:
+            self.unaligned += 1               # not a block start: wait for the next one
+            return None
         raw_mean = self._raw.push(raw)
         if self.lowpass is not None:
             mean = self._forces.push(self.lowpass.step(np.subtract(raw, self.offsets)))
@@ -154,7 +160,7 @@ class LoadCellPipeline:
     def counters(self):
         c = dict(accepted=self.accepted, blocks=self.blocks, dropped_peer=self.dropped_peer,
                  dropped_malformed=self.dropped_malformed, dropped_sequence=self.dropped_sequence,
-                 dropped_range=self.dropped_range)
+                 dropped_range=self.dropped_range, unaligned=self.unaligned)
         c.update({f'sequence_{k}': v for k, v in self.tracker.counters().items()})
         return c
 

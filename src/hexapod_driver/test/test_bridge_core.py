@@ -570,3 +570,62 @@ def test_any_interleaving_stays_in_the_limits(p, start, prefix, events):
     n_held = held[-1] if held else 0
     assert np.all(x[:n_held] == start * p.stroke) and np.all(v[:n_held] == 0.0)
     assert core.shaper.envelope_fallbacks == 0 and core.shaper.hard_clamps == 0
+
+
+# ---- the order of the sources: stamps decide ------------------------------------------------------
+
+def _lockstep_run(order, lag_periods=4.0, late_at=None):
+    """A lockstep-like stream: controller command k stamped at T0 + k dt arrives when the clock
+    is there; the stroke loop (from setpoint k, every 4th) and the excitation (every 2nd period)
+    arrive either before or after the controller command of their period (``order``) - or, for
+    ``late_at``, one excitation arrives long after the step that needed it. Returns the setpoints
+    and the core."""
+    lag = {cs.SOURCE_STROKE_LOOP: lag_periods * DT, cs.SOURCE_EXCITATION: lag_periods * DT}
+    t0 = 1000.0
+    core = BridgeCoreArmed(now=t0, source_lag=lag)
+    rng = random.Random(order)
+    out, held = [], []
+    last_sp = None
+    for k in range(1, 200):
+        c = t0 + k * DT
+        others = []
+        if k % 2 == 0:
+            others.append((cs.SOURCE_EXCITATION, 0.5 * math.sin(0.3 * k), c))
+        if last_sp is not None and last_sp.sequence % 4 == 0:
+            others.append((cs.SOURCE_STROKE_LOOP, -0.1 * last_sp.position, last_sp.stamp))
+        if late_at is not None and k == late_at:
+            held, others = others, []
+        elif late_at is not None and late_at < k < late_at + 6:
+            others = []                 # (a newer one would make the held one out of order)
+        elif late_at is not None and k == late_at + 6:
+            others = held
+        first = order == 'before' or (order == 'random' and rng.random() < 0.5)
+        if first:
+            for src, a, st in others:
+                core.command(src, a, c, st)
+        sps = core.command(cs.SOURCE_CONTROLLER, 0.2 * math.cos(0.1 * k), c, stamp=c)
+        if not first:
+            for src, a, st in others:
+                core.command(src, a, c, st)
+        out += sps
+        last_sp = sps[-1] if sps else last_sp
+    return out, core
+
+
+def test_step_inputs_depend_on_stamps_not_on_arrival_order():
+    runs = [_lockstep_run(order) for order in ('before', 'after', 'random')]
+    ref = [(sp.stamp, sp.position, sp.velocity, sp.acceleration) for sp in runs[0][0]]
+    assert len(ref) > 150
+    for out, core in runs[1:]:
+        assert [(sp.stamp, sp.position, sp.velocity, sp.acceleration) for sp in out] == ref
+        assert core.counters()['late_commands'] == 0
+    assert any(abs(sp.requested_acceleration) > 0.3 for sp in runs[0][0])   # excitation acted
+
+
+def test_a_command_after_its_step_is_late_and_counted():
+    out, core = _lockstep_run('before', late_at=50)
+    c = core.counters()
+    assert c['late_commands'] >= 1 and c['late_commands_excitation'] == 1
+    # the late one was due 4 periods after its stamp, in the step stamped c_54 + dt / 2; it came
+    # with the clock at c_56, when the newest step run was c_55 + dt / 2
+    assert c['max_command_lateness_s'] == pytest.approx(1.5 * DT, abs=1e-5)

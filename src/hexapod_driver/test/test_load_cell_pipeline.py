@@ -29,29 +29,38 @@ def test_block_mean_of_a_ramp_and_newest_stamp(geometry):
     blocks = []
     for k in range(10):
         w = base + np.array([k, 0, 0, 0, 0, 0])       # Fx ramps 0..9 N
-        b = pipe.feed(lcel(k + 1, 100.0 + 0.001 * k, geometry.forces(w)), FROM)
+        b = pipe.feed(lcel(k, 100.0 + 0.001 * k, geometry.forces(w)), FROM)
         if b is not None:
             blocks.append(b)
     assert len(blocks) == 2
     # mean of Fx over samples 0..4 is 2, over 5..9 is 7 (box-car of a ramp = its midpoint)
     np.testing.assert_allclose(blocks[0].wrench, base + [2, 0, 0, 0, 0, 0], atol=1e-9)
     np.testing.assert_allclose(blocks[1].wrench, base + [7, 0, 0, 0, 0, 0], atol=1e-9)
-    assert blocks[0].time == pytest.approx(100.004) and blocks[0].sequence == 5
-    assert blocks[1].time == pytest.approx(100.009) and blocks[1].sequence == 10
+    assert blocks[0].time == pytest.approx(100.004) and blocks[0].sequence == 4
+    assert blocks[1].time == pytest.approx(100.009) and blocks[1].sequence == 9
+
+
+def test_blocks_are_aligned_on_the_sequence_counter(geometry):
+    # a driver that starts listening mid-stream makes the same blocks as one that heard it all
+    pipe = LoadCellPipeline(geometry, 5, 0.001, peer=PEER)
+    f = geometry.forces([1.0, 0, 8000.0, 0, 0, 0])
+    ends = [seq for seq in range(3, 21) if pipe.feed(lcel(seq, 1.0 + 0.001 * seq, f), FROM)]
+    assert ends == [9, 14, 19]
+    assert pipe.unaligned == 2           # samples 3 and 4: before the first block start
 
 
 def test_tare_removes_the_static_load(geometry):
     pipe = LoadCellPipeline(geometry, 2, 0.001, peer=PEER)
     static = geometry.forces([0, 0, 8000.0, 0, 0, 0]) + np.array([1, -2, 3, 0.5, -0.5, 0])
     done = pipe.request_tare(10)
-    seq = 0
+    seq = -1
     for _ in range(10):
         seq += 1
-        pipe.feed(lcel(seq, float(seq), static), FROM)
+        pipe.feed(lcel(seq, float(seq + 1), static), FROM)
     assert done.is_set()
     np.testing.assert_allclose(pipe.offsets, static, atol=1e-9)
     extra = geometry.forces([25.0, 0, 0, 0, 0, 0])
-    out = [pipe.feed(lcel(seq + i, float(seq + i), static + extra), FROM) for i in (1, 2)]
+    out = [pipe.feed(lcel(seq + i, float(seq + i + 1), static + extra), FROM) for i in (1, 2)]
     np.testing.assert_allclose(out[1].wrench, [25.0, 0, 0, 0, 0, 0], atol=1e-8)
     np.testing.assert_allclose(out[1].raw_forces, static + extra, atol=1e-9)
 

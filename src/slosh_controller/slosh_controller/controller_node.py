@@ -214,16 +214,17 @@ class ControllerNode(Node):
         self.last_estimate_stamp = stamp
         self.last_input = force if valid else None
         self.watchdog_active = False
-        out = self._advance(force, valid)
+        out = self._advance(force, valid, stamp)
         self._publish_command(out, msg.header.stamp)
         self.last_step_time = now
         self.monitor.record(stamp, self._now(), time.monotonic() - t_start)
 
-    def _advance(self, force, valid):
-        """One controller period: engage logic, controller step; returns the command."""
+    def _advance(self, force, valid, stamp=None):
+        """One controller period: engage logic, controller step; returns the command.
+        ``stamp``: the sample time of the estimate (the engage instant), else the node's now."""
         if self.logic.update(force, valid) and self.ctl is not None:
             self.ctl.engage()
-            self.engaged_since = self._now()
+            self.engaged_since = stamp if stamp is not None else self._now()
             self.counts['engages'] += 1
             self.last_disengage_reason = ''
             self.get_logger().info(f'engaged ({self.logic.reason})')

@@ -94,13 +94,16 @@ class EstimatorNode(Node):
         self.same_count = 0
         self.counts = dict(wrenches=0, published=0, invalid=0, non_finite=0, out_of_range=0,
                            stale=0, future=0, frozen=0, wrong_frame=0, implausible=0,
-                           out_of_order=0, gaps=0, no_setpoint=0, setpoints=0, bad_setpoints=0)
+                           out_of_order=0, gaps=0, no_setpoint=0, setpoints=0, bad_setpoints=0,
+                           late_setpoints=0)
         self.last_reason = ''
         self.last_valid = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.pub = qos.publisher(self, topics.SLOSH_ESTIMATE)
-        qos.subscription(self, topics.WRENCH, self._on_wrench)
+        # the setpoint subscription first: when a setpoint and the wrench after it are both
+        # waiting, the executor takes the setpoint first
         qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
+        qos.subscription(self, topics.WRENCH, self._on_wrench)
         self.diagnostics = Diagnostics(self, 'slosh_estimator: slosh force estimate', case.name)
         self.create_timer(diag_period, self._publish_diagnostics)
         self.get_logger().info(
@@ -131,6 +134,10 @@ class EstimatorNode(Node):
                 self.setpoint_frame and msg.header.frame_id != self.setpoint_frame):
             self.counts['bad_setpoints'] += 1
             return
+        stamp = to_seconds(msg.header.stamp)
+        if self.last_stamp is not None and stamp <= self.last_stamp:
+            # valid before the newest wrench, which was estimated without it: it came late
+            self.counts['late_setpoints'] += 1
         self.accel = float(msg.acceleration)
         self.setpoint_rx = self._now()
 

@@ -38,6 +38,11 @@ class Sequencer(Node):
         self.declare_parameter('engage_timeout', 5.0, ParameterDescriptor(
             description='s to wait for the controller to engage after the request',
             floating_point_range=[FloatingPointRange(from_value=0.1, to_value=60.0)]))
+        self.declare_parameter('start_time', 0.0, ParameterDescriptor(
+            description='ROS time (s) at which the excitation starts, once the graph is armed and '
+            'tared (0: as soon as it is); a later start is logged as such (event detail '
+            '"late_start")',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=2.0 ** 31)]))
         case = load_case(self.get_parameter('case').value)
         self.scenario = load_scenario(self.get_parameter('scenario').value, case)
         self.run_id = self.get_parameter('run_id').value
@@ -104,6 +109,13 @@ class Sequencer(Node):
         self.exit_code = 1
 
     def _start_excitation(self, **detail):
+        start = self.get_parameter('start_time').value
+        if start > 0.0 and self._now() < start - 1e-9:
+            if self.phase != 'ready':
+                self._enter('ready', start_time=start, **detail)
+            return
+        if start > 0.0 and self._now() > start + 0.5 / self.rate:
+            detail['late_start'] = self._now() - start
         if self.setpoint_sub is not None:
             self.destroy_subscription(self.setpoint_sub)
             self.setpoint_sub = None
@@ -187,6 +199,8 @@ class Sequencer(Node):
                     self._start_excitation(tare=answer.message)
             elif elapsed > 10.0:
                 self._fail('the force sensor did not answer the tare request within 10 s')
+        elif self.phase == 'ready':
+            self._start_excitation()
         elif self.phase == 'excitation':
             if elapsed < sc.excitation.duration:
                 self._command(sc.excitation.acceleration(elapsed))

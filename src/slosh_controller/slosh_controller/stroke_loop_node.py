@@ -1,7 +1,10 @@
 """Stroke loop node: /hexapod/setpoint (applied position, velocity) -> a_u = -(w^2 x + 2 zeta w v)
 on /hexapod/acceleration_command (source STROKE_LOOP), on every ``publish_every``-th setpoint
 (default 4: 50 Hz, plenty for a loop at omega0 / 10, and a quarter of the messages) or from a timer at the
-control rate (``publish_on``). header.stamp = time of computation (not force driven).
+control rate (``publish_on``). header.stamp = the stamp of the setpoint the command was
+computed from (timer: the time of computation); the bridge lets it act a fixed number of
+periods after that stamp. Which setpoints are used is fixed by their stamps (every
+``publish_every``-th period of the time grid), not by how many arrived.
 Setpoints that are non-finite or in another frame than ``setpoint_frame_id`` are dropped
 (counted). /diagnostics once per ``diagnostics_period``: state, rate, setpoint age, deadline
 misses (a command out later than ``deadline_s`` after its setpoint's stamp), drops. ``enabled``
@@ -53,7 +56,6 @@ class StrokeLoopNode(Node):
         self.publish_every = d('publish_every', 4, "publish_on 'setpoint': one command per this "
                                'many setpoints (the loop is slow: omega << slosh frequency; the '
                                'bridge holds a source\'s latest command)', 1, 100, read_only=True)
-        self._since_publish = 0
         if self.publish_on not in ('setpoint', 'timer'):
             raise ValueError(f"publish_on must be 'setpoint' or 'timer', got {self.publish_on!r}")
         case = load_case(case_name)
@@ -86,24 +88,24 @@ class StrokeLoopNode(Node):
             return
         self.position, self.velocity = msg.position, msg.velocity
         self.setpoint_rx = self._now()
-        if self.publish_on == 'setpoint':
-            self._since_publish += 1
-            if self._since_publish >= self.publish_every:
-                self._since_publish = 0
-                self._publish()
+        # which setpoints: fixed by their stamps (period index on the time grid), not by how
+        # many arrived or by the sender's counter (which counts from its own start)
+        period = math.floor(to_seconds(msg.header.stamp) * self.rate)
+        if self.publish_on == 'setpoint' and period % self.publish_every == 0:
+            self._publish(msg.header.stamp)
         self.monitor.record(to_seconds(msg.header.stamp), self._now(), time.monotonic() - t_start)
 
     def _on_timer(self):
         if self.setpoint_rx is not None and self._now() - self.setpoint_rx <= self.setpoint_timeout:
             self._publish()
 
-    def _publish(self):
+    def _publish(self, stamp=None):
         enabled = self.get_parameter('enabled').value
         a = self.loop.command(self.position, self.velocity) if enabled else 0.0
         if enabled and self.loop.saturated:
             self.counts['saturated'] += 1
         cmd = AccelerationCommand()
-        cmd.header.stamp = self.get_clock().now().to_msg()
+        cmd.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
         cmd.header.frame_id = topics.HEXAPOD_FRAME
         cmd.source = AccelerationCommand.SOURCE_STROKE_LOOP
         cmd.acceleration = float(a)
