@@ -1,6 +1,7 @@
 """./bench COMMAND: the bench's command line (see README.md).
 
   demo [--case C] [--scenario S] [--controller NAME|PATH] [--fluid M] [--seed N] [--json PATH]
+       [--clock sim|wall]      the standard scenario (default: simulated time, lockstep)
   test [pytest args]          the suite (unit, property and end-to-end tests)
   up [--case C] [--controller NAME]   start the graph in simulation and leave it running
   down                        stop what `up` started
@@ -19,7 +20,8 @@ import time
 
 from benchlib import env as benv
 from benchlib.graph import ProcessGroup, merge_overrides, node_specs, wire_overrides
-from benchlib.runs import bridge_limits, default_controller, graph_overrides, run_experiment
+from benchlib.runs import (CLOCKS, bridge_limits, default_controller, graph_overrides, rig_summary,
+                           run_experiment)
 
 ROOT = benv.ROOT
 UP_STATE = ROOT / 'runs' / 'up' / 'state.json'
@@ -32,12 +34,27 @@ def cmd_demo(args):
     args.controller = args.controller or default_controller(args.case)
     mcap_path = run_experiment(run_dir, case=args.case, scenario=args.scenario,
                                controller=args.controller, seed=args.seed, fluid=args.fluid,
-                               rate=args.rate)
+                               rate=args.rate, clock=args.clock)
     s = evaluate.series(evaluate.read_run(mcap_path))
     m = evaluate.metrics(s, bridge_limits())
+    rig = rig_summary(run_dir)
+    valid, reasons = evaluate.validity(m, s, rig)
     m.update(case=args.case, scenario=args.scenario, controller=args.controller, seed=args.seed,
-             fluid_model=args.fluid or 'default', run_dir=str(run_dir),
-             host_cpu_steal=evaluate.host_steal(run_dir))
+             fluid_model=args.fluid or 'default', clock=args.clock, valid=valid,
+             invalid_reasons=', '.join(reasons))
+    # wall-clock figures of this host: beside the run's figures, not in its metrics.json (which
+    # must be the same for the same inputs in simulated time); host.json has them
+    host = dict(run_dir=str(run_dir), host_cpu_steal=evaluate.host_steal(run_dir))
+    if args.clock == 'sim':
+        host.update(sim_speed=evaluate.sim_speed(s),
+                    **{k: rig.get(k) for k in ('lockstep_timeouts', 'lockstep_longest_wait_s',
+                                               'lockstep_total_wait_s', 'lockstep_waits',
+                                               'lockstep_stale', 'lockstep_duplicates')})
+        old = json.loads((run_dir / 'host.json').read_text()) if (run_dir / 'host.json').exists() else {}
+        (run_dir / 'host.json').write_text(json.dumps(evaluate.json_safe({**old, **host}),
+                                                      indent=2) + '\n')
+    else:
+        m.update(host)
     evaluate.plot(s, run_dir / 'test_figure.png',
                   f'{args.case}, {args.scenario}, controller {args.controller}')
     figures = ['test_figure.png']
@@ -60,14 +77,37 @@ def cmd_demo(args):
     (run_dir / 'metrics.json').write_text(json.dumps(evaluate.json_safe(m), indent=2) + '\n')
     if args.json:
         Path(args.json).write_text(json.dumps(evaluate.json_safe(m), indent=2) + '\n')
-    width = max(len(k) for k in m)
+    shown = {**m, **host}
+    width = max(len(k) for k in shown)
     print()
-    for k, v in m.items():
+    for k, v in shown.items():
         print(f'  {k:<{width}}  {v:.4g}' if isinstance(v, float) else f'  {k:<{width}}  {v}')
     print(f'\nrun directory: {run_dir} (metrics.json, {", ".join(figures)}, recording.mcap)')
-    print(f'RESULT cycles_to_10pct={m["cycles_to_10pct"]:.3f} max_stroke_m={m["max_stroke_m"]:.4f} '
-          f'peak_accel_mps2={m["peak_accel_mps2"]:.3f} open_loop_period_s={m["open_loop_period_s"]:.4f}')
-    return 0
+    print(result_line({**m, **host}, valid, reasons))
+    return 0 if valid else 2
+
+
+def _figure(value, fmt, missing):
+    """A RESULT figure: formatted, or a word that says why there is none (never a bare nan)."""
+    import math
+    if isinstance(value, (int, float)) and math.isfinite(value):
+        return format(value, fmt)
+    return missing
+
+
+def result_line(m, valid, reasons):
+    line = (f'RESULT cycles_to_10pct={_figure(m["cycles_to_10pct"], ".3f", "not_reached")} '
+            f'max_stroke_m={_figure(m["max_stroke_m"], ".4f", "none")} '
+            f'peak_accel_mps2={_figure(m["peak_accel_mps2"], ".3f", "none")} '
+            f'open_loop_period_s={_figure(m["open_loop_period_s"], ".4f", "not_measured")} '
+            f'valid={"true" if valid else "false"}')
+    if not valid:
+        line += f' reason={";".join(reasons)}'
+    if m.get('clock') == 'sim':
+        line += f' sim_speed={_figure(m.get("sim_speed"), ".2f", "unknown")}'
+    else:
+        line += ' clock=wall'
+    return line
 
 
 # --- up / down / inspection ----------------------------------------------------------------------
@@ -202,6 +242,9 @@ def main(argv=None):
     graph_options(q)
     q.add_argument('--scenario', default='standard', help='scenario name or path (default standard)')
     q.add_argument('--json', default=None, help='also write the metrics to this file')
+    q.add_argument('--clock', default='sim', choices=CLOCKS,
+                   help='sim (default): simulated time, the rig in lockstep with the graph, the '
+                        'same figures on any host; wall: real time (the rehearsal for the rig)')
     q.set_defaults(func=cmd_demo)
 
     q = sub.add_parser('up', help='start the graph in simulation and leave it running')

@@ -8,7 +8,7 @@ import numpy as np
 from slosh_model.scenario import cycles_to_fraction, period_from_crossings, settling_time
 
 WANTED = ('/sim/truth', '/hexapod/setpoint', '/experiment/events', '/controller/status',
-          '/force_sensor/wrench', '/slosh/estimate')
+          '/force_sensor/wrench', '/slosh/estimate', '/diagnostics')
 
 
 def _stamp(header):
@@ -37,6 +37,7 @@ def series(run):
         s['truth_' + f] = np.array([getattr(m, f) for m in truth])
     s['limit_violations'] = int(truth[-1].limit_violations) if truth else -1
     s['setpoints_received'] = int(truth[-1].setpoints_received) if truth else 0
+    s['truth_setpoints_received'] = np.array([m.setpoints_received for m in truth], dtype=float)
     sp = [m for _, m in run['/hexapod/setpoint']]
     s['sp_t'] = np.array([_stamp(m.header) for m in sp])
     for f in ('position', 'velocity', 'acceleration'):
@@ -52,7 +53,90 @@ def series(run):
     s['status_state'] = np.array([m.state for _, m in st])
     s['events'] = [(_stamp(m.header), m.phase, json.loads(m.detail or '{}'))
                    for _, m in run['/experiment/events']]
+    s['diagnostics'] = diagnostics_series(run.get('/diagnostics', []))
+    truth_log = np.array([t for t, _ in run['/sim/truth']])
+    s['truth_log_t'] = truth_log
     return s
+
+
+def diagnostics_series(messages):
+    """{node: [(stamp, {key: value text}), ...]} of the /diagnostics statuses of each node (the
+    node is the status name up to its colon), in stamp order."""
+    out = {}
+    for _, msg in messages:
+        for status in msg.status:
+            node = status.name.split(':')[0].strip()
+            out.setdefault(node, []).append((_stamp(msg.header),
+                                             {kv.key: kv.value for kv in status.values}))
+    for series in out.values():
+        series.sort(key=lambda item: item[0])
+    return out
+
+
+def counter_since(s, node, key, t):
+    """How much the diagnostics counter ``key`` of ``node`` grew after time ``t`` (from its last
+    report at or before ``t``, conservatively, to its last report)."""
+    series = s.get('diagnostics', {}).get(node, [])
+    if not series:
+        return 0
+    before = [v for stamp, v in series if stamp <= t]
+    start = _number(before[-1].get(key)) if before else 0.0
+    return int(_number(series[-1][1].get(key)) - start)
+
+
+def experiment_start(s):
+    for t, phase, _ in s['events']:
+        if phase == 'excitation':
+            return t
+    return s['truth_t'][0] if len(s['truth_t']) else 0.0
+
+
+def sim_speed(s):
+    """Simulated seconds per wall second from the excitation start to the end of the run (the
+    truth stream's stamps against the times the recorder got it); None without a recording."""
+    t, log = s['truth_t'], s.get('truth_log_t')
+    if log is None or len(t) < 2:
+        return None
+    run = t >= experiment_start(s)
+    if run.sum() < 2 or log[run][-1] <= log[run][0]:
+        return None
+    return float((t[run][-1] - t[run][0]) / (log[run][-1] - log[run][0]))
+
+
+def _number(text, default=0.0):
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return default
+
+
+def validity(m, s, rig=None):
+    """(valid, reasons): is the run's figure the controller's? Not if the wrench stream has
+    gaps, the rig stalled or (simulated time) its lockstep timed out, a command or a setpoint
+    reached its consumer after the step that needed it, the controller faded out on bad input
+    or the excitation did not start on time. ``rig``: the rig simulator's summary (counters)."""
+    reasons = []
+    if m.get('wrench_gaps'):
+        reasons.append(f'wrench_gaps={m["wrench_gaps"]}')
+    rig = rig or {}
+    t0 = experiment_start(s)       # what happened before (arming, tare) leaves nothing behind
+    t_end = max([t for t, phase, _ in s['events'] if phase == 'done'] or [math.inf])
+    timeouts = [t for t in rig.get('lockstep_timeout_times_s', []) if t0 <= t <= t_end]
+    if timeouts:
+        reasons.append(f'lockstep_timeouts={len(timeouts)}')
+    if rig.get('overruns') and rig.get('lockstep_answers') is None:
+        reasons.append(f'rig_overruns={rig["overruns"]}')
+    for node, key, name in (('command_bridge', 'late_commands', 'late_commands'),
+                            ('command_bridge', 'stalls', 'bridge_stalls'),
+                            ('slosh_estimator', 'late_setpoints', 'late_setpoints'),
+                            ('slosh_controller', 'fault_disengages', 'controller_faded_out')):
+        n = counter_since(s, node, key, t0)
+        if n:
+            reasons.append(f'{name}={n}')
+    for _, phase, detail in s['events']:
+        if phase == 'excitation' and detail.get('late_start'):
+            reasons.append(f'late_start={detail["late_start"]:.3f}s')
+    return not reasons, reasons
 
 
 GAP_S = 0.1    # s: where the estimator calls a wrench gap (MAX_GAP_STEPS = 20 periods of 5 ms)
@@ -75,6 +159,23 @@ def host_steal(run_dir):
         return None
 
 
+def until(s, t_end):
+    """The series up to ``t_end`` (the scenario's end: what the graph does while the bench tears
+    it down is not the run's)."""
+    out = dict(s)
+    for prefix, stamps in (('truth_', 'truth_t'), ('sp_', 'sp_t'), ('wrench_', 'wrench_t'),
+                           ('est_', 'est_t')):
+        keep = s[stamps] <= t_end
+        for key, value in s.items():
+            if key.startswith(prefix) and isinstance(value, np.ndarray) and len(value) == len(keep):
+                out[key] = value[keep]
+    keep = s['truth_t'] <= t_end
+    if len(s['truth_t']):
+        out['setpoints_received'] = (int(s['truth_setpoints_received'][keep][-1]) if keep.any()
+                                     else 0)
+    return out
+
+
 def metrics(s, limits=None):
     """The run's figures. limits: dict stroke/velocity/acceleration of the bridge, for checks."""
     ev = {phase: (t, d) for t, phase, d in s['events']}
@@ -83,6 +184,8 @@ def metrics(s, limits=None):
     for needed in ('free_motion', 'control'):
         if needed not in ev:
             raise RuntimeError(f'the recording has no {needed!r} event: the run did not get there')
+    if 'done' in ev:
+        s = until(s, ev['done'][0])
     t, amp, disp = s['truth_t'], s['truth_slosh_amplitude'], s['truth_slosh_displacement']
     t_free = ev['free_motion'][0]
     t_engage = float(ev['control'][1].get('engaged_since') or ev['control'][0])
@@ -93,6 +196,13 @@ def metrics(s, limits=None):
     cycles = cycles_to_fraction(t, amp, t_engage, period)
     settle, _ = settling_time(t, amp, t_engage)
     control = t >= t_engage
+    # counts and times from the excitation start (not from the first recorded sample: how long
+    # the start-up took is the host's, not the run's)
+    t_start = ev['excitation'][0] if 'excitation' in ev else t[0]
+    run = s['sp_t'] >= t_start
+    after = t >= t_start
+    received = (s['setpoints_received'] - s['truth_setpoints_received'][after][0]
+                if after.any() else s['setpoints_received'])
     m = {
         'open_loop_period_s': period,
         'slosh_amplitude_after_excitation_m': a_free_start,
@@ -106,9 +216,9 @@ def metrics(s, limits=None):
         'peak_accel_mps2': float(np.max(np.abs(s['sp_acceleration']))) if len(s['sp_acceleration']) else float('nan'),
         'peak_velocity_mps': float(np.max(np.abs(s['sp_velocity']))) if len(s['sp_velocity']) else float('nan'),
         'rig_limit_violations': s['limit_violations'],
-        'setpoints_received_by_rig': s['setpoints_received'],
-        'setpoints_published': int(len(s['sp_t'])),
-        't_engage_s': t_engage - t[0],
+        'setpoints_received_by_rig': int(received),
+        'setpoints_published': int(np.sum(run)),
+        't_engage_s': t_engage - t_start,
         'wrench_gaps': wrench_gaps(s['wrench_t']),
     }
     if limits:

@@ -20,7 +20,8 @@ SPEC (JSON): {"fault": kind, "fault_at": s after engage, "observe": s after the 
   disengaged) every file of ``files``: each must be refused and the controller stay.
 
 Relay and fault topics are derived from ``slosh_common.topics`` (RELAY_* below); nothing else
-names a topic here. Times are ROS time (= wall clock here).
+names a topic here. Times are ROS time: the wall clock, or with ``use_sim_time`` in the spec
+the graph's simulated clock; a rig fault is then scheduled in the rig at its simulated instant.
 """
 from collections import deque
 import json
@@ -100,7 +101,10 @@ def malformed_datagrams(kind, count, seed=0):
 
 class Injector(Node):
     def __init__(self, spec, spec_path=None):
-        super().__init__('fault_injector')
+        from rclpy.parameter import Parameter as NodeParameter
+        # simulated time: the schedule (fault_at, observe) runs on the graph's /clock
+        super().__init__('fault_injector', parameter_overrides=[NodeParameter(
+            'use_sim_time', NodeParameter.Type.BOOL, bool(spec.get('use_sim_time', False)))])
         self.spec = spec
         self.spec_path = spec_path
         self.kind = spec['fault']
@@ -264,7 +268,8 @@ class Injector(Node):
         return False
 
     # --- the fault -----------------------------------------------------------------------------
-    def inject(self):
+    def inject(self, start=None):
+        """The fault, now (``start``: a rig fault scheduled at that ROS time, set ahead)."""
         spec, kind = self.spec, self.kind
         self.fault_time = self.now()
         if kind == 'kill':
@@ -279,9 +284,13 @@ class Injector(Node):
                                            f'controller commands delayed {spec.get("delay", 0.05) * 1e3:.0f} ms'))
         elif kind == 'rig_fault':
             client = self.create_client(SetParameters, '/rig_sim/set_parameters')
-            p = Parameter(name=spec['parameter'], value=ParameterValue(
-                type=ParameterType.PARAMETER_DOUBLE, double_value=float(spec['value'])))
-            answer = self.call(client, SetParameters.Request(parameters=[p]))
+            params = [Parameter(name=spec['parameter'], value=ParameterValue(
+                type=ParameterType.PARAMETER_DOUBLE, double_value=float(spec['value'])))]
+            if start is not None:     # simulated time: the rig starts it at that very tick
+                params.insert(0, Parameter(name='fault.start_time', value=ParameterValue(
+                    type=ParameterType.PARAMETER_DOUBLE, double_value=float(start))))
+                self.fault_time = start
+            answer = self.call(client, SetParameters.Request(parameters=params))
             ok = bool(answer and answer.results and answer.results[0].successful)
             self.result['parameter_set'] = ok
             self.note(f'rig_sim {spec["parameter"]} = {spec["value"]}: '
@@ -378,9 +387,12 @@ def main(argv=None):
         else:
             node.result['engaged_since'] = node.engaged_since
             t_fault = node.engaged_since + float(spec.get('fault_at', 2.0))
+            if spec.get('use_sim_time') and node.kind == 'rig_fault':
+                node.inject(start=t_fault)      # scheduled in the rig: exactly at t_fault
             while node.now() < t_fault:
                 time.sleep(0.005)
-            node.inject()
+            if not (spec.get('use_sim_time') and node.kind == 'rig_fault'):
+                node.inject()
             node.result['fault_time'] = node.fault_time
             t_end = node.fault_time + float(spec.get('observe', 8.0))
             while node.now() < t_end:

@@ -41,7 +41,7 @@ import yaml
 from benchlib import env as benv
 from benchlib.fault_injector import RELAY_COMMAND, RELAY_WRENCH
 from benchlib.graph import ProcessGroup, free_udp_ports, merge_overrides, node_specs, wire_overrides
-from benchlib.runs import default_controller, graph_overrides
+from benchlib.runs import default_controller, graph_overrides, sim_time_overrides
 from slosh_common import topics
 
 REST_VELOCITY = 0.01       # m/s: the platform is at rest below this (the stroke loop recentres
@@ -189,13 +189,16 @@ def run_fault(fault, run_dir, opts, say):
     control = opts.fault_at + opts.observe + (3.0 if fault.kind == 'bad_file' else 1.0)
     scenario = scenario_file(run_dir / 'scenario.yaml', opts.free_motion, control, opts.cycles)
     controller = opts.controller or default_controller(opts.case)
+    sim = getattr(opts, 'clock', 'wall') == 'sim'
     overrides = merge_overrides(
         graph_overrides(opts.case, controller, opts.seed, None, None, str(scenario), run_dir.name),
-        wire_overrides(ports), fault.overrides)
+        wire_overrides(ports), sim_time_overrides(run_dir) if sim else None,
+        # a killed or starved node answers no more: do not wait long for it each period
+        {'rig_sim': {'lockstep_timeout_s': 0.25}} if sim else None, fault.overrides)
     specs = node_specs(use_sim=True, experiment=True, overrides=overrides, remaps=fault.remaps)
     spec = dict(fault.spec, fault=fault.kind, name=fault.name, fault_at=opts.fault_at,
                 observe=opts.observe, seed=opts.seed, ready_file=str(run_dir / 'injector.ready'),
-                result_file=str(run_dir / 'injector.json'))
+                result_file=str(run_dir / 'injector.json'), use_sim_time=sim)
     if fault.kind == 'flood':
         spec['port'] = dict(lcel=ports[0], hxsp=ports[1], hxfb=ports[2])[fault.spec['port_kind']]
     if fault.kind == 'bad_file':
@@ -228,6 +231,8 @@ def run_fault(fault, run_dir, opts, say):
             spec['pid'] = group.pids()['sequencer']
             injector_spec.write_text(json.dumps(spec, indent=1))
         budget = 60.0 + 20.0 + opts.free_motion + control + 30.0
+        if sim:       # as fast as the graph answers: bounded by the lockstep time-outs
+            budget = 120.0 + 20.0 * (budget - 50.0)
         deadline = time.monotonic() + budget
         while True:
             dead = group.dead()
@@ -549,6 +554,9 @@ def main(argv=None):
                    help="DDS transport: the graph's (graph.yaml environment: UDPv4 only) or "
                         "Fast DDS's default with shared memory, to reproduce the stall a "
                         'SIGKILLed peer causes through it')
+    p.add_argument('--clock', choices=('wall', 'sim'), default='wall',
+                   help="wall (default): real time; sim: simulated time, the rig in lockstep "
+                        'with the graph, rig faults scheduled at their simulated instant')
     p.add_argument('--retries', type=int, default=1,
                    help='runs again a run that never got to its fault (default 1)')
     p.add_argument('--json', default=None, help='also write the rows to this file')

@@ -45,19 +45,55 @@ def graph_overrides(case='600L', controller=None, seed=1, fluid=None, rate=None,
     return o
 
 
+# Simulated time: the run starts at a fixed simulated instant, so that its course does not
+# depend on how long the start-up (arming, tare: service calls, wall-clock time) took; the load
+# cells are quiet before NOISE_START_S (a tare at any instant before it sees the same samples)
+SIM_EPOCH_S = 1.0          # s, simulated time of the rig's tick 0
+SIM_START_S = 15.0         # s of rig time: the excitation starts
+SIM_NOISE_START_S = 14.0    # s of rig time: the cell noise starts
+LOCKSTEP_TIMEOUT_S = 2.0   # s (wall) the rig waits for the loop's answer before it moves on
+CLOCKS = ('sim', 'wall')
+
+
+def sim_time_overrides(run_dir):
+    """Parameters of a run in simulated time: every node on /clock (use_sim_time), the rig in
+    lockstep, the start at a fixed simulated instant."""
+    return {'*': {'use_sim_time': True},
+            'rig_sim': {'use_sim_time': False, 'clock': 'sim',
+                        'lockstep_timeout_s': LOCKSTEP_TIMEOUT_S,
+                        'noise_start_s': SIM_NOISE_START_S,
+                        'summary_file': str(run_dir / 'rig_summary.json')},
+            'sequencer': {'start_time': SIM_EPOCH_S + SIM_START_S}}
+
+
+def rig_summary(run_dir):
+    """The rig simulator's counters written at its shutdown (``rig_summary.json``), or {}."""
+    try:
+        return json.loads((run_dir / 'rig_summary.json').read_text())
+    except (OSError, ValueError):
+        return {}
+
+
 def run_experiment(run_dir, case='600L', scenario='standard', controller=None, seed=1, fluid=None,
-                   rate=None, quiet=False, extra_overrides=None):
-    """Run the scenario; returns the path of the MCAP recording. Raises RuntimeError naming what
-    went wrong (a node that died, a sequencer that failed, a time-out)."""
+                   rate=None, quiet=False, extra_overrides=None, clock='sim'):
+    """Run the scenario (``clock`` 'sim': simulated time, lockstep; 'wall': real time); returns
+    the path of the MCAP recording. Raises RuntimeError naming what went wrong (a node that
+    died, a sequencer that failed, a time-out)."""
     from slosh_model.scenario import load_scenario
     from slosh_model.plant_case import load_case
+    if clock not in CLOCKS:
+        raise ValueError(f'clock must be one of {", ".join(CLOCKS)}, got {clock!r}')
     sc = load_scenario(scenario, load_case(case))
     budget = sc.excitation.duration + sc.free_motion + sc.control + 60.0
+    if clock == 'sim':   # as slow as the fluid model makes it; the lockstep time-outs bound it
+        budget = 120.0 + 20.0 * (budget - 60.0 + SIM_START_S)
     run_dir.mkdir(parents=True, exist_ok=True)
     domain = benv.pick_domain_id()
     mcap_path = run_dir / 'recording.mcap'
     overrides = merge_overrides(graph_overrides(case, controller, seed, fluid, rate, scenario,
-                                                run_dir.name), wire_overrides(), extra_overrides)
+                                                run_dir.name), wire_overrides(),
+                                sim_time_overrides(run_dir) if clock == 'sim' else None,
+                                extra_overrides)
     specs = node_specs(use_sim=True, experiment=True, overrides=overrides)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     logs = run_dir / 'logs'

@@ -1,0 +1,47 @@
+"""Compare the metrics (to 1e-9) and the recorded /sim/truth (from the excitation start to the
+scenario's end) of two runs:  python tools/compare_runs.py RUN_A RUN_B  (exit 0: the same)."""
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from benchlib import evaluate
+from benchlib.runs import bridge_limits
+
+
+def figures(run_dir):
+    s = evaluate.series(evaluate.read_run(Path(run_dir) / 'recording.mcap'))
+    m = evaluate.metrics(s, bridge_limits())
+    ev = {phase: t for t, phase, _ in s['events']}
+    keep = (s['truth_t'] >= ev['excitation']) & (s['truth_t'] <= ev.get('done', math.inf))
+    truth = np.column_stack([s['truth_t'][keep]] + [s[k][keep] for k in sorted(s)
+                                                     if k.startswith('truth_') and k != 'truth_t'
+                                                     and k != 'truth_log_t'
+                                                     and len(s[k]) == len(keep)])
+    return m, truth
+
+
+def main(a, b):
+    (ma, ta), (mb, tb) = figures(a), figures(b)
+    worst, differ = 0.0, []
+    for k in sorted(set(ma) | set(mb)):
+        va, vb = ma.get(k), mb.get(k)
+        if isinstance(va, float) and isinstance(vb, float):
+            d = abs(va - vb) if not (math.isnan(va) and math.isnan(vb)) else 0.0
+            worst = max(worst, d)
+            if d > 1e-9:
+                differ.append(f'{k}: {va!r} vs {vb!r}')
+        elif va != vb:
+            differ.append(f'{k}: {va!r} vs {vb!r}')
+    same_truth = ta.shape == tb.shape and np.array_equal(ta, tb)
+    print(f'metrics: {len(ma)} figures, largest difference {worst:.3g}'
+          + (f'; differ: {differ}' if differ else ''))
+    print(f'/sim/truth: {ta.shape[0]} vs {tb.shape[0]} samples from the excitation start, '
+          + ('bit for bit the same' if same_truth else
+             f'max difference {np.max(np.abs(ta - tb)) if ta.shape == tb.shape else "shape"}'))
+    return 0 if not differ and same_truth else 1
+
+
+if __name__ == '__main__':
+    sys.exit(main(*sys.argv[1:3]))
