@@ -205,3 +205,16 @@ def test_server_times_out_a_missing_answer_and_reports_it(lockstep_rig):
     assert c['lockstep_timeouts'] >= 1
     assert c['lockstep_longest_wait_s'] >= 0.4
     assert _wait_for(lambda: server.lockstep.unlocked_ticks > 0)   # then moves on, counted
+
+
+def test_a_fault_scheduled_in_simulated_time_acts_from_its_tick():
+    cfg = ServerConfig(lockstep_period_ticks=PERIOD, sim_epoch_s=1.0)
+    server = RigServer(Rig(load_case('600L'), RigConfig(noise=0.0, cell_offset=0.0)), cfg)
+    server.set_fault('nan_burst', 0.010, start=1.020)      # set at 1.000 s: from tick 20 on
+    active = []
+    for _ in range(40):
+        server.tick_lockstep()
+        active.append(server.fault_active('nan_burst'))
+    ticks = [k + 1 for k, on in enumerate(active) if on]
+    assert ticks == list(range(20, 30))                     # [1.020, 1.030) s: ten ticks
+    assert server.fault_ticks['nan_burst'] == 10
