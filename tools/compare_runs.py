@@ -15,10 +15,13 @@ def figures(run_dir):
     m = evaluate.metrics(s, bridge_limits())
     ev = {phase: t for t, phase, _ in s['events']}
     keep = (s['truth_t'] >= ev['excitation']) & (s['truth_t'] <= ev.get('done', math.inf))
-    truth = np.column_stack([s['truth_t'][keep]] + [s[k][keep] for k in sorted(s)
-                                                     if k.startswith('truth_') and k != 'truth_t'
-                                                     and k != 'truth_log_t'
-                                                     and len(s[k]) == len(keep)])
+    columns = [s['truth_t'][keep]]
+    for k in sorted(s):
+        if k.startswith('truth_') and k not in ('truth_t', 'truth_log_t') and len(s[k]) == len(keep):
+            v = s[k][keep]
+            # the rig's setpoint counter counts the start-up too: from the excitation start
+            columns.append(v - v[0] if k == 'truth_setpoints_received' else v)
+    truth = np.column_stack(columns)
     return m, truth
 
 
