@@ -18,7 +18,8 @@ and the tests all drive this core. One ``step()``:
 
    For the linear model this is the paper's eq. 3: ``Fx = m_r a - k Delta - c Delta'``;
 4. the six cell forces follow from ``LoadCellGeometry.forces(wrench)``, plus a per-cell offset
-   (drawn once) and white noise, both from a seeded ``numpy.random.Generator``.
+   (drawn once) and white noise, both from a seeded ``numpy.random.Generator`` (one row per
+   tick, drawn from the start; the noise is added from ``noise_start_s`` of rig time on).
 
 The simulated plant is ``case.truth()`` (the case's ``truth_deviation`` applied), unless
 ``truth=False`` is asked (the batch simulation passes its own perturbed plants). The structural

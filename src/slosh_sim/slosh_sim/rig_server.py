@@ -34,6 +34,12 @@ the referee of the fault campaign):
   fault (sequence and sample time still advance);
 - ``feedback_loss``: no HXFB datagrams.
 A tick that runs more than one period after its scheduled instant counts as a deadline miss.
+
+Simulated time (``lockstep_period_ticks`` > 0, ``run_lockstep``): the rig's tick count is the
+clock (sim time = ``sim_epoch_s`` + ticks * dt, in the LCEL and HXFB stamps and the node's
+/clock), and the loop advances only as the graph answers (``lockstep.Lockstep``): a setpoint acts
+at once at the present rig time, valid at its stamp; one whose ``source_sample_time`` is a block
+end answers that block. Faults are then scheduled on the simulated clock.
 """
 from collections import deque
 from dataclasses import dataclass
