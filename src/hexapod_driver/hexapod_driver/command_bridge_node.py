@@ -49,7 +49,7 @@ from hexapod_driver import wire
 from hexapod_driver.bridge_core import (STATE_ARMED, STATE_EMERGENCY_STOP, STATE_HOLDING, STATE_NAMES,
                                         STATE_WAITING_FOR_RIG, BridgeCore, SafetyParameters)
 from hexapod_driver.bridge_params import PARAMETERS
-from hexapod_driver.command_shaper import ShaperParameters
+from hexapod_driver.command_shaper import SOURCE_EXCITATION, SOURCE_STROKE_LOOP, ShaperParameters
 from slosh_common.diagnostics import Diagnostics
 from slosh_common.params import declare_all
 from slosh_common.stamps import stamp_ok, to_seconds, to_time
@@ -77,6 +77,7 @@ class CommandBridgeNode(LifecycleNode):
                       return_acceleration=p['return_acceleration'])
         self.watchdog_periods = p['watchdog_periods']
         max_catch_up_s, max_stall_s = p['max_catch_up_s'], p['max_stall_s']
+        source_lag = p['source_lag_periods']
         dt = 1.0 / self.control_rate
         safety = SafetyParameters(
             command_timeout=p['command_timeout_periods'] * dt,
@@ -95,7 +96,9 @@ class CommandBridgeNode(LifecycleNode):
         self.dt = self.params.dt
         self.core = BridgeCore(self.params, safety, self.watchdog_periods,
                                max(1, round(max_catch_up_s / self.dt)), frame_id=self.frame_id,
-                               max_stall=max(max_stall_s, max_catch_up_s))
+                               max_stall=max(max_stall_s, max_catch_up_s),
+                               source_lag={SOURCE_STROKE_LOOP: source_lag * self.dt,
+                                           SOURCE_EXCITATION: source_lag * self.dt})
         self._lock = threading.RLock()
         self._lifecycle = 'unconfigured'
         self.sent = 0
@@ -293,15 +296,9 @@ class CommandBridgeNode(LifecycleNode):
 
     # ---- sending, state -------------------------------------------------------------------
     def _send(self, setpoints):
+        # the graph gets the setpoint (estimator: applied acceleration) before the rig does:
+        # the rig's next samples, and the wrench made from them, come after it
         for sp in setpoints:
-            try:
-                data = wire.encode_setpoint(sp.sequence, sp.stamp, sp.position, sp.velocity,
-                                            sp.acceleration, sp.source_sample_time)
-                self.tx.sendto(data, (self.rig_address, self.rig_port))
-                self.sent += 1
-            except (OSError, AttributeError, wire.DatagramError) as error:
-                self.send_errors += 1
-                self.fb_last_error = f'send: {error}'
             msg = HexapodSetpoint()
             msg.header.stamp = to_time(sp.stamp)
             msg.header.frame_id = self.frame_id
@@ -316,6 +313,14 @@ class CommandBridgeNode(LifecycleNode):
                 self.setpoint_pub.publish(msg)
             except Exception:  # noqa: BLE001 - the context goes away at shutdown: keep braking
                 self.publish_errors += 1
+            try:
+                data = wire.encode_setpoint(sp.sequence, sp.stamp, sp.position, sp.velocity,
+                                            sp.acceleration, sp.source_sample_time)
+                self.tx.sendto(data, (self.rig_address, self.rig_port))
+                self.sent += 1
+            except (OSError, AttributeError, wire.DatagramError) as error:
+                self.send_errors += 1
+                self.fb_last_error = f'send: {error}'
 
     def _after(self, publish=False):
         """Log and publish the state changes the core recorded (``publish``: publish the state
@@ -431,10 +436,10 @@ class CommandBridgeNode(LifecycleNode):
             if not self.core.feedback(fb, self._now()):
                 return
         self.fb_received += 1
-        mono = time.monotonic()
-        if mono - self._fb_published_at < 0.999 / self.feedback_max_rate:
+        now = self._now()
+        if 0.0 <= now - self._fb_published_at < 0.999 / self.feedback_max_rate:
             return
-        self._fb_published_at = mono
+        self._fb_published_at = now
         self.fb_published += 1
         msg = HexapodFeedback()
         msg.header.stamp = to_time(fb.time)
@@ -539,6 +544,7 @@ class CommandBridgeNode(LifecycleNode):
         with self._lock:
             if self.core.configured and not self.core.finalized:
                 self.core.disarm(self._now(), 'shutting down')
+        # on the wall clock: at shutdown a simulated clock may have stopped with its simulator
         deadline = time.monotonic() + self.shutdown_stop_timeout
         while (self._io_thread is not None and not self.core.at_rest
                and time.monotonic() < deadline):

@@ -221,17 +221,19 @@ class ControllerCore:
         self.last_estimate_stamp = stamp
         self.last_input = force if valid else None
         self.watchdog_active = False
-        out, fired = self._advance(force, valid, now)
+        out, fired = self._advance(force, valid, stamp)
         self.last_step_time = now
         self.counts['commands'] += 1
         return Step(_finite_or_zero(out), engaged_now or fired)
 
-    def _advance(self, force, valid, now):
-        """One controller period: engage logic, controller step. (command, engaged now)."""
+    def _advance(self, force, valid, when):
+        """One controller period: engage logic, controller step. (command, engaged now).
+        ``when``: the engage instant if it engages (the estimate's sample time, so that the
+        record does not depend on when the message was handled)."""
         fired = False
         if self.logic.update(force, valid) and self.ctl is not None:
             self.ctl.engage()
-            self.engaged_since = now
+            self.engaged_since = when
             self.counts['engages'] += 1
             self.last_disengage_reason = ''
             self._say('info', f'engaged ({self.logic.reason})')

@@ -216,14 +216,18 @@ class InputChecks:
         self.acceleration = 0.0          # its acceleration
         self.counts = dict(wrenches=0, non_finite=0, out_of_range=0, stale=0, future=0,
                            frozen=0, wrong_frame=0, implausible=0, out_of_order=0, gaps=0,
-                           no_setpoint=0, setpoints=0, bad_setpoints=0)
+                           no_setpoint=0, setpoints=0, bad_setpoints=0, late_setpoints=0)
 
-    def setpoint(self, acceleration, frame_id, now):
-        """An applied setpoint; True if taken (finite, in the expected frame)."""
+    def setpoint(self, acceleration, frame_id, now, stamp=None):
+        """An applied setpoint (``stamp``: its time, if known); True if taken (finite, in the
+        expected frame). One stamped at or before the newest wrench is counted late: that
+        wrench was estimated without it."""
         self.counts['setpoints'] += 1
         if not _finite(acceleration) or (self.setpoint_frame and frame_id != self.setpoint_frame):
             self.counts['bad_setpoints'] += 1
             return False
+        if stamp is not None and self.last_stamp is not None and stamp <= self.last_stamp:
+            self.counts['late_setpoints'] += 1
         self.acceleration = float(acceleration)
         self.setpoint_rx = now
         return True

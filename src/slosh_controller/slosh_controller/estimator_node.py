@@ -59,8 +59,10 @@ class EstimatorNode(Node):
         self.last_valid = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.pub = qos.publisher(self, topics.SLOSH_ESTIMATE)
-        qos.subscription(self, topics.WRENCH, self._on_wrench)
+        # the setpoint subscription first: when a setpoint and the wrench after it are both
+        # waiting, the executor takes the setpoint first
         qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
+        qos.subscription(self, topics.WRENCH, self._on_wrench)
         self.diagnostics = Diagnostics(self, 'slosh_estimator: slosh force estimate', case.name)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
         self.get_logger().info(
@@ -84,7 +86,8 @@ class EstimatorNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_setpoint(self, msg):
-        self.checks.setpoint(msg.acceleration, msg.header.frame_id, self._now())
+        self.checks.setpoint(msg.acceleration, msg.header.frame_id, self._now(),
+                             to_seconds(msg.header.stamp))
 
     def _on_wrench(self, msg):
         t_start = time.monotonic()

@@ -28,6 +28,9 @@ PARAMETERS = table(
               'service up)', 1.0, 600.0),
     ParamSpec('engage_timeout', 5.0, 's to wait for the controller to engage after the request',
               0.1, 60.0),
+    ParamSpec('start_time', 0.0, 'ROS time (s) at which the excitation starts, once the graph is '
+              'armed and tared (0: as soon as it is); a later start is logged as such (event '
+              'detail "late_start")', 0.0, 2.0 ** 31),
     ParamSpec('tare', True, 'zero the load cells before the excitation (the liquid is at rest '
               'then)'),
     ParamSpec('arm', True, 'arm the managed drivers (lifecycle configure + activate) before the '
@@ -101,6 +104,13 @@ class Sequencer(Node):
         self.exit_code = 1
 
     def _start_excitation(self, **detail):
+        start = self.get_parameter('start_time').value
+        if start > 0.0 and self._now() < start - 1e-9:
+            if self.phase != 'ready':
+                self._enter('ready', start_time=start, **detail)
+            return
+        if start > 0.0 and self._now() > start + 0.5 / self.rate:
+            detail['late_start'] = self._now() - start
         if self.setpoint_sub is not None:
             self.destroy_subscription(self.setpoint_sub)
             self.setpoint_sub = None
@@ -184,6 +194,8 @@ class Sequencer(Node):
                     self._start_excitation(tare=answer.message)
             elif elapsed > 10.0:
                 self._fail('the force sensor did not answer the tare request within 10 s')
+        elif self.phase == 'ready':
+            self._start_excitation()
         elif self.phase == 'excitation':
             if elapsed < sc.excitation.duration:
                 self._command(sc.excitation.acceleration(elapsed))
