@@ -16,7 +16,8 @@ pytestmark = pytest.mark.e2e
 def campaign(tmp_path_factory):
     out = tmp_path_factory.mktemp('faults')
     code = faults.main(['--only', 'frozen_sensor,kill_slosh_estimator', '--out', str(out),
-                        '--cycles', '3', '--free-motion', '2', '--fault-at', '1.5', '--observe', '5'])
+                        '--cycles', '3', '--free-motion', '2', '--fault-at', '1.5',
+                        '--observe', '5'])
     summary = json.loads((out / 'faults.json').read_text())
     return code, {r['fault']: r for r in summary['rows']}, summary
 
@@ -70,5 +71,6 @@ def test_reports_are_judged_from_diagnostics_values_not_wording():
     assert all(faults._evidence(keyed, r) is not None for r in frozen.reported)
     assert faults._summary(keyed, frozen).startswith('slosh_estimator: frozen_sensor=True')
     latency = faults.Expect('rig_sim', 'latency_p50_ms', '>=', 50.0)
-    assert latency.holds({'latency_p50_ms': '50.0'}) and not latency.holds({'latency_p50_ms': '49.9'})
+    assert latency.holds({'latency_p50_ms': '50.0'})
+    assert not latency.holds({'latency_p50_ms': '49.9'})
     assert not latency.holds({'latency_p50_ms': 'n/a'}) and not latency.holds({})

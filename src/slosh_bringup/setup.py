@@ -18,7 +18,8 @@ setup(
     zip_safe=True,
     maintainer='Slosh bench team',
     maintainer_email='bench@slosh-bench.org',
-    description='Bring-up of the slosh bench: the node graph, its launch file and the shared, rig and simulation parameter files',
+    description=('Bring-up of the slosh bench: the node graph, its launch file and the shared, '
+                 'rig and simulation parameter files'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [],

@@ -19,7 +19,8 @@ setup(
     zip_safe=True,
     maintainer='Slosh bench team',
     maintainer_email='bench@slosh-bench.org',
-    description='Slosh estimator, slosh controller (mu / fixed-order / first files), stroke loop and sequencer nodes',
+    description=('Slosh estimator, slosh controller (mu / fixed-order / first files), '
+                 'stroke loop and sequencer nodes'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

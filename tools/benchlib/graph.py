@@ -27,7 +27,8 @@ def load_graph():
 def graph_environment():
     """The graph's process environment (graph.yaml ``environment``: the DDS transport); a value
     set in this process's environment wins, as in the launch file."""
-    return {k: os.environ.get(k, str(v)) for k, v in (load_graph().get('environment') or {}).items()}
+    environment = load_graph().get('environment') or {}
+    return {k: os.environ.get(k, str(v)) for k, v in environment.items()}
 
 
 @dataclass

@@ -18,14 +18,15 @@ time-optimal, jerk-limited, deadbeat stop of velocity and acceleration, ignoring
 is *safe* when following that law from it reaches rest without leaving the limits. If the present
 state is safe, the law's own next acceleration leads to a safe state (its trajectory from there is
 the tail of the same trajectory), and it respects the magnitude and rate limits, so a safe choice
-always exists; the shaper picks the one closest to the NL block's output (bisection between the two).
+always exists; the shaper picks the one closest to the NL block's output (bisection between the
+two).
 The initial state (at rest inside the stroke) is safe, so by induction every state is. Position
 extremes inside a step (velocity crossing zero) are checked too.
 
 Controlled stop (``controlled_stop()``): sources are ignored and the braking law is applied: the
 hexapod decelerates within the acceleration and jerk limits to zero velocity without crossing the
-stroke; with ``return_to_centre`` it then moves slowly (``return_velocity``, ``return_acceleration``)
-back to 0. ``resume()`` goes back to following the sources.
+stroke; with ``return_to_centre`` it then moves slowly (``return_velocity``,
+``return_acceleration``) back to 0. ``resume()`` goes back to following the sources.
 
 No rclpy here.
 """
@@ -71,15 +72,18 @@ class ShaperParameters:
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-                raise ValueError(f'shaper parameter {f.name} must be a finite number, got {value!r}')
+            if (not isinstance(value, (int, float)) or isinstance(value, bool)
+                    or not math.isfinite(value)):
+                raise ValueError(f'shaper parameter {f.name} must be a finite number, '
+                                 f'got {value!r}')
             if value <= 0:
                 raise ValueError(f'shaper parameter {f.name} must be > 0, got {value!r}')
         if self.return_velocity > self.velocity:
-            raise ValueError(f'return_velocity {self.return_velocity} exceeds the velocity limit {self.velocity}')
+            raise ValueError(f'return_velocity {self.return_velocity} exceeds the velocity limit '
+                             f'{self.velocity}')
         if self.return_acceleration > self.acceleration:
-            raise ValueError(f'return_acceleration {self.return_acceleration} exceeds the acceleration '
-                             f'limit {self.acceleration}')
+            raise ValueError(f'return_acceleration {self.return_acceleration} exceeds the '
+                             f'acceleration limit {self.acceleration}')
 
     @property
     def max_delta(self):
@@ -149,13 +153,15 @@ class CommandShaper:
     def __init__(self, params=None, position=0.0):
         self.params = params or ShaperParameters()
         if not (math.isfinite(position) and abs(position) <= self.params.stroke):
-            raise ValueError(f'initial position {position!r} is outside the stroke +-{self.params.stroke}')
+            raise ValueError(f'initial position {position!r} is outside the stroke '
+                             f'+-{self.params.stroke}')
         p = self.params
         # steps the braking law needs at most: ramp +-A -> -+A, cross +-V at A, ramp back, slack
         self._max_brake_steps = int(3 * p.acceleration / p.max_delta
                                     + 2 * p.velocity / (p.acceleration * p.dt)) + 20
         # keep the envelope's rounding margin (1e-9 m) inside the stroke
-        self.x = max(-(p.stroke - _POSITION_MARGIN), min(p.stroke - _POSITION_MARGIN, float(position)))
+        self.x = max(-(p.stroke - _POSITION_MARGIN),
+                     min(p.stroke - _POSITION_MARGIN, float(position)))
         self.v = 0.0
         self.a = 0.0
         self.mode = MODE_RUN
@@ -165,7 +171,8 @@ class CommandShaper:
         self.envelope_fallbacks = 0   # states found unsafe (never expected); braking applied
         self.hard_clamps = 0          # outputs clamped as a last resort (never expected)
         self.steps = 0
-        self.limit_counts = {LIMIT_ACCELERATION: 0, LIMIT_JERK: 0, LIMIT_VELOCITY: 0, LIMIT_STROKE: 0}
+        self.limit_counts = {LIMIT_ACCELERATION: 0, LIMIT_JERK: 0, LIMIT_VELOCITY: 0,
+                             LIMIT_STROKE: 0}
         self.last = ShaperOutput(self.x, 0.0, 0.0, 0.0, LIMIT_NONE, self.mode)
 
     # ---- inputs ---------------------------------------------------------------------------
@@ -201,7 +208,8 @@ class CommandShaper:
     def controlled_stop(self, return_to_centre=False):
         """Brake to rest within the limits; then (optionally) return slowly to the centre."""
         self._return_after_stop = bool(return_to_centre)
-        if self.mode in (MODE_RUN, MODE_RETURNING) or (self.mode == MODE_STOPPED and return_to_centre):
+        if (self.mode in (MODE_RUN, MODE_RETURNING)
+                or (self.mode == MODE_STOPPED and return_to_centre)):
             self.mode = MODE_STOPPING
 
     def return_to_centre(self):
@@ -271,7 +279,8 @@ class CommandShaper:
                 # x_end = x + (n+1) v dt + dt^2 sum_j alpha_j (n - j + 1/2)
                 m = abs(a_star)
                 travel = (n + 1) * v * dt + math.copysign(
-                    dt * dt * (m * (n + 1) ** 2 / 2.0 - d * n * (n + 1) * (2 * n + 1) / 12.0), a_star)
+                    dt * dt * (m * (n + 1) ** 2 / 2.0 - d * n * (n + 1) * (2 * n + 1) / 12.0),
+                    a_star)
                 return 0 if abs(x + travel) <= stroke else LIMIT_STROKE
             a = low if a_star < low else high
             x1, v1 = _integrate(x, v, a, dt)
@@ -340,7 +349,8 @@ class CommandShaper:
         x1, v1 = _integrate(self.x, self.v, applied, p.dt)
         if not (abs(x1) <= p.stroke and abs(v1) <= p.velocity and math.isfinite(x1 + v1 + applied)):
             self.hard_clamps += 1                 # last resort; consistency is lost for this step
-            x1 = max(-p.stroke, min(p.stroke, x1)) if math.isfinite(x1) else max(-p.stroke, min(p.stroke, self.x))
+            x1 = (max(-p.stroke, min(p.stroke, x1)) if math.isfinite(x1)
+                  else max(-p.stroke, min(p.stroke, self.x)))
             v1 = max(-p.velocity, min(p.velocity, v1)) if math.isfinite(v1) else 0.0
             applied = applied if math.isfinite(applied) else 0.0
         self.x, self.v, self.a = x1, v1, applied
@@ -350,7 +360,8 @@ class CommandShaper:
                 self.limit_counts[bit] += 1
 
         if self.mode == MODE_STOPPING and self.at_rest:
-            self.mode = MODE_RETURNING if getattr(self, '_return_after_stop', False) else MODE_STOPPED
+            self.mode = (MODE_RETURNING if getattr(self, '_return_after_stop', False)
+                         else MODE_STOPPED)
         elif self.mode == MODE_RETURNING and abs(self.x) < 1e-5 and abs(self.v) < 1e-5:
             self.mode = MODE_STOPPED
             self._return_after_stop = False
@@ -360,7 +371,8 @@ class CommandShaper:
 
     def counters(self):
         return dict(steps=self.steps, dropped_non_finite=self.dropped_non_finite,
-                    expired_commands=self.expired_commands, envelope_fallbacks=self.envelope_fallbacks,
+                    expired_commands=self.expired_commands,
+                    envelope_fallbacks=self.envelope_fallbacks,
                     hard_clamps=self.hard_clamps,
                     limit_acceleration=self.limit_counts[LIMIT_ACCELERATION],
                     limit_jerk=self.limit_counts[LIMIT_JERK],

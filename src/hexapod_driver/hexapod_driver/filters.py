@@ -1,4 +1,5 @@
-"""Sample-by-sample filters for the drivers: first-order low-pass, pure delay, box-car block average.
+"""Sample-by-sample filters for the drivers: first-order low-pass, pure delay, box-car block
+average.
 
 Each works on scalars or on numpy vectors (e.g. the six cell forces of a sample). No rclpy here.
 scipy.signal is imported only where it is used (Tustin design, batch filtering): it costs about

@@ -20,7 +20,8 @@ import yaml
 
 N_CELLS = 6
 DEFAULT_GEOMETRY = 'load_cell_geometry.yaml'
-MAX_CONDITION = 1e4    # of A with moments scaled by the cell radius; beyond that a geometry is refused
+# of A with moments scaled by the cell radius; beyond that a geometry is refused
+MAX_CONDITION = 1e4
 
 
 class GeometryError(ValueError):
@@ -39,7 +40,8 @@ def calibration_matrix(geometry, axes=None):
     points = np.asarray(points, dtype=float)
     axes = np.asarray(axes, dtype=float)
     if points.shape != (N_CELLS, 3) or axes.shape != (N_CELLS, 3):
-        raise GeometryError(f'points and axes must be {N_CELLS}x3, got {points.shape} and {axes.shape}')
+        raise GeometryError(f'points and axes must be {N_CELLS}x3, got {points.shape} '
+                            f'and {axes.shape}')
     return np.vstack([axes.T, np.cross(points, axes).T])
 
 
@@ -79,13 +81,15 @@ class LoadCellGeometry:
         norms = np.linalg.norm(axes, axis=1)
         bad = np.flatnonzero(np.abs(norms - 1.0) > 1e-6)
         if bad.size:
-            raise GeometryError(f'axis of {self.names[bad[0]]} is not a unit vector (norm {norms[bad[0]]:.9g})')
+            raise GeometryError(f'axis of {self.names[bad[0]]} is not a unit vector '
+                                f'(norm {norms[bad[0]]:.9g})')
         axes = axes / norms[:, None]
         matrix = calibration_matrix(points, axes)
         radius = max(float(np.max(np.linalg.norm(points[:, :2], axis=1))), 1e-3)
         cond = np.linalg.cond(np.diag([1, 1, 1, 1 / radius, 1 / radius, 1 / radius]) @ matrix)
         if not np.isfinite(cond) or cond > MAX_CONDITION:
-            raise GeometryError(f'load-cell geometry is (nearly) singular: condition number {cond:.3g}')
+            raise GeometryError(f'load-cell geometry is (nearly) singular: '
+                                f'condition number {cond:.3g}')
         for name, value in (('points', points), ('axes', axes), ('matrix', matrix)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
@@ -119,7 +123,8 @@ class LoadCellGeometry:
                 leg = _vector(cell, 'platform_point', where) - point
                 length = np.linalg.norm(leg)
                 if length <= 0 or np.linalg.norm(leg / length - axis / np.linalg.norm(axis)) > 1e-6:
-                    raise GeometryError(f'{where}: axis does not point from tank_point to platform_point')
+                    raise GeometryError(f'{where}: axis does not point from tank_point '
+                                        f'to platform_point')
             points.append(point)
             axes.append(axis)
             names.append(name)
@@ -127,7 +132,8 @@ class LoadCellGeometry:
                    str(data.get('frame', 'load_cell_frame')), str(path))
 
     def wrench(self, forces):
-        """(Fx, Fy, Fz, Mx, My, Mz) of the platform on the tank from six cell forces (or rows of them)."""
+        """(Fx, Fy, Fz, Mx, My, Mz) of the platform on the tank from six cell forces (or rows of
+        them)."""
         forces = np.asarray(forces, dtype=float)
         if forces.shape[-1:] != (N_CELLS,):
             raise ValueError(f'need {N_CELLS} cell forces (last axis), got shape {forces.shape}')

@@ -56,7 +56,8 @@ class StepClock:
             raise ValueError(f'step clock dt must be > 0, got {dt!r}')
         if watchdog_periods < 1.0:
             raise ValueError(f'watchdog_periods must be >= 1 (a step is never run by the watchdog '
-                             f'before its own nominal time minus one period), got {watchdog_periods!r}')
+                             f'before its own nominal time minus one period), '
+                             f'got {watchdog_periods!r}')
         if not 0.0 < phase < 1.0:
             raise ValueError(f'phase must be in (0, 1), got {phase!r}')
         if int(max_catch_up) != max_catch_up or max_catch_up < 1:
@@ -183,7 +184,8 @@ class StepClock:
     def counters(self):
         return dict(clock_steps=self.steps, command_steps=self.command_steps,
                     watchdog_steps=self.watchdog_steps, catch_up_steps=self.catch_up_steps,
-                    late_steps=self.late_steps, stalls=self.stalls, skipped_steps=self.skipped_steps,
+                    late_steps=self.late_steps, stalls=self.stalls,
+                    skipped_steps=self.skipped_steps,
                     re_anchors=self.re_anchors, gap_steps=self.gap_steps,
                     deadline_misses=self.deadline_misses, rephases=self.rephases,
                     max_late_s=self.max_late)

@@ -32,8 +32,10 @@ MAGIC_FEEDBACK = b'HXFB'
 
 HEADER = struct.Struct('<4sHId')                 # magic, version, sequence, time
 _LOAD_CELL = struct.Struct('<4sHId6d')            # + six cell forces
-_SETPOINT = struct.Struct('<4sHId4d')             # + position, velocity, acceleration, source_sample_time
-_FEEDBACK = struct.Struct('<4sHId3dIB')           # + position, velocity, acceleration, setpoint_sequence, status
+# + position, velocity, acceleration, source_sample_time
+_SETPOINT = struct.Struct('<4sHId4d')
+# + position, velocity, acceleration, setpoint_sequence, status
+_FEEDBACK = struct.Struct('<4sHId3dIB')
 
 HEADER_SIZE = HEADER.size                        # 18
 LOAD_CELL_SIZE = _LOAD_CELL.size                 # 66
@@ -78,7 +80,8 @@ def _check_finite(kind, **fields):
 
 
 def _all_finite(values):
-    """Fast path: NaN and inf propagate through a sum; only an overflowing sum needs a closer look."""
+    """Fast path: NaN and inf propagate through a sum; only an overflowing sum needs a closer
+    look."""
     return math.isfinite(sum(values)) or all(map(math.isfinite, values))
 
 
@@ -94,7 +97,8 @@ def _bytes_of(kind, data, size, magic):
     try:
         view = memoryview(data).cast('B')
     except TypeError:
-        raise DatagramError(f'{kind}: expected a bytes-like object, got {type(data).__name__}') from None
+        raise DatagramError(f'{kind}: expected a bytes-like object, '
+                            f'got {type(data).__name__}') from None
     except ValueError as error:    # non-contiguous buffers and such
         raise DatagramError(f'{kind}: unusable buffer ({error})') from None
     if len(view) != size:
@@ -124,9 +128,11 @@ class LoadCellDatagram:
         try:
             forces = tuple(float(f) for f in self.forces)
         except (TypeError, ValueError, OverflowError):
-            raise DatagramError(f'{self.KIND}: forces must be six numbers, got {self.forces!r}') from None
+            raise DatagramError(f'{self.KIND}: forces must be six numbers, '
+                                f'got {self.forces!r}') from None
         if len(forces) != N_CELLS:
-            raise DatagramError(f'{self.KIND}: forces must have {N_CELLS} values, got {len(forces)}')
+            raise DatagramError(f'{self.KIND}: forces must have {N_CELLS} values, '
+                                f'got {len(forces)}')
         object.__setattr__(self, 'forces', forces)
         object.__setattr__(self, 'time', _as_float(self.KIND, 'time', self.time))
 
@@ -222,12 +228,14 @@ class FeedbackDatagram:
             self.check()
         return _FEEDBACK.pack(MAGIC_FEEDBACK, VERSION, int(self.sequence) % SEQUENCE_MODULUS,
                               self.time, self.position, self.velocity, self.acceleration,
-                              int(self.setpoint_sequence) % SEQUENCE_MODULUS, int(self.status) & 0xFF)
+                              int(self.setpoint_sequence) % SEQUENCE_MODULUS,
+                              int(self.status) & 0xFF)
 
     @classmethod
     def decode(cls, data):
         view = _bytes_of(cls.KIND, data, FEEDBACK_SIZE, MAGIC_FEEDBACK)
-        _, _, sequence, time, position, velocity, acceleration, sp_seq, status = _FEEDBACK.unpack(view)
+        (_, _, sequence, time, position, velocity, acceleration, sp_seq,
+         status) = _FEEDBACK.unpack(view)
         return cls(sequence, time, position, velocity, acceleration, sp_seq, status).check()
 
 
@@ -270,7 +278,8 @@ def decode(data):
     try:
         head = bytes(memoryview(data).cast('B')[:4])
     except (TypeError, ValueError):
-        raise DatagramError(f'datagram: expected a bytes-like object, got {type(data).__name__}') from None
+        raise DatagramError(f'datagram: expected a bytes-like object, '
+                            f'got {type(data).__name__}') from None
     cls = _BY_MAGIC.get(head)
     if cls is None:
         raise DatagramError(f'datagram: unknown magic {head!r}, expected one of '

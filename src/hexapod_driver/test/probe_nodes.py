@@ -58,7 +58,8 @@ qos.subscription(node, topics.WRENCH, on_wrench)
 qos.subscription(node, topics.LOAD_CELLS, lambda m: seen.__setitem__('cells', seen['cells'] + 1))
 qos.subscription(node, topics.HEXAPOD_SETPOINT, lambda m: seen['setpoint'].append(
     [m.position, m.velocity, m.acceleration, m.limits_active]))
-qos.subscription(node, topics.HEXAPOD_FEEDBACK, lambda m: seen.__setitem__('feedback', seen['feedback'] + 1))
+qos.subscription(node, topics.HEXAPOD_FEEDBACK,
+                 lambda m: seen.__setitem__('feedback', seen['feedback'] + 1))
 qos.subscription(node, topics.DIAGNOSTICS, on_diag)
 qos.subscription(node, topics.HEXAPOD_STATE, on_state)
 change = {n: node.create_client(ChangeState, f'/{n}/change_state') for n in topics.MANAGED_NODES}
@@ -73,7 +74,8 @@ def call(client, request, what, timeout=10.0):
     rclpy.spin_until_future_complete(node, future, timeout_sec=timeout)
     result = future.result()
     ok = bool(result and getattr(result, 'success', True))
-    seen['calls'].append([time.time(), what, ok, getattr(result, 'message', '') if result else 'timeout'])
+    seen['calls'].append([time.time(), what, ok,
+                          getattr(result, 'message', '') if result else 'timeout'])
     return result
 
 
@@ -99,7 +101,8 @@ def spin_for(seconds, command=None, bad=False):
             msg.acceleration = command(t)
             pub.publish(msg)
             if bad and k % 7 == 0:
-                for value, frame, age in ((math.nan, topics.HEXAPOD_FRAME, 0.0), (1e9, topics.HEXAPOD_FRAME, 0.0),
+                for value, frame, age in ((math.nan, topics.HEXAPOD_FRAME, 0.0),
+                                          (1e9, topics.HEXAPOD_FRAME, 0.0),
                                           (6.0, 'world', 0.0), (6.0, topics.HEXAPOD_FRAME, 30.0)):
                     m = AccelerationCommand()
                     m.header.stamp = rclpy.time.Time(seconds=time.time() - age).to_msg()

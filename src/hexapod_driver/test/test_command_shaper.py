@@ -46,7 +46,8 @@ def assert_consistent(out, p, x0=0.0, v0=0.0):
     vp = np.concatenate([[v0], v])
     scale = p.stroke
     # velocity is linear inside a step: the trapezoid rule integrates it exactly
-    np.testing.assert_allclose(np.diff(xp), 0.5 * (vp[1:] + vp[:-1]) * p.dt, rtol=0, atol=1e-14 * scale + 1e-16)
+    np.testing.assert_allclose(np.diff(xp), 0.5 * (vp[1:] + vp[:-1]) * p.dt,
+                               rtol=0, atol=1e-14 * scale + 1e-16)
     np.testing.assert_allclose(np.diff(vp), a * p.dt, rtol=0, atol=1e-15)
 
 
@@ -142,7 +143,8 @@ def test_controlled_stop_from_full_speed_towards_the_stroke():
     stop_step = int(np.argmax(np.abs(v) < 1e-9))
     t_stop = (stop_step + 1) * P.dt
     # physics bounds: no faster than v0/A; time-optimal jerk-limited is v0/A + A/J at most
-    assert v0 / P.acceleration <= t_stop <= v0 / P.acceleration + 2 * P.acceleration / P.jerk + 3 * P.dt
+    assert (v0 / P.acceleration <= t_stop
+            <= v0 / P.acceleration + 2 * P.acceleration / P.jerk + 3 * P.dt)
     assert sh.mode == cs.MODE_STOPPED and sh.at_rest
     assert all(o.acceleration == 0.0 for o in out[stop_step + 2:])
 
@@ -193,7 +195,8 @@ weird = st.one_of(
     st.floats(-20, 20),
     st.sampled_from([0.0, 3.0, -3.0, 1e308, -1e308, 5e-324, math.nan, math.inf, -math.inf]),
 )
-segment = st.tuples(st.integers(0, 2), weird, st.integers(1, 25), st.sampled_from(['run', 'run', 'run', 'stop', 'return', 'resume']))
+segment = st.tuples(st.integers(0, 2), weird, st.integers(1, 25),
+                    st.sampled_from(['run', 'run', 'run', 'stop', 'return', 'resume']))
 
 params = st.builds(
     ShaperParameters.from_rate,

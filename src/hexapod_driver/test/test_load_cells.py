@@ -1,7 +1,5 @@
 """load_cells: calibration round trip, and physical checks independent of the solver: equal share
 of a vertical load in the 3-fold symmetric geometry, statics of a rigid tank on the cells."""
-import math
-
 import numpy as np
 import pytest
 import yaml

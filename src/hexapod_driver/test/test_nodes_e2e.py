@@ -59,7 +59,8 @@ def free_udp_ports(n):
 
 
 def start(env, args, log):
-    return subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    return subprocess.Popen(args, env=env, stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True)
 
 
 def stop(proc):
@@ -100,11 +101,13 @@ def run(tmp_path_factory):
     setpoints = []                                    # (arrival time, SetpointDatagram)
     try:
         procs.append(start(env, [str(EXE / 'force_sensor'), '--ros-args', '--params-file',
-                                 str(CONFIG / 'force_sensor.yaml'), '-p', f'bind_port:={lcel_port}'],
+                                 str(CONFIG / 'force_sensor.yaml'),
+                                 '-p', f'bind_port:={lcel_port}'],
                            open(logs / 'force_sensor.log', 'w')))
         procs.append(start(env, [str(EXE / 'command_bridge'), '--ros-args', '--params-file',
                                  str(CONFIG / 'command_bridge.yaml'), '-p', f'rig_port:={sp_port}',
-                                 '-p', f'feedback_port:={fb_port}', '-p', 'command_timeout_periods:=100.0',
+                                 '-p', f'feedback_port:={fb_port}',
+                                 '-p', 'command_timeout_periods:=100.0',
                                  '-p', 'feedback_timeout:=0.5'],   # the simulated bench's
                            open(logs / 'command_bridge.log', 'w')))
         wait_for_line(logs / 'force_sensor.log', 'LCEL on', procs[0])
@@ -139,7 +142,8 @@ def run(tmp_path_factory):
                 history[sp.sequence] = sp
                 last_seq = sp.sequence
             if k % 2 == 0:                            # the rig: 500 Hz feedback, 35 ms behind
-                lagged = history.get(last_seq - FB_LAG_STEPS) or history.get(min(history, default=0))
+                lagged = (history.get(last_seq - FB_LAG_STEPS)
+                          or history.get(min(history, default=0)))
                 x, v = (lagged.position, lagged.velocity) if lagged else (0.0, 0.0)
                 fb_seq = wire.next_sequence(fb_seq)
                 tx.sendto(wire.encode_feedback(fb_seq, time.time(), x, v, 0.0, last_seq),
@@ -178,7 +182,8 @@ def test_wrench_is_the_sent_one_at_the_control_rate(run):
     assert {w[1] for w in seen['wrench']} == {'load_cell_frame'}
     stamps = np.array([w[0] for w in seen['wrench']])
     steps = np.diff(stamps)
-    # stamps are sample times of the newest sample of 5-sample blocks: 5 ms apart (sender jitter aside)
+    # stamps are sample times of the newest sample of 5-sample blocks: 5 ms apart (sender jitter
+    # aside)
     assert np.median(steps) == pytest.approx(0.005, abs=0.001)
     assert seen['cells'] > 100
 

@@ -82,7 +82,8 @@ def test_a_stall_beyond_max_silent_re_anchors_forward():
     assert clock.re_anchors == 1 and clock.gap_steps == 199
     # and the grid goes on from the new anchor
     nxt = clock.on_command(now + DT)
-    assert [s.index for s in nxt] == [12] and nxt[0].stamp == pytest.approx(steps[0].stamp + DT, abs=1e-12)
+    assert [s.index for s in nxt] == [12]
+    assert nxt[0].stamp == pytest.approx(steps[0].stamp + DT, abs=1e-12)
 
 
 def test_rephase_moves_the_grid_to_the_commands_only_when_off_and_monotonic():
@@ -109,13 +110,14 @@ def test_parameters_are_checked():
 
 
 events = st.lists(st.tuples(st.sampled_from(['command', 'command', 'watchdog', 'rephase']),
-                            st.one_of(st.floats(0.0, 2.0), st.floats(0.0, 0.2), st.floats(0.0, 40.0))),
+                            st.one_of(st.floats(0.0, 2.0), st.floats(0.0, 0.2),
+                                      st.floats(0.0, 40.0))),
                   min_size=1, max_size=200)
 
 
 @settings(max_examples=300, deadline=None)
-@given(events, st.sampled_from([0.001, 0.002, 0.005, 0.01]), st.floats(1.0, 3.0), st.integers(1, 30),
-       st.integers(0, 300))
+@given(events, st.sampled_from([0.001, 0.002, 0.005, 0.01]), st.floats(1.0, 3.0),
+       st.integers(1, 30), st.integers(0, 300))
 def test_any_trigger_sequence_keeps_the_grid(evts, dt, wp, max_catch_up, max_silent):
     """Gaps are in periods. Invariants: indices +1 each; stamps increase, by exactly dt except at
     the counted re-anchors; the newest stamp is never more than one dt after the trigger time;
@@ -148,7 +150,7 @@ def test_any_trigger_sequence_keeps_the_grid(evts, dt, wp, max_catch_up, max_sil
             moved = False
             prev = s
         if steps:
-            assert steps[-1].stamp - now <= dt * (1 + 1e-6)          # never more than one step ahead
+            assert steps[-1].stamp - now <= dt * (1 + 1e-6)  # never more than one step ahead
         if kind == 'command':
             assert clock.t0 + (clock.k + 1) * dt > now - 1e-9 * dt    # nothing due left undone
         if kind == 'watchdog':

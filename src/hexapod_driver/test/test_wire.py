@@ -12,7 +12,8 @@ from hexapod_driver.wire import DatagramError
 
 def test_sizes_match_the_documented_tables():
     # header 4 + 2 + 4 + 8 = 18; LCEL + 6*8; HXSP + 4*8; HXFB + 3*8 + 4 + 1
-    assert (wire.HEADER_SIZE, wire.LOAD_CELL_SIZE, wire.SETPOINT_SIZE, wire.FEEDBACK_SIZE) == (18, 66, 50, 47)
+    assert ((wire.HEADER_SIZE, wire.LOAD_CELL_SIZE, wire.SETPOINT_SIZE, wire.FEEDBACK_SIZE)
+            == (18, 66, 50, 47))
 
 
 def test_load_cell_bytes_match_the_documented_example():
@@ -61,7 +62,8 @@ def good():
     (b'', 'wrong size 0'),
     (b'LCEX' + good()[4:], 'wrong magic'),
     (good()[:4] + b'\x02\x00' + good()[6:], 'version 2'),
-    (wire.encode_load_cell(1, 2.0, [0, 0, math.nan, 0, 0, 0], check=False), r'forces\[2\] is not finite'),
+    (wire.encode_load_cell(1, 2.0, [0, 0, math.nan, 0, 0, 0], check=False),
+     r'forces\[2\] is not finite'),
     (wire.encode_load_cell(1, math.inf, [0] * 6, check=False), 'time is not finite'),
     (wire.encode_setpoint(1, 2.0, 0, 0, 0, 0)[:-1], 'wrong size'),
     ('a string', 'bytes-like'),
@@ -99,9 +101,11 @@ def test_sequence_tracker_counts():
     tr = wire.SequenceTracker(reset_window=100)
     results = [tr.update(s) for s in (10, 11, 11, 14, 12, 15, 2 ** 32 - 200)]
     assert results == ['first', 'next', 'duplicate', 'gap', 'old', 'next', 'restart']
-    assert (tr.received, tr.lost, tr.gaps, tr.duplicates, tr.out_of_order, tr.restarts) == (5, 2, 1, 1, 1, 1)
+    assert ((tr.received, tr.lost, tr.gaps, tr.duplicates, tr.out_of_order, tr.restarts)
+            == (5, 2, 1, 1, 1, 1))
     wrap = wire.SequenceTracker()
-    assert [wrap.update(s) for s in (2 ** 32 - 2, 2 ** 32 - 1, 0, 1)] == ['first', 'next', 'next', 'next']
+    assert ([wrap.update(s) for s in (2 ** 32 - 2, 2 ** 32 - 1, 0, 1)]
+            == ['first', 'next', 'next', 'next'])
     assert wire.next_sequence(2 ** 32 - 1) == 0
 
 
@@ -124,7 +128,8 @@ def test_arbitrary_bytes_decode_or_raise_datagram_error(data):
 
 
 @settings(max_examples=2500, deadline=None)
-@given(st.sampled_from([b'LCEL', b'HXSP', b'HXFB']), st.integers(0, 3), st.binary(min_size=0, max_size=60))
+@given(st.sampled_from([b'LCEL', b'HXSP', b'HXFB']), st.integers(0, 3),
+       st.binary(min_size=0, max_size=60))
 def test_valid_headers_with_arbitrary_bodies(magic, version, body):
     # the interesting case: right magic and (mostly) right version, arbitrary payload/size
     _check_any(magic + version.to_bytes(2, 'little') + body)

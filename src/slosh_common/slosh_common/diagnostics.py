@@ -19,7 +19,8 @@ class Diagnostics:
     def publish(self, level, message, values):
         status = DiagnosticStatus(level=level, name=self.name, message=message,
                                   hardware_id=self.hardware_id,
-                                  values=[KeyValue(key=str(k), value=_text(v)) for k, v in values.items()])
+                                  values=[KeyValue(key=str(k), value=_text(v))
+                                          for k, v in values.items()])
         array = DiagnosticArray(status=[status])
         array.header.stamp = self.node.get_clock().now().to_msg()
         self.publisher.publish(array)

@@ -11,7 +11,8 @@ def qos_profile(kind):
     return QoSProfile(
         history=HistoryPolicy.KEEP_LAST,
         depth=spec['depth'],
-        reliability=ReliabilityPolicy.RELIABLE if spec['reliable'] else ReliabilityPolicy.BEST_EFFORT,
+        reliability=(ReliabilityPolicy.RELIABLE if spec['reliable']
+                     else ReliabilityPolicy.BEST_EFFORT),
         durability=(DurabilityPolicy.TRANSIENT_LOCAL if spec['transient_local']
                     else DurabilityPolicy.VOLATILE),
     )

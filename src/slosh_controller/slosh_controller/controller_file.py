@@ -232,7 +232,8 @@ def save(doc, path):
 
 
 def default_provenance():
-    prov = {'created_utc': datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds'),
+    now = datetime.datetime.now(datetime.timezone.utc)
+    prov = {'created_utc': now.isoformat(timespec='seconds'),
             'tool': 'slosh_controller.controller_file'}
     try:
         import control
@@ -293,13 +294,15 @@ def from_document(doc, expected_dt=None, source=''):
     """Validate a document (a dict as read from JSON) and return the ControllerFile."""
     where = source or 'controller document'
     if not isinstance(doc, dict):
-        raise ControllerFileError(f'{where}: top level must be a JSON object, got {type(doc).__name__}')
+        raise ControllerFileError(f'{where}: top level must be a JSON object, '
+                                  f'got {type(doc).__name__}')
     fmt = doc.get('format')
     if fmt != FORMAT:
         raise ControllerFileError(f'{where}: format must be {FORMAT!r}, got {fmt!r}')
     version = doc.get('schema_version')
     if not isinstance(version, int) or isinstance(version, bool):
-        raise ControllerFileError(f'{where}: schema_version missing or not an integer ({version!r})')
+        raise ControllerFileError(f'{where}: schema_version missing or not an integer '
+                                  f'({version!r})')
     if version != SCHEMA_VERSION:
         raise ControllerFileError(f'{where}: schema_version {version} is not supported '
                                   f'(this reader knows {SCHEMA_VERSION})')
@@ -309,7 +312,8 @@ def from_document(doc, expected_dt=None, source=''):
     where = f'{where} ({name})' if source else f'controller {name!r}'
     structure = doc.get('structure')
     if structure not in STRUCTURES:
-        raise ControllerFileError(f'{where}: structure must be one of {STRUCTURES}, got {structure!r}')
+        raise ControllerFileError(f'{where}: structure must be one of {STRUCTURES}, '
+                                  f'got {structure!r}')
     case = doc.get('case')
     if not isinstance(case, dict) or not isinstance(case.get('name'), str) or not case['name']:
         raise ControllerFileError(f'{where}: case.name missing')
@@ -342,7 +346,8 @@ def from_document(doc, expected_dt=None, source=''):
             raise ControllerFileError(f'{label}: rate_hz {rate!r} does not match dt {dt!r}')
         method = entry.get('method')
         if method != DISCRETISATION_METHOD:
-            raise ControllerFileError(f'{label}.method must be {DISCRETISATION_METHOD!r}, got {method!r}')
+            raise ControllerFileError(f'{label}.method must be {DISCRETISATION_METHOD!r}, '
+                                      f'got {method!r}')
         ad, bd, cd, dd = _read_system(entry, label)
         _check_system(ad, bd, cd, dd, 'discrete', label)
         if ad.shape != a.shape:
@@ -369,8 +374,8 @@ def from_document(doc, expected_dt=None, source=''):
             raise ControllerFileError(f'expected_dt must be a positive number, got {expected_dt!r}')
         if not any(_same_dt(dz.dt, expected_dt) for dz in discretisations):
             raise ControllerFileError(
-                f'{where}: sample time does not match the node: the node runs at dt={expected_dt:g} '
-                f's ({_rate_text(expected_dt)}), the file has '
+                f'{where}: sample time does not match the node: the node runs at '
+                f'dt={expected_dt:g} s ({_rate_text(expected_dt)}), the file has '
                 f'{", ".join(f"dt={dz.dt:g} s ({dz.rate_hz:g} Hz)" for dz in discretisations)}')
     return cf
 
@@ -423,7 +428,8 @@ def _read_matrix(value, rows, cols, label):
             if not math.isfinite(x):
                 raise ControllerFileError(f'{label}[{r}][{j}] is not finite ({x!r})')
             if abs(x) > MAX_ABS_ENTRY:
-                raise ControllerFileError(f'{label}[{r}][{j}] = {x:g} is huge (> {MAX_ABS_ENTRY:g})')
+                raise ControllerFileError(f'{label}[{r}][{j}] = {x:g} is huge '
+                                          f'(> {MAX_ABS_ENTRY:g})')
     return np.array(value, dtype=float).reshape(len(value), cols if cols is not None else
                                                (len(value[0]) if value else 0))
 
@@ -463,7 +469,8 @@ def _check_system(a, b, c, d, kind, where):
         if not np.all(np.isfinite(m)):
             raise ControllerFileError(f'{where}: {kind} {key} has non-finite entries')
         if m.size and np.max(np.abs(m)) > MAX_ABS_ENTRY:
-            raise ControllerFileError(f'{where}: {kind} {key} has huge entries (> {MAX_ABS_ENTRY:g})')
+            raise ControllerFileError(f'{where}: {kind} {key} has huge entries '
+                                      f'(> {MAX_ABS_ENTRY:g})')
 
 
 def _check_matches_continuous(dz, a, b, c, d, label):
@@ -476,7 +483,8 @@ def _check_matches_continuous(dz, a, b, c, d, label):
         g_file = _freq_response(dz, z)
         g_ref = _freq_response(ref, z)
         scale = max(abs(g_ref), 1e-12 * (1.0 + np.max(np.abs(ref.d))), 1e-300)
-        if not np.isfinite(g_file) or abs(g_file - g_ref) > FREQ_REL_TOL * scale + 1e-12 * abs(g_ref):
+        if (not np.isfinite(g_file)
+                or abs(g_file - g_ref) > FREQ_REL_TOL * scale + 1e-12 * abs(g_ref)):
             raise ControllerFileError(
                 f'{label}: discretisation does not match the Tustin image of the continuous '
                 f'system (at {w / (2 * math.pi):.4g} Hz: {g_file:.6g} vs {g_ref:.6g})')

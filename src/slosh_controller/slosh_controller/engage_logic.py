@@ -65,7 +65,8 @@ class EngageLogic:
 
     def arm(self, mode=MODE_AT_MAXIMUM):
         if mode not in (MODE_IMMEDIATE, MODE_AT_MAXIMUM):
-            raise EngageLogicError(f'mode must be {MODE_IMMEDIATE!r} or {MODE_AT_MAXIMUM!r}, got {mode!r}')
+            raise EngageLogicError(f'mode must be {MODE_IMMEDIATE!r} or {MODE_AT_MAXIMUM!r}, '
+                                   f'got {mode!r}')
         self.state = ARMED
         self.mode = mode
         self.reason = ''

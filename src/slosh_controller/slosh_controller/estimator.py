@@ -27,7 +27,8 @@ from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, table
 
 MAX_STEPS = 1000          # most periods one call advances the model (a longer gap: a restart)
 MAX_GAP_STEPS = 20        # periods the model is stepped across a gap in the wrench stream
-Estimate = namedtuple('Estimate', 'measured_force rigid_force slosh_force modelled_acceleration valid')
+Estimate = namedtuple('Estimate',
+                      'measured_force rigid_force slosh_force modelled_acceleration valid')
 WrenchVerdict = namedtuple('WrenchVerdict', 'steps reasons finite')
 
 
@@ -112,7 +113,8 @@ class SloshEstimator:
                   sensor_bandwidth_hz=0.0):
         """Nominal chain of a PlantCase (``case.rig``); each value can be overridden."""
         return cls(case.m_r if m_r is None else m_r, dt,
-                   case.rig.drive_bandwidth_hz if drive_bandwidth_hz is None else drive_bandwidth_hz,
+                   (case.rig.drive_bandwidth_hz if drive_bandwidth_hz is None
+                    else drive_bandwidth_hz),
                    case.rig.drive_delay_s if delay_s is None else delay_s, sensor_bandwidth_hz)
 
     @property
@@ -127,7 +129,8 @@ class SloshEstimator:
         """One control period (``steps`` > 1: that many periods elapsed, e.g. lost samples; the
         held command is applied for each). Returns an ``Estimate``; never NaN: a bad input gives
         valid=False and finite numbers (the model keeps running on the last good command)."""
-        a_ok = _finite(applied_acceleration) and abs(applied_acceleration) <= self.acceleration_limit
+        a_ok = (_finite(applied_acceleration)
+                and abs(applied_acceleration) <= self.acceleration_limit)
         if a_ok:
             self._a_last = float(applied_acceleration)
         for _ in range(max(1, min(int(steps) if _finite(steps) else 1, MAX_STEPS))):

@@ -18,9 +18,9 @@ State on engage (``state_init``):
   gain ramp makes the output start at 0.
 
 Bad input (non-finite, flagged invalid, or larger than ``input_limit``): the state is held, the
-last output value is held (times the gain) and an engage ramp pauses; after ``max_invalid`` consecutive bad samples the
-controller disengages (fades out from the held value). The output is never NaN: a non-finite
-result resets the controller to 0 and flags a fault.
+last output value is held (times the gain) and an engage ramp pauses; after ``max_invalid``
+consecutive bad samples the controller disengages (fades out from the held value). The output is
+never NaN: a non-finite result resets the controller to 0 and flags a fault.
 """
 import math
 
@@ -58,7 +58,8 @@ class LinearController:
             if not (math.isfinite(v) and v >= 0):
                 raise LinearControllerError(f'{name} must be >= 0 and finite, got {v!r}')
         if state_init not in STATE_INITS:
-            raise LinearControllerError(f'state_init must be one of {STATE_INITS}, got {state_init!r}')
+            raise LinearControllerError(f'state_init must be one of {STATE_INITS}, '
+                                        f'got {state_init!r}')
         if state_init == 'track' and not engage_ramp_s > 0:
             raise LinearControllerError("state_init 'track' needs engage_ramp_s > 0 (the running "
                                         "state's output would be switched in with a jump)")
@@ -198,7 +199,8 @@ class LinearController:
                 self._ramp_s = self.fade_s if self.fade_s > 0 else COLD_RAMP_S
                 self._phase, self.mode = 0.0, ENGAGING
         if good or self.mode == DISENGAGED:
-            y = float((self.c @ self.x)[0, 0] + self.d[0, 0] * u) if self.order else float(self.d[0, 0] * u)
+            y = (float((self.c @ self.x)[0, 0] + self.d[0, 0] * u) if self.order
+                 else float(self.d[0, 0] * u))
         else:
             y = self.raw_output          # hold the last output while the input is bad
         # gain ramp; it does not ramp up on bad input (the output the gain would switch in is

@@ -68,8 +68,8 @@ def test_find_shipped_names_and_paths(tmp_path):
 
 
 def test_static_gain_order_zero(tmp_path):
-    cf = cfm.load(cfm.save(cfm.make_document('gain', 'fixed', '600L', control.ss([], [], [], [[2e-4]])),
-                           tmp_path / 'g.json'), expected_dt=0.002)
+    doc = cfm.make_document('gain', 'fixed', '600L', control.ss([], [], [], [[2e-4]]))
+    cf = cfm.load(cfm.save(doc, tmp_path / 'g.json'), expected_dt=0.002)
     assert cf.order == 0
     assert cf.discrete(0.002).dc_gain() == pytest.approx(2e-4)
 

@@ -39,7 +39,8 @@ def profile(n, dt, seed=1):
     return a
 
 
-@pytest.mark.parametrize('rate, sensor_hz', [(200.0, 0.0), (500.0, 0.0), (200.0, 50.0), (333.0, 0.0)])
+@pytest.mark.parametrize('rate, sensor_hz',
+                         [(200.0, 0.0), (500.0, 0.0), (200.0, 50.0), (333.0, 0.0)])
 def test_rigid_acceleration_gives_zero_slosh(rate, sensor_hz):
     case = load_case('600L')
     dt = 1.0 / rate

@@ -15,7 +15,8 @@ def test_regular_stream_has_no_misses_and_its_rate():
     snap = mon.snapshot(101.002)
     assert snap['inputs'] == 201
     assert snap['rate_hz'] == pytest.approx(200.0)   # 200 intervals in 1 s after the first
-    assert snap['deadline_misses'] == snap['gaps'] == snap['missed_samples'] == snap['overruns'] == 0
+    assert (snap['deadline_misses'] == snap['gaps'] == snap['missed_samples']
+            == snap['overruns'] == 0)
     assert snap['last_age_s'] == pytest.approx(0.002) and snap['max_age_s'] == pytest.approx(0.002)
     assert snap['input_age_s'] == pytest.approx(0.002)
 

@@ -69,8 +69,9 @@ def stable_system(draw):
 
 
 @SETTINGS
-@given(system=stable_system(), limit=st.floats(0.01, 10.0), state_init=st.sampled_from(['zero', 'track']),
-       fade=st.floats(0.0, 0.5), ramp=st.floats(0.0, 0.5),
+@given(system=stable_system(), limit=st.floats(0.01, 10.0),
+       state_init=st.sampled_from(['zero', 'track']), fade=st.floats(0.0, 0.5),
+       ramp=st.floats(0.0, 0.5),
        script=st.lists(st.tuples(actions, nasty, st.booleans()), max_size=300))
 def test_any_input_sequence_gives_a_finite_bounded_command(system, limit, state_init, fade, ramp,
                                                            script):

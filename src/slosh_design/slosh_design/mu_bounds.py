@@ -342,14 +342,14 @@ def _certify(M, structure, sl, Q):
     best = (0.0, 0.0, 1.0)
     lam = eigs(0.0)
     tol = 1e-9
-    for l in lam:
-        if abs(l.imag) <= tol * max(abs(l), 1e-300) and l.real > best[0]:
-            best = (float(l.real), 0.0, 1.0)
+    for ev in lam:
+        if abs(ev.imag) <= tol * max(abs(ev), 1e-300) and ev.real > best[0]:
+            best = (float(ev.real), 0.0, 1.0)
     if not cplx.any():
         # all real: negative real eigenvalues count too (Delta = -Q/|beta| is allowed)
-        for l in lam:
-            if abs(l.imag) <= tol * max(abs(l), 1e-300) and -l.real > best[0]:
-                best = (float(-l.real), 0.0, -1.0)
+        for ev in lam:
+            if abs(ev.imag) <= tol * max(abs(ev), 1e-300) and -ev.real > best[0]:
+                best = (float(-ev.real), 0.0, -1.0)
         return best
     # follow each of the largest eigenvalues in theta until it is real and positive
     order = np.argsort(-np.abs(lam))[:3]

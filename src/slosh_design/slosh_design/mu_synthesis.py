@@ -241,6 +241,7 @@ def dk_iteration(P: ct.StateSpace, structure: MuStructure, nmeas: int, ncon: int
     best = None
     it = 0
     stale = 0
+    orders = []             # D-scale orders of the K step that gave the current K (none at first)
     while True:
         N = closed_loop(P, K, nmeas, ncon)
         if not _stable(N):
@@ -249,7 +250,7 @@ def dk_iteration(P: ct.StateSpace, structure: MuStructure, nmeas: int, ncon: int
             break
         sweep = mu_sweep(N, structure, omega, refine=refine)
         rec = DKIterationRecord(it, sweep.peak, gam, K.nstates,
-                                [] if it == 0 else list(orders), time.perf_counter() - t0)
+                                list(orders), time.perf_counter() - t0)
         history.append(rec)
         if progress:
             progress(f'  D-K iteration {it}: peak mu {sweep.peak:.4f} at {sweep.peak_omega:.3g} '

@@ -200,7 +200,8 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
         out = shaper.step(t)
         applied_a = out.acceleration
         stroke_cmd = stroke.command(out.position, out.velocity)
-        if (abs(out.position) > lim.stroke * (1 + 1e-9) or abs(out.velocity) > lim.velocity * (1 + 1e-9)
+        if (abs(out.position) > lim.stroke * (1 + 1e-9)
+                or abs(out.velocity) > lim.velocity * (1 + 1e-9)
                 or abs(out.acceleration) > lim.acceleration * (1 + 1e-9)):
             result.limit_violations += 1
         pending.append((step + latency_steps, out.position, out.velocity, out.acceleration))

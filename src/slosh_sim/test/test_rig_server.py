@@ -61,7 +61,7 @@ def test_setpoints_accepted_checked_and_timed(setup):
     assert server.foreign_datagrams == 1 and server.bad_datagrams == 1
     assert server.dropped_sequence == 1
     assert server.last_setpoint_sequence == 3
-    lat = [l for _, l in server.latencies]
+    lat = [d for _, d in server.latencies]
     assert lat == pytest.approx([0.004, 0.005], abs=1e-9)       # only those with a source time
 
 
@@ -78,7 +78,8 @@ def test_tick_sends_load_cells_and_feedback(setup, tmp_path):
     assert [f.sequence for f in feedback] == [0, 1]
     assert all(abs(c.time - time.time()) < 60 for c in cells)             # wall clock stamps
     weight = server.rig.total_weight
-    assert float(np.asarray(cells[-1].forces) @ geometry.axes[:, 2]) == pytest.approx(weight, rel=1e-9)
+    vertical = float(np.asarray(cells[-1].forces) @ geometry.axes[:, 2])
+    assert vertical == pytest.approx(weight, rel=1e-9)
     assert feedback[-1].setpoint_sequence == 7
     assert feedback[-1].status == wire.STATUS_OK
     assert feedback[-1].position == 0.0
@@ -182,7 +183,7 @@ def test_latency_counted_only_for_a_new_source_sample_time(setup):
         server.receive(sp(seq, source=source), peer, arrival)
     # 10.000 -> timed; its two repeats not; 10.005 new -> timed; 0 = no source; 10.005 after
     # the 0 is a change again (the bridge had no stamp in between)
-    assert [l for _, l in server.latencies] == pytest.approx([0.003, 0.004, 0.007], abs=1e-9)
+    assert [d for _, d in server.latencies] == pytest.approx([0.003, 0.004, 0.007], abs=1e-9)
     assert server.repeated_source_time == 2
     assert server.latency_stats() == (3, pytest.approx(0.004), pytest.approx(0.007),
                                       pytest.approx(0.007))
