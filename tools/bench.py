@@ -52,7 +52,8 @@ def cmd_demo(args):
                     **{k: rig.get(k) for k in ('lockstep_timeouts', 'lockstep_longest_wait_s',
                                                'lockstep_total_wait_s', 'lockstep_waits',
                                                'lockstep_stale', 'lockstep_duplicates')})
-        old = json.loads((run_dir / 'host.json').read_text()) if (run_dir / 'host.json').exists() else {}
+        host_file = run_dir / 'host.json'
+        old = json.loads(host_file.read_text()) if host_file.exists() else {}
         (run_dir / 'host.json').write_text(json.dumps(evaluate.json_safe({**old, **host}),
                                                       indent=2) + '\n')
     else:

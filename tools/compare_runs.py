@@ -17,7 +17,8 @@ def figures(run_dir):
     keep = (s['truth_t'] >= ev['excitation']) & (s['truth_t'] <= ev.get('done', math.inf))
     columns = [s['truth_t'][keep]]
     for k in sorted(s):
-        if k.startswith('truth_') and k not in ('truth_t', 'truth_log_t') and len(s[k]) == len(keep):
+        if (k.startswith('truth_') and k not in ('truth_t', 'truth_log_t')
+                and len(s[k]) == len(keep)):
             v = s[k][keep]
             # the rig's setpoint counter counts the start-up too: from the excitation start
             columns.append(v - v[0] if k == 'truth_setpoints_received' else v)

@@ -39,7 +39,7 @@ PARAMETERS = table(
               'they are run but only the newest is sent (counted)', 0.001, 10.0, read_only=True),
     ParamSpec('max_stall_s', 1.0, 's; after a longer stall the time grid is re-anchored and an '
               'armed bridge makes a controlled stop', 0.01, 60.0, read_only=True),
-    ParamSpec('source_lag_periods', 4.0, 'periods after its stamp a stroke-loop or excitation '
+    ParamSpec('source_lag_periods', 10.0, 'periods after its stamp a stroke-loop or excitation '
               'command acts (the controller\'s: at once): what a step uses depends on the stamps, '
               'not on which source arrived first (one that comes later is counted as late)',
               0.0, 100.0, read_only=True),

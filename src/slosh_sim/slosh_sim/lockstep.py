@@ -95,8 +95,9 @@ class Lockstep:
         self.last_answered = block_tick
         # locked: the next block; unlocked (first answer, after a time-out): the next block end
         # the simulator has not answered yet, at or after the present tick
+        next_end = -(-self.tick // self.period) * self.period
         self.awaited = (block_tick + self.period if self.locked
-                        else max(block_tick + self.period, -(-self.tick // self.period) * self.period))
+                        else max(block_tick + self.period, next_end))
         self.locked = True
         return 'accepted'
 

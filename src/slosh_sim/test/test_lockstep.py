@@ -118,10 +118,11 @@ class Bridge:
         self.stamps = []
         self.seq = 0
 
-    def read(self, quiet_s=0.3):
-        """Every LCEL datagram queued, until none came for ``quiet_s``."""
-        last = time.monotonic()
-        while time.monotonic() - last < quiet_s:
+    def read(self, quiet_s=0.3, max_s=5.0):
+        """Every LCEL datagram queued, until none came for ``quiet_s`` (at most ``max_s``: a rig
+        that streams on must not hang the test)."""
+        last = start = time.monotonic()
+        while time.monotonic() - last < quiet_s and time.monotonic() - start < max_s:
             try:
                 data, _ = self.cells.recvfrom(256)
             except (TimeoutError, socket.timeout):
@@ -186,7 +187,8 @@ def test_server_steps_one_period_per_answer_with_simulated_stamps(lockstep_rig):
     time.sleep(0.1)
     assert server.rig.steps == awaited + PERIOD * 4
     assert server.lockstep.duplicates == 1
-    bridge.read()
+    bridge.read(quiet_s=0.05)       # well inside the rig's 0.4 s wait: it is still locked
+    assert server.lockstep.timeouts == 0
     stamps = bridge.stamps
     assert len(stamps) >= server.rig.steps - server.send_errors - 1   # (UDP on a loaded host)
     assert all(b > a for a, b in zip(stamps, stamps[1:]))     # monotonic simulated clock
