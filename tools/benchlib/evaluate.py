@@ -211,10 +211,13 @@ def metrics(s, limits=None):
         'time_to_10pct_s': settling.time,
         'settled_to_10pct': settling.settled,
         'residual_amplitude_m': float(amp[control][-1]) if control.any() else float('nan'),
-        'max_stroke_m': float(np.max(np.abs(s['sp_position']))) if len(s['sp_position']) else float('nan'),
+        'max_stroke_m': (float(np.max(np.abs(s['sp_position']))) if len(s['sp_position'])
+                         else float('nan')),
         'max_stroke_true_m': float(np.max(np.abs(s['truth_hexapod_position']))),
-        'peak_accel_mps2': float(np.max(np.abs(s['sp_acceleration']))) if len(s['sp_acceleration']) else float('nan'),
-        'peak_velocity_mps': float(np.max(np.abs(s['sp_velocity']))) if len(s['sp_velocity']) else float('nan'),
+        'peak_accel_mps2': (float(np.max(np.abs(s['sp_acceleration'])))
+                            if len(s['sp_acceleration']) else float('nan')),
+        'peak_velocity_mps': (float(np.max(np.abs(s['sp_velocity']))) if len(s['sp_velocity'])
+                              else float('nan')),
         'rig_limit_violations': s['limit_violations'],
         'setpoints_received_by_rig': int(received),
         'setpoints_published': int(np.sum(run)),
@@ -241,10 +244,13 @@ def plot(s, path, title=''):
     ax[0].plot(s['est_t'] - t0, s['est_slosh'], lw=0.8, label='slosh force estimate')
     ax[0].set_ylabel('force [N]')
     ax[1].plot(s['sp_t'] - t0, s['sp_position'] * 1e3, lw=0.8, label='setpoint')
-    ax[1].plot(s['truth_t'] - t0, s['truth_hexapod_position'] * 1e3, lw=0.8, ls='--', label='platform (truth)')
+    ax[1].plot(s['truth_t'] - t0, s['truth_hexapod_position'] * 1e3, lw=0.8, ls='--',
+               label='platform (truth)')
     ax[1].set_ylabel('hexapod x [mm]')
-    ax[2].plot(s['truth_t'] - t0, s['truth_slosh_displacement'] * 1e3, lw=0.6, label='slosh displacement')
-    ax[2].plot(s['truth_t'] - t0, s['truth_slosh_amplitude'] * 1e3, lw=1.2, label='amplitude (energy)')
+    ax[2].plot(s['truth_t'] - t0, s['truth_slosh_displacement'] * 1e3, lw=0.6,
+               label='slosh displacement')
+    ax[2].plot(s['truth_t'] - t0, s['truth_slosh_amplitude'] * 1e3, lw=1.2,
+               label='amplitude (energy)')
     ax[2].set_ylabel('slosh [mm]')
     ax[3].step(s['status_t'] - t0, s['status_state'], where='post')
     ax[3].set_yticks([0, 1, 2], ['off', 'armed', 'on'])

@@ -149,7 +149,8 @@ def fault_list():
                                Expect('force_sensor', 'stale', '==', True)),
                         Expect('slosh_controller', 'state', 'in', STOPPED)),
               what='0.5 s of NaN load-cell forces'),
-        Fault('frozen_sensor', 'rig_fault', 'rest', {'parameter': 'fault.frozen_sensor', 'value': 1e6},
+        Fault('frozen_sensor', 'rig_fault', 'rest',
+              {'parameter': 'fault.frozen_sensor', 'value': 1e6},
               reported=(Expect('slosh_estimator', 'frozen_sensor', '==', True),
                         Expect('slosh_controller', 'state', 'in', STOPPED)),
               what='load cells repeat the last sample'),
@@ -202,7 +203,8 @@ def bad_controller_files(directory, controller):
     wrong_dt = json.loads(json.dumps(doc))
     wrong_dt['discrete'] = [e for e in wrong_dt['discrete'] if abs(e['dt'] - 0.005) > 1e-9]
     put('wrong_sample_time', json.dumps(wrong_dt), r'sample time|dt')
-    put('nan', json.dumps(doc).replace(str(doc['continuous']['A'][0][0]), 'NaN', 1), r'non-finite|NaN')
+    put('nan', json.dumps(doc).replace(str(doc['continuous']['A'][0][0]), 'NaN', 1),
+        r'non-finite|NaN')
     dims = json.loads(json.dumps(doc))
     dims['continuous']['B'] = dims['continuous']['B'] + [[1.0]]
     put('wrong_dimensions', json.dumps(dims), r'rows|must be')
@@ -285,7 +287,8 @@ def run_fault(fault, run_dir, opts, say):
             dead = group.dead()
             if 'fault_injector' in dead:
                 break
-            if dead.get('sequencer') not in (None, 0, -9) and fault.spec.get('target') != 'sequencer':
+            if (dead.get('sequencer') not in (None, 0, -9)
+                    and fault.spec.get('target') != 'sequencer'):
                 info['error'] = f'the sequencer failed: {_sequencer_failure(logs)}'
                 break
             if time.monotonic() > deadline:
@@ -295,7 +298,8 @@ def run_fault(fault, run_dir, opts, say):
         dead = group.dead()
         expected_dead = {fault.spec.get('target'), 'fault_injector', 'sequencer'}
         info['deaths'] = {n: c for n, c in dead.items() if n not in expected_dead}
-        if 'sequencer' in dead and dead['sequencer'] not in (0, -9) and fault.spec.get('target') != 'sequencer':
+        if ('sequencer' in dead and dead['sequencer'] not in (0, -9)
+                and fault.spec.get('target') != 'sequencer'):
             info['deaths']['sequencer'] = dead['sequencer']
         time.sleep(0.3)
         for name in [s.name for s in specs]:
@@ -324,7 +328,8 @@ def evaluate_run(fault, run_dir, mcap, info):
         problems.append(info['error'])
     row['setup_failed'] = result.get('fault_time') is None
     if not result.get('ok'):
-        problems.append('fault not injected: ' + '; '.join(w for _, w in result.get('log', []))[-200:])
+        problems.append('fault not injected: '
+                        + '; '.join(w for _, w in result.get('log', []))[-200:])
     if info.get('deaths'):
         problems.append(f'node(s) died: {info["deaths"]}')
     try:
@@ -376,7 +381,8 @@ def evaluate_run(fault, run_dir, mcap, info):
     row['slosh_end_mm'] = 1e3 * a_end
     before_done = [m for m in status if _stamp(m) <= t_judge]
     judged_state = before_done[-1].state if before_done else end_state
-    row['controller_at_end'] = {0: 'disengaged', 1: 'armed', 2: 'engaged'}.get(judged_state, 'unknown')
+    row['controller_at_end'] = ({0: 'disengaged', 1: 'armed', 2: 'engaged'}
+                                .get(judged_state, 'unknown'))
 
     diags = _diagnostics_after(run, t_fault, t_judge)
     row['diagnostics'] = _summary(diags, fault)
@@ -386,7 +392,8 @@ def evaluate_run(fault, run_dir, mcap, info):
     window = (t >= t_judge - REST_WINDOW) & (t <= t_judge)
     rest_problems, damping_problems = [], []
     if np.any(np.abs(vel[window]) >= REST_VELOCITY):
-        rest_problems.append(f'not at rest at the end (|v| up to {np.max(np.abs(vel[window])):.3f} m/s)')
+        rest_problems.append(f'not at rest at the end '
+                             f'(|v| up to {np.max(np.abs(vel[window])):.3f} m/s)')
     if row['controller_at_end'] == 'engaged' and fault.spec.get('target') != 'slosh_controller':
         rest_problems.append('the controller stayed engaged (expected to fade out)')
     if row['controller_at_end'] != 'engaged':
@@ -434,7 +441,8 @@ def evaluate_run(fault, run_dir, mcap, info):
     if fault.kind == 'kill' and fault.spec['target'] not in row['diagnostics']:
         row['diagnostics'] = f'{fault.spec["target"]}: silent since the kill; ' + row['diagnostics']
     if result.get('rearmed'):
-        row['note'] = f'bridge re-armed {result["rearmed"]}x before the fault (a watchdog had stopped it)'
+        row['note'] = (f'bridge re-armed {result["rearmed"]}x before the fault '
+                       f'(a watchdog had stopped it)')
     row['passed'] = not problems
     return row
 
@@ -446,7 +454,8 @@ def opts_observe(run_dir):
 
 
 def _sequencer_failure(logs):
-    text = (logs / 'sequencer.log').read_text(errors='replace') if (logs / 'sequencer.log').exists() else ''
+    text = ((logs / 'sequencer.log').read_text(errors='replace')
+            if (logs / 'sequencer.log').exists() else '')
     found = re.findall(r'failed (\{.*\})', text)
     if found:
         try:
@@ -604,11 +613,14 @@ def print_table(rows, out=print):
     out(f'{head[0]:<22} {head[1]:<4} {head[2]:>9} {head[3]:>6} {head[4]:>7} {head[5]:>11} '
         f'{head[6]:<10} {head[7]}')
     for r in rows:
-        slosh = f'{_fmt(r.get("slosh_at_fault_mm", math.nan), ".0f")}->{_fmt(r.get("slosh_end_mm", math.nan), ".0f")}'
+        slosh = (f'{_fmt(r.get("slosh_at_fault_mm", math.nan), ".0f")}->'
+                 f'{_fmt(r.get("slosh_end_mm", math.nan), ".0f")}')
         name = r['fault'] + ('*' if r.get('attempts', 1) > 1 else '')
         out(f'{name:<22} {"yes" if r["passed"] else "NO":<4} '
-            f'{_fmt(r.get("peak_stroke_mm", math.nan)):>9} {_fmt(r.get("peak_accel_mps2", math.nan), ".2f"):>6} '
-            f'{_fmt(r.get("time_to_rest_s", math.nan)):>7} {slosh:>11} {r.get("controller_at_end", "-"):<10} '
+            f'{_fmt(r.get("peak_stroke_mm", math.nan)):>9} '
+            f'{_fmt(r.get("peak_accel_mps2", math.nan), ".2f"):>6} '
+            f'{_fmt(r.get("time_to_rest_s", math.nan)):>7} {slosh:>11} '
+            f'{r.get("controller_at_end", "-"):<10} '
             f'{r.get("diagnostics", "")[:140]}')
         for p in r['problems']:
             out(f'{"":<22}   ! {p[:160]}')
@@ -656,7 +668,8 @@ def main(argv=None):
         if unknown:
             raise ValueError(f'unknown fault(s) {unknown}; ./bench faults --list')
         faults = [f for f in faults if f.name in wanted]
-    out_dir = Path(args.out) if args.out else benv.ROOT / 'runs' / f'faults-{time.strftime("%Y%m%d-%H%M%S")}'
+    out_dir = (Path(args.out) if args.out
+               else benv.ROOT / 'runs' / f'faults-{time.strftime("%Y%m%d-%H%M%S")}')
     out_dir.mkdir(parents=True, exist_ok=True)
     rows = []
     started = time.monotonic()

@@ -12,7 +12,8 @@ from benchlib.host import CpuSteal
 
 
 def default_controller(case):
-    """The best shipped controller file for the case: mu, else fixed-order, else the first design."""
+    """The best shipped controller file for the case: mu, else fixed-order, else the first
+    design."""
     from slosh_controller import controller_file
     for prefix in ('mu', 'fixed', 'first'):
         name = f'{prefix}_{case}'
@@ -36,8 +37,8 @@ def bridge_limits():
             'acceleration': p['acceleration_limit']}
 
 
-def graph_overrides(case='600L', controller=None, seed=1, fluid=None, rate=None, scenario='standard',
-                    run_id=''):
+def graph_overrides(case='600L', controller=None, seed=1, fluid=None, rate=None,
+                    scenario='standard', run_id=''):
     o = {'*': {'case': case}}
     if rate:
         o['*']['control_rate_hz'] = float(rate)

@@ -86,7 +86,8 @@ class SafetyParameters:
     command_timeout: float = 0.1          # s without a controller command while armed -> stop
     feedback_timeout: float = 0.1         # s without valid rig feedback while armed -> stop
     feedback_tolerance: float = 0.01      # m, |measured - expected| platform position
-    feedback_lag: float = 0.035           # s, the platform trails the setpoint by (delay + low-pass)
+    feedback_lag: float = 0.035           # s, the platform trails the setpoint by
+                                          # (delay + low-pass)
     feedback_mismatch_samples: int = 20   # consecutive mismatching checks (one per period) -> stop
     rest_velocity: float = 0.005          # m/s, |measured velocity| of a rig at rest
     max_command: float = 50.0             # m/s^2, commands of larger magnitude are dropped
@@ -99,8 +100,10 @@ class SafetyParameters:
     def __post_init__(self):
         for f in fields(self):
             value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or isinstance(value, bool) or not math.isfinite(value):
-                raise ValueError(f'safety parameter {f.name} must be a finite number, got {value!r}')
+            if (not isinstance(value, (int, float)) or isinstance(value, bool)
+                    or not math.isfinite(value)):
+                raise ValueError(f'safety parameter {f.name} must be a finite number, '
+                                 f'got {value!r}')
             if value <= 0:
                 raise ValueError(f'safety parameter {f.name} must be > 0, got {value!r}')
         if int(self.feedback_mismatch_samples) != self.feedback_mismatch_samples:
@@ -289,7 +292,8 @@ class BridgeCore:
             problem = 'no valid rig feedback at rest yet'
         elif not self.at_rest or self.shaper.mode != MODE_STOPPED:
             problem = f'not at rest ({self.state_name})'
-        elif fb is None or self.last_feedback_rx is None or now - self.last_feedback_rx > s.feedback_timeout:
+        elif (fb is None or self.last_feedback_rx is None
+              or now - self.last_feedback_rx > s.feedback_timeout):
             age = math.inf if self.last_feedback_rx is None else now - self.last_feedback_rx
             problem = f'rig feedback stale ({age:.3f} s)'
         elif fb.status == wire.STATUS_FAULT:
@@ -380,7 +384,8 @@ class BridgeCore:
         x = self.shaper.x
         self.shaper.return_to_centre()
         self._update(now, 'return to centre requested')
-        return True, f'returning to centre from x = {x:.4f} m at <= {self.params.return_velocity} m/s'
+        return True, (f'returning to centre from x = {x:.4f} m at '
+                      f'<= {self.params.return_velocity} m/s')
 
     # ---- inputs ---------------------------------------------------------------------------
     def _drop(self, kind, message):
@@ -497,7 +502,8 @@ class BridgeCore:
             if abs(fb.velocity) > s.rest_velocity:
                 self.reason = f'waiting: rig moving (v = {fb.velocity:.4g} m/s)'
             elif abs(fb.position) >= stroke:
-                self.reason = f'waiting: rig at x = {fb.position:.4f} m, outside the stroke +-{stroke}'
+                self.reason = (f'waiting: rig at x = {fb.position:.4f} m, '
+                               f'outside the stroke +-{stroke}')
             elif not self.shaper.at_rest:
                 self.reason = 'waiting: bridge state not at rest'
             else:
@@ -575,8 +581,9 @@ class BridgeCore:
         ``anchors``: the clock's re-anchor count before it planned them."""
         out = [sp for sp in (self._run(step, now) for step in steps) if sp is not None]
         if self.clock.re_anchors != anchors:
+            stall_s = (self.clock.max_catch_up + self.clock.max_silent) * self.params.dt
             self._fault(now, f'stall: the bridge did not run for more than '
-                             f'{(self.clock.max_catch_up + self.clock.max_silent) * self.params.dt:.2f} s '
+                             f'{stall_s:.2f} s '
                              f'(the rig has braked by itself); time grid re-anchored', 'stall')
         return out
 
@@ -590,13 +597,16 @@ class BridgeCore:
         mode = self.shaper.mode
         out = self.shaper.step(step.stamp)
         if out.mode != mode:
-            self._update(now, {MODE_STOPPED: 'at rest', MODE_RETURNING: 'at rest: returning to centre'}
+            self._update(now, {MODE_STOPPED: 'at rest',
+                               MODE_RETURNING: 'at rest: returning to centre'}
                          .get(out.mode, f'{mode} -> {out.mode}') if mode == MODE_STOPPING
-                         else 'at the centre' if mode == MODE_RETURNING else f'{mode} -> {out.mode}')
+                         else 'at the centre' if mode == MODE_RETURNING
+                         else f'{mode} -> {out.mode}')
         if not step.send:
             return None                   # stale after a stall: the state advances, nothing is sent
         self.sequence = wire.next_sequence(self.sequence)
-        self.last = Setpoint(self.sequence, step.stamp, out.position, out.velocity, out.acceleration,
+        self.last = Setpoint(self.sequence, step.stamp, out.position, out.velocity,
+                             out.acceleration,
                              out.requested_acceleration, out.limits_active, self.source_sample_time,
                              fresh, step.late, out.mode)
         self.history.append(self.last)

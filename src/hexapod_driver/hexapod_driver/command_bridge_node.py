@@ -46,8 +46,9 @@ from slosh_msgs.msg import HexapodFeedback, HexapodSetpoint, HexapodState
 from slosh_common import qos, topics
 from slosh_common.node_main import run_node
 from hexapod_driver import wire
-from hexapod_driver.bridge_core import (STATE_ARMED, STATE_EMERGENCY_STOP, STATE_HOLDING, STATE_NAMES,
-                                        STATE_WAITING_FOR_RIG, BridgeCore, SafetyParameters)
+from hexapod_driver.bridge_core import (STATE_ARMED, STATE_EMERGENCY_STOP, STATE_HOLDING,
+                                        STATE_NAMES, STATE_WAITING_FOR_RIG, BridgeCore,
+                                        SafetyParameters)
 from hexapod_driver.bridge_params import PARAMETERS
 from hexapod_driver.command_shaper import SOURCE_EXCITATION, SOURCE_STROKE_LOOP, ShaperParameters
 from slosh_common.diagnostics import Diagnostics
@@ -363,7 +364,8 @@ class CommandBridgeNode(LifecycleNode):
             msg.reason = core.reason if change is None else change.reason
             last = core.last
             if last is not None:
-                msg.position, msg.velocity, msg.acceleration = last.position, last.velocity, last.acceleration
+                msg.position, msg.velocity, msg.acceleration = (last.position, last.velocity,
+                                                                last.acceleration)
             msg.feedback_error = float(core.feedback_error)
             msg.sequence = core.sequence
             msg.steps = core.clock.steps % wire.SEQUENCE_MODULUS
@@ -371,7 +373,8 @@ class CommandBridgeNode(LifecycleNode):
             msg.controlled_stops = core.controlled_stops
             msg.watchdog_stops = core.watchdog_stops
             msg.dropped_commands = core.dropped_commands % wire.SEQUENCE_MODULUS
-            msg.dropped_feedback = (self.fb_dropped_peer + self.fb_dropped_malformed + self.fb_dropped_sequence
+            msg.dropped_feedback = (self.fb_dropped_peer + self.fb_dropped_malformed
+                                    + self.fb_dropped_sequence
                                     + core.feedback_drops['range']) % wire.SEQUENCE_MODULUS
             msg.limit_hits = core.limit_hits % wire.SEQUENCE_MODULUS
         try:
@@ -415,7 +418,8 @@ class CommandBridgeNode(LifecycleNode):
             pass
 
     def _on_datagram(self, data, addr):
-        if addr[0] != self.rig_address or (self.rig_source_port and addr[1] != self.rig_source_port):
+        if addr[0] != self.rig_address or (self.rig_source_port
+                                           and addr[1] != self.rig_source_port):
             self.fb_dropped_peer += 1
             self.fb_last_error = f'feedback from {addr[0]}:{addr[1]}, not the rig'
             return
@@ -465,7 +469,8 @@ class CommandBridgeNode(LifecycleNode):
                           publish_errors=self.publish_errors)
             values.update(core.counters())
             out = core.shaper.last
-            values.update(position=out.position, velocity=out.velocity, acceleration=out.acceleration,
+            values.update(position=out.position, velocity=out.velocity,
+                          acceleration=out.acceleration,
                           requested_acceleration=out.requested_acceleration,
                           limits_active=out.limits_active)
             fb_drops = self.fb_dropped_peer + self.fb_dropped_malformed + self.fb_dropped_sequence
@@ -487,9 +492,11 @@ class CommandBridgeNode(LifecycleNode):
             values['feedback_stale'] = (fb is None or core.last_feedback_rx is None
                                         or now - core.last_feedback_rx > self.feedback_stale_after)
             if fb is not None:
-                values.update(feedback_age_s=now - core.last_feedback_rx, feedback_position=fb.position,
+                values.update(feedback_age_s=now - core.last_feedback_rx,
+                              feedback_position=fb.position,
                               feedback_status=fb.status,
-                              setpoint_lag=(core.sequence - fb.setpoint_sequence) % wire.SEQUENCE_MODULUS)
+                              setpoint_lag=((core.sequence - fb.setpoint_sequence)
+                                            % wire.SEQUENCE_MODULUS))
             state, reason = core.state, core.reason
         name = STATE_NAMES[state]
         if core.shaper.envelope_fallbacks or core.shaper.hard_clamps:

@@ -84,7 +84,8 @@ class ForceSensorNode(LifecycleNode):
             f'force sensor (unconfigured; configure + activate via /{self.get_name()}/change_state'
             f'{"; autostart" if self.autostart else ""}): LCEL on {bind_address}:{bind_port} from '
             f'{peer_address}:{peer_port or "*"}; {self.sample_rate:g} Hz -> blocks of {block} -> '
-            f'{self.control_rate:g} Hz; geometry {self.geometry.source}; low-pass {cutoff or "off"}')
+            f'{self.control_rate:g} Hz; geometry {self.geometry.source}; '
+            f'low-pass {cutoff or "off"}')
 
     # ---- lifecycle ------------------------------------------------------------------------
     def on_configure(self, state):
@@ -165,8 +166,10 @@ class ForceSensorNode(LifecycleNode):
         msg.header.stamp = stamp
         msg.header.frame_id = self.frame_id
         w = block.wrench
-        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = float(w[0]), float(w[1]), float(w[2])
-        msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = float(w[3]), float(w[4]), float(w[5])
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(w[0]), float(w[1]),
+                                                                      float(w[2]))
+        msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(w[3]), float(w[4]),
+                                                                         float(w[5]))
         self.wrench_pub.publish(msg)
         if self.publish_cells:
             cells = LoadCellSample()
@@ -227,8 +230,10 @@ class ForceSensorNode(LifecycleNode):
         values = dict(lifecycle=self._lifecycle, publish_errors=self.publish_errors)
         values.update(counters)
         if period:
-            values['sample_rate_hz'] = (counters['accepted'] - self._last_counters.get('accepted', 0)) / period
-            values['publish_rate_hz'] = (counters['blocks'] - self._last_counters.get('blocks', 0)) / period
+            values['sample_rate_hz'] = ((counters['accepted']
+                                         - self._last_counters.get('accepted', 0)) / period)
+            values['publish_rate_hz'] = ((counters['blocks']
+                                          - self._last_counters.get('blocks', 0)) / period)
         last = self.pipeline.last_sample_time
         age = None if last is None else now - last
         values['sample_age_s'] = 'none' if age is None else age
@@ -244,7 +249,8 @@ class ForceSensorNode(LifecycleNode):
         elif age > self.get_parameter('stale_after').value:
             level, message = Diagnostics.ERROR, f'load-cell data stale ({age:.3f} s old)'
         elif new_drops > 0:
-            level, message = Diagnostics.WARN, f'{new_drops} datagrams dropped: {self.pipeline.last_error}'
+            level, message = Diagnostics.WARN, (f'{new_drops} datagrams dropped: '
+                                                f'{self.pipeline.last_error}')
         elif not self._active:
             level, message = Diagnostics.OK, 'receiving; not publishing (inactive)'
         else:

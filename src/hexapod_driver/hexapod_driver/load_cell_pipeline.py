@@ -72,8 +72,8 @@ def block_size_for(sample_rate_hz, control_rate_hz):
     ratio = sample_rate_hz / control_rate_hz
     n = int(round(ratio))
     if n < 1 or abs(ratio - n) > 1e-6 * ratio:
-        raise ValueError(f'sample rate {sample_rate_hz} Hz is not an integer multiple of the control '
-                         f'rate {control_rate_hz} Hz')
+        raise ValueError(f'sample rate {sample_rate_hz} Hz is not an integer multiple of the '
+                         f'control rate {control_rate_hz} Hz')
     return n
 
 
@@ -110,7 +110,8 @@ class LoadCellPipeline:
 
     # ---- tare ---------------------------------------------------------------------------
     def request_tare(self, samples):
-        """Start a tare over the next ``samples`` accepted samples; returns the Event set when done."""
+        """Start a tare over the next ``samples`` accepted samples; returns the Event set when
+        done."""
         with self._lock:
             self._tare_needed = max(1, int(samples))
             self._tare_sum = np.zeros(wire.N_CELLS)
@@ -143,8 +144,8 @@ class LoadCellPipeline:
         if self.peer is not None and addr is not None:
             address, port = self.peer
             if addr[0] != address or (port and addr[1] != port):
-                return self._drop('dropped_peer', f'datagram from {addr[0]}:{addr[1]}, not the peer '
-                                                  f'{address}:{port or "*"}')
+                return self._drop('dropped_peer', f'datagram from {addr[0]}:{addr[1]}, not the '
+                                                  f'peer {address}:{port or "*"}')
         try:
             sample = wire.decode_load_cell(data)
         except wire.DatagramError as error:
@@ -200,7 +201,8 @@ class LoadCellPipeline:
 
     @property
     def dropped(self):
-        return self.dropped_peer + self.dropped_malformed + self.dropped_sequence + self.dropped_range
+        return (self.dropped_peer + self.dropped_malformed + self.dropped_sequence
+                + self.dropped_range)
 
 
 def tare_wrench_text(geometry, offsets):

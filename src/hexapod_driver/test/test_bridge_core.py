@@ -97,7 +97,8 @@ def arrays(out):
 def test_jittered_stream_gives_stamps_on_the_grid_and_a_consistent_trajectory():
     core = BridgeCoreArmed(now=999.0)
     # a bang-bang command (reaches the jerk, acceleration and stroke envelope) as the controller
-    cmds = jittered_stream(7, 1200, command=lambda t: 3.0 * math.copysign(1.0, math.sin(2 * math.pi * 0.8 * t)))
+    cmds = jittered_stream(
+        7, 1200, command=lambda t: 3.0 * math.copysign(1.0, math.sin(2 * math.pi * 0.8 * t)))
     out = run_with_watchdog(core, cmds)
     t, x, v, a, sps = arrays(out)
     k = np.array([sp.sequence for sp in sps])
@@ -107,7 +108,8 @@ def test_jittered_stream_gives_stamps_on_the_grid_and_a_consistent_trajectory():
     # after the first (at-rest) step the grid is fixed: stamps exactly t0 + k dt
     first = 1 if core.clock.rephases else 0
     idx = np.arange(len(t))
-    np.testing.assert_allclose(t[first:], t0 + (idx[first:] + (core.clock.k - idx[-1])) * DT, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(t[first:], t0 + (idx[first:] + (core.clock.k - idx[-1])) * DT,
+                               rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.diff(t[first:]), DT, rtol=0, atol=1e-9)
     # consistency on the stamps (independent of how the bridge integrates: trapezoid rule for
     # a velocity that is piecewise linear, v change = a * the stamp interval)
@@ -142,8 +144,8 @@ def test_excitation_sine_is_played_at_its_own_frequency():
         deadline = core.deadline()
         wake = now if deadline is None else deadline + rng.uniform(0, 0.4) * DT
         if next_cmd <= wake:
-            core.command(cs.SOURCE_EXCITATION, amp * math.cos(2 * math.pi * f * (next_cmd - t_start)),
-                         next_cmd)
+            core.command(cs.SOURCE_EXCITATION,
+                         amp * math.cos(2 * math.pi * f * (next_cmd - t_start)), next_cmd)
             now = next_cmd
             next_cmd += DT * rng.uniform(0.3, 1.7)        # 95 .. 600 Hz instantaneous rate
         else:
@@ -242,7 +244,8 @@ class Bench:
         if v is None:
             v = core.last.velocity if core.last is not None else 0.0
         self.fb_seq += 1
-        core.feedback(wire.FeedbackDatagram(self.fb_seq, self.t, x, v, 0.0, core.sequence, status), self.t)
+        core.feedback(wire.FeedbackDatagram(self.fb_seq, self.t, x, v, 0.0, core.sequence, status),
+                      self.t)
 
     def tick(self, accel=None, fb=True, n=1, source=cs.SOURCE_CONTROLLER, **fbkw):
         for _ in range(n):
@@ -473,11 +476,16 @@ def test_bad_input_is_dropped_counted_and_changes_no_setpoint():
                              (cs.SOURCE_CONTROLLER, 3.0, math.nan, 'hexapod_base'),
                              (cs.SOURCE_STROKE_LOOP, -3.0, -1.0, 'hexapod_base'),
                              (9, 3.0, b.t - 0.001, 'hexapod_base')):
-                    assert core.command(args[0], args[1], b.t, stamp=args[2], frame_id=args[3]) == []
-            b.out += core.command(cs.SOURCE_CONTROLLER, a, b.t, stamp=b.t - 0.002, frame_id='hexapod_base')
-            if bad and j % 3 == 0:   # the same stamp again (duplicate) and an older one (out of order)
-                assert core.command(cs.SOURCE_CONTROLLER, 3.0, b.t, stamp=b.t - 0.002, frame_id='hexapod_base') == []
-                assert core.command(cs.SOURCE_CONTROLLER, 3.0, b.t, stamp=b.t - 0.004, frame_id='hexapod_base') == []
+                    assert core.command(args[0], args[1], b.t, stamp=args[2],
+                                        frame_id=args[3]) == []
+            b.out += core.command(cs.SOURCE_CONTROLLER, a, b.t, stamp=b.t - 0.002,
+                                  frame_id='hexapod_base')
+            if bad and j % 3 == 0:   # the same stamp again (duplicate) and an older one
+                #                      (out of order)
+                assert core.command(cs.SOURCE_CONTROLLER, 3.0, b.t, stamp=b.t - 0.002,
+                                    frame_id='hexapod_base') == []
+                assert core.command(cs.SOURCE_CONTROLLER, 3.0, b.t, stamp=b.t - 0.004,
+                                    frame_id='hexapod_base') == []
                 assert not core.feedback(wire.FeedbackDatagram(1, b.t, 5.0, 0.0, 0.0, 0), b.t)
             b.feedback()
             core.check_watchdogs(b.t)
@@ -487,7 +495,8 @@ def test_bad_input_is_dropped_counted_and_changes_no_setpoint():
     key = lambda sp: (sp.sequence, sp.position, sp.velocity, sp.acceleration, sp.source_sample_time)  # noqa: E731
     assert [key(sp) for sp in bad.out] == [key(sp) for sp in good.out]
     d = bad.core.drops
-    assert (d['range'], d['frame'], d['stale'], d['future'], d['stamp'], d['source']) == (300, 300, 300, 300, 600, 300)
+    assert ((d['range'], d['frame'], d['stale'], d['future'], d['stamp'], d['source'])
+            == (300, 300, 300, 300, 600, 300))
     assert d['sequence'] == 200 and bad.core.shaper.dropped_non_finite == 600
     assert bad.core.feedback_drops['range'] == 100 and bad.core.armed
 
@@ -529,7 +538,8 @@ def test_any_interleaving_stays_in_the_limits(p, start, prefix, events):
             _, source, value, n = ev
             for _ in range(n):
                 b.t += dt
-                b.out += core.command(source, value, b.t, stamp=b.t - 0.001, frame_id='hexapod_base')
+                b.out += core.command(source, value, b.t, stamp=b.t - 0.001,
+                                      frame_id='hexapod_base')
                 if source != cs.SOURCE_CONTROLLER:
                     b.out += core.command(cs.SOURCE_CONTROLLER, 0.0, b.t, stamp=b.t - 0.0005,
                                           frame_id='hexapod_base')
@@ -562,8 +572,10 @@ def test_any_interleaving_stays_in_the_limits(p, start, prefix, events):
     if not b.out:
         return
     x, v, a = b.arrays()
-    hyp_event(f'armed {armed_ever}, peak |v| {"> 0.5 limit" if np.abs(v).max() > 0.5 * p.velocity else "<= 0.5 limit"}, '
-              f'stops {core.controlled_stops > 0}, watchdog {core.watchdog_stops > 0}, estop {core.estops > 0}')
+    peak_v = '> 0.5 limit' if np.abs(v).max() > 0.5 * p.velocity else '<= 0.5 limit'
+    hyp_event(f'armed {armed_ever}, peak |v| {peak_v}, '
+              f'stops {core.controlled_stops > 0}, watchdog {core.watchdog_stops > 0}, '
+              f'estop {core.estops > 0}')
     assert np.all(np.isfinite(x) & np.isfinite(v) & np.isfinite(a))
     assert np.abs(x).max() <= p.stroke and np.abs(v).max() <= p.velocity
     assert np.abs(a).max() <= p.acceleration
@@ -585,7 +597,7 @@ def test_any_interleaving_stays_in_the_limits(p, start, prefix, events):
     assert core.shaper.envelope_fallbacks == 0 and core.shaper.hard_clamps == 0
 
 
-# ---- the order of the sources: stamps decide ------------------------------------------------------
+# ---- the order of the sources: stamps decide ------------------------------------------------
 
 def _lockstep_run(order, lag_periods=4.0, late_at=None):
     """A lockstep-like stream: controller command k stamped at T0 + k dt arrives when the clock

@@ -89,7 +89,8 @@ def test_bad_input_is_dropped_and_counted(geometry):
     assert pipe.feed(lcel(2, 1.0, [2e4] + [0] * 5), FROM) is None               # out of range
     assert pipe.feed(lcel(5, 1.0, ok), FROM) is not None                        # gap: accepted
     c = pipe.counters()
-    assert (c['dropped_peer'], c['dropped_malformed'], c['dropped_sequence'], c['dropped_range']) == (1, 3, 1, 1)
+    assert ((c['dropped_peer'], c['dropped_malformed'], c['dropped_sequence'], c['dropped_range'])
+            == (1, 3, 1, 1))
     assert c['sequence_lost'] == 3 and c['accepted'] == 2
     assert 'beyond' in pipe.last_error
 

@@ -25,7 +25,8 @@ class Topic:
 WRENCH = Topic('/force_sensor/wrench', 'geometry_msgs/msg/WrenchStamped', SENSOR)
 LOAD_CELLS = Topic('/force_sensor/cells', 'slosh_msgs/msg/LoadCellSample', SENSOR)
 SLOSH_ESTIMATE = Topic('/slosh/estimate', 'slosh_msgs/msg/SloshEstimate', SENSOR)
-ACCELERATION_COMMAND = Topic('/hexapod/acceleration_command', 'slosh_msgs/msg/AccelerationCommand', COMMAND)
+ACCELERATION_COMMAND = Topic('/hexapod/acceleration_command', 'slosh_msgs/msg/AccelerationCommand',
+                             COMMAND)
 HEXAPOD_SETPOINT = Topic('/hexapod/setpoint', 'slosh_msgs/msg/HexapodSetpoint', SENSOR)
 HEXAPOD_FEEDBACK = Topic('/hexapod/feedback', 'slosh_msgs/msg/HexapodFeedback', SENSOR)
 CONTROLLER_STATUS = Topic('/controller/status', 'slosh_msgs/msg/ControllerStatus', STATUS)

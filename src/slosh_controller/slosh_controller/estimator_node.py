@@ -68,7 +68,8 @@ class EstimatorNode(Node):
         self.get_logger().info(
             f'case {case.name}: m_r={self.estimator.m_r:.1f} kg, drive LP '
             f'{bw if bw > 0 else case.rig.drive_bandwidth_hz:g} Hz, delay '
-            f'{self.estimator.model.delay_s * 1000:.1f} ms, dt={self.dt * 1000:.2f} ms; stale after '
+            f'{self.estimator.model.delay_s * 1000:.1f} ms, dt={self.dt * 1000:.2f} ms; '
+            f'stale after '
             f'{self.checks.max_age:g} s, frozen after {self.checks.frozen_samples} samples')
 
     def _now(self):
@@ -137,7 +138,8 @@ class EstimatorNode(Node):
         if c['wrenches'] == 0:
             level, message = Diagnostics.WARN, 'no wrench received yet'
         elif wrench_lost:
-            level, message = Diagnostics.ERROR, f'no wrench for {wrench_age:.2f} s (force data lost)'
+            level, message = Diagnostics.ERROR, (f'no wrench for {wrench_age:.2f} s '
+                                                 f'(force data lost)')
         elif setpoint_age > checks.setpoint_timeout:
             level, message = Diagnostics.WARN, 'no fresh setpoint'
         elif not self.last_valid:

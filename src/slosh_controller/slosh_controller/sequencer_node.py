@@ -119,7 +119,8 @@ class Sequencer(Node):
                     duration=ex.duration, amplitude=ex.amplitude, omega=ex.omega, **detail)
 
     def _arm_step(self):
-        """Advance each managed driver one lifecycle transition towards ACTIVE; True when all are."""
+        """Advance each managed driver one lifecycle transition towards ACTIVE; True when all
+        are."""
         for name, lc in self.lifecycle.items():
             if lc['state'] == State.PRIMARY_STATE_ACTIVE:
                 continue
@@ -184,7 +185,8 @@ class Sequencer(Node):
                 self._fail(f'graph not ready after {elapsed:.0f} s (setpoints seen: '
                            f'{self.setpoints_seen}, engage service ready: '
                            f'{self.engage_client.service_is_ready()}, tare service ready: '
-                           f'{self.tare_client.service_is_ready()}, status: {self.status is not None})')
+                           f'{self.tare_client.service_is_ready()}, '
+                           f'status: {self.status is not None})')
         elif self.phase == 'tare':
             if self.tare_future.done():
                 answer = self.tare_future.result()

@@ -1,7 +1,7 @@
 """Stroke loop node: /hexapod/setpoint (applied position, velocity) -> a_u = -(w^2 x + 2 zeta w v)
 on /hexapod/acceleration_command (source STROKE_LOOP), on every ``publish_every``-th setpoint
-(default 4: 50 Hz, plenty for a loop at omega0 / 10, and a quarter of the messages) or from a timer at the
-control rate (``publish_on``). header.stamp = the stamp of the setpoint the command was
+(default 4: 50 Hz, plenty for a loop at omega0 / 10, and a quarter of the messages) or from a
+timer at the control rate (``publish_on``). header.stamp = the stamp of the setpoint the command was
 computed from (timer: the time of computation); the bridge lets it act a fixed number of
 periods after that stamp. Which setpoints are used is fixed by their stamps (every
 ``publish_every``-th period of the time grid), not by how many arrived.

@@ -255,7 +255,8 @@ class RigSim(Node):
         counters.update(latency_count_1s=n, latency_p50_ms=round(p50 * 1e3, 3),
                         latency_p99_ms=round(p99 * 1e3, 3), latency_max_ms=round(worst * 1e3, 3))
         faults = self.server.active_faults()
-        counters['active_faults'] = ', '.join(f'{k} ({v:.2f} s left)' for k, v in faults.items()) or 'none'
+        counters['active_faults'] = (', '.join(f'{k} ({v:.2f} s left)' for k, v in faults.items())
+                                     or 'none')
         status = DiagnosticStatus()
         status.name = 'rig_sim'
         status.hardware_id = 'simulated_rig'
@@ -270,7 +271,8 @@ class RigSim(Node):
         status.message = '; '.join(problems) or 'running'
         status.values = [KeyValue(key=k, value=str(v)) for k, v in counters.items()]
         msg = DiagnosticArray()
-        msg.header.stamp = _stamp(self.server.sim_time) if self.sim else self.get_clock().now().to_msg()
+        msg.header.stamp = (_stamp(self.server.sim_time) if self.sim
+                            else self.get_clock().now().to_msg())
         msg.status = [status]
         self.diag_pub.publish(msg)
 
@@ -281,7 +283,8 @@ class RigSim(Node):
         path = self.params['latency_log']
         if path:
             self.server.write_latency_log(path)
-            print(f'[rig_sim] wrote {len(self.server.latencies)} loop latencies to {path}', flush=True)
+            print(f'[rig_sim] wrote {len(self.server.latencies)} loop latencies to {path}',
+                  flush=True)
         c = self.server.counters()
         if self.params['summary_file']:
             import json
