@@ -80,9 +80,9 @@ def main(argv=None):
         writer = Writer(f, compression=CompressionType.ZSTD)
         writer.start(profile='ros2', library='slosh-bench recorder')
         node = Recorder(writer)
-        # the nodes' executor (a fraction of rclpy.spin's cost); SLOSH_EXECUTOR=stock: rclpy's
-        executor = (SingleThreadedExecutor() if os.environ.get('SLOSH_EXECUTOR') == 'stock'
-                    else WaitSetExecutor())
+        # rclpy's executor, as the nodes; SLOSH_EXECUTOR=waitset: the cheaper one
+        executor = (WaitSetExecutor() if os.environ.get('SLOSH_EXECUTOR') == 'waitset'
+                    else SingleThreadedExecutor())
         executor.add_node(node)
         if os.environ.get('SLOSH_GC_FREEZE', '1') != '0':
             gc.collect()

@@ -240,8 +240,10 @@ def test_command_watchdog_stops_a_silent_controller_and_return_to_centre(run):
     assert seen['lifecycle_after_silence'] == 'inactive'
     silence = seen['phases']['silence']
     stops = [s for s in seen['states'] if 'no controller command' in s[3] and s[0] > silence]
-    # stopped after the time-out (100 periods = 0.5 s) plus the machine's scheduling slack
-    assert stops and silence + 0.5 <= stops[0][0] < silence + 1.5
+    # stopped after the time-out (100 periods = 0.5 s) plus the machine's scheduling slack; the
+    # probe marks the silence just after its last command went out, up to a period after the
+    # bridge received it (seen: 0.26 ms early)
+    assert stops and silence + 0.5 - 0.005 <= stops[0][0] < silence + 1.5
     centre = [c for c in seen['calls'] if c[1] == 'return_to_centre']
     assert centre and centre[0][2], centre
     late = [sp for t, sp in setpoints if t > seen['phases']['centre'] + 0.3]

@@ -6,21 +6,21 @@ def run_node(factory, args=None, start=None, close=None):
     ``start(node)`` runs once the node is in the executor (lifecycle autostart), ``close(node)``
     before the node is destroyed (sockets, threads); both optional.
 
-    The executor is slosh_common.executor.WaitSetExecutor (one reused wait set, direct calls for
-    timers, subscriptions and guard conditions; rclpy's own path for services): it serves
-    lifecycle services and guard conditions at a third of the stock executor's cost per message
-    (docs/performance.md). SLOSH_EXECUTOR=stock|events selects rclpy's executors to compare."""
+    The executor is rclpy's SingleThreadedExecutor. SLOSH_EXECUTOR=waitset selects
+    slosh_common.executor.WaitSetExecutor (a third of the cost per message, docs/performance.md),
+    which is not the default: in simulated time it made the runs invalid (setpoints handled
+    after the wrench they precede, the controller faded out), which the stock executor does not.
+    SLOSH_EXECUTOR=events: rclpy's EventsExecutor, for measuring only."""
     import gc
     import os
     import rclpy
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from slosh_common.executor import WaitSetExecutor
-    # SLOSH_EXECUTOR=stock selects rclpy's own executor (for measuring against it)
-    kind = os.environ.get('SLOSH_EXECUTOR', 'waitset')
+    kind = os.environ.get('SLOSH_EXECUTOR', 'stock')
     if kind == 'events':
         from rclpy.experimental import EventsExecutor as make_executor
     else:
-        make_executor = SingleThreadedExecutor if kind == 'stock' else WaitSetExecutor
+        make_executor = WaitSetExecutor if kind == 'waitset' else SingleThreadedExecutor
     rclpy.init(args=args)
     node = None
     executor = None
