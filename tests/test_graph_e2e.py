@@ -10,7 +10,7 @@ wall-clock path, the rehearsal for the rig: its figures belong to the host, so i
 safety checks only."""
 import pytest
 
-from benchlib import evaluate
+from benchlib import compare, evaluate
 from benchlib.runs import bridge_limits, rig_summary, run_experiment
 
 pytestmark = pytest.mark.e2e
@@ -25,6 +25,7 @@ def _run(tmp_path_factory, clock):
     s = evaluate.series(evaluate.read_run(mcap))
     m = evaluate.metrics(s, bridge_limits())
     m['valid'], m['reasons'] = evaluate.validity(m, s, rig_summary(run_dir))
+    m['run_dir'] = run_dir
     return m
 
 
@@ -45,14 +46,20 @@ def _safe(m):
     assert m['setpoints_received_by_rig'] > 1000
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    'known open point of the simulated-time lockstep: the rig waits for the controller chain '
-    'only, so the sequencer and the stroke loop can fall behind it on a busy host; then a '
-    'command comes late and the run is reported invalid (seen: late_commands=1 on an idle '
-    'machine, about one run in three). The run says so itself (valid=false); the damping, '
-    'stroke and safety checks below still hold'))
 def test_simulated_time_run_is_valid(sim_run):
     assert sim_run['valid'], sim_run['reasons']
+
+
+def test_the_same_run_again_gives_the_same_figures_and_the_same_truth(sim_run, tmp_path_factory):
+    """Simulated time: a run is a function of its inputs, not of the host's scheduling."""
+    again = _run(tmp_path_factory, 'sim')
+    assert again['valid'], again['reasons']
+    ma, ta = compare.figures(sim_run['run_dir'])
+    mb, tb = compare.figures(again['run_dir'])
+    assert ma.keys() == mb.keys()
+    for key in ma:
+        assert ma[key] == pytest.approx(mb[key], abs=1e-9, nan_ok=True), key
+    assert ta.shape == tb.shape and (ta == tb).all()
 
 
 def test_excitation_leaves_enough_slosh_and_it_barely_decays_by_itself(sim_run):

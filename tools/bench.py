@@ -34,15 +34,21 @@ def cmd_demo(args):
     stamp = time.strftime('%Y%m%d-%H%M%S')
     run_dir = ROOT / 'runs' / stamp
     args.controller = args.controller or default_controller(args.case)
+    extra = None
+    if args.plant:
+        from slosh_model.plant_case import load_case
+        load_case(args.case).perturbed(args.plant)       # a bad spec fails here, by name
+        extra = {'rig_sim': {'truth_plant': args.plant}}
     mcap_path = run_experiment(run_dir, case=args.case, scenario=args.scenario,
                                controller=args.controller, seed=args.seed, fluid=args.fluid,
-                               rate=args.rate, clock=args.clock)
+                               rate=args.rate, clock=args.clock, extra_overrides=extra)
     s = evaluate.series(evaluate.read_run(mcap_path))
     m = evaluate.metrics(s, bridge_limits())
     rig = rig_summary(run_dir)
     valid, reasons = evaluate.validity(m, s, rig)
     m.update(case=args.case, scenario=args.scenario, controller=args.controller, seed=args.seed,
-             fluid_model=args.fluid or 'default', clock=args.clock, valid=valid,
+             fluid_model=args.fluid or 'default', plant=args.plant or 'case truth',
+             clock=args.clock, valid=valid,
              invalid_reasons=', '.join(reasons))
     # wall-clock figures of this host: beside the run's figures, not in its metrics.json (which
     # must be the same for the same inputs in simulated time); host.json has them
@@ -217,6 +223,11 @@ def cmd_cpu(args):
     return cpu.main(args)
 
 
+def cmd_compare(args):
+    from benchlib import compare
+    return compare.main(args.run_a, args.run_b)
+
+
 def cmd_faults(args):
     from benchlib import faults
     return faults.main(args.fault_args)
@@ -261,6 +272,10 @@ def main(argv=None):
     q.add_argument('--scenario', default='standard',
                    help='scenario name or path (default standard)')
     q.add_argument('--json', default=None, help='also write the metrics to this file')
+    q.add_argument('--plant', default=None,
+                   help="the simulated plant, e.g. k=1.15,m_r=0.9,delay=0.03 (k, m_r, zeta "
+                        "relative to the case's nominal, delay in s; the same spec as "
+                        "'./bench design verify --plant'); default: the case file's truth")
     q.add_argument('--clock', default='sim', choices=CLOCKS,
                    help='sim (default): simulated time, the rig in lockstep with the graph, the '
                         'same figures on any host; wall: real time (the rehearsal for the rig)')
@@ -320,6 +335,10 @@ def main(argv=None):
                    help='s of profiling (default 15)')
     q.set_defaults(func=cmd_cpu)
 
+    q = sub.add_parser('compare', help='two runs: metrics to 1e-9, /sim/truth bit for bit')
+    q.add_argument('run_a')
+    q.add_argument('run_b')
+    q.set_defaults(func=cmd_compare)
     q = sub.add_parser('faults', help='fault campaign through the whole graph', add_help=False)
     q.add_argument('fault_args', nargs=argparse.REMAINDER)
     q.set_defaults(func=cmd_faults)

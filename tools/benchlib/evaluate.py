@@ -124,6 +124,10 @@ def validity(m, s, rig=None):
     timeouts = [t for t in rig.get('lockstep_timeout_times_s', []) if t0 <= t <= t_end]
     if timeouts:
         reasons.append(f'lockstep_timeouts={len(timeouts)}')
+    source_timeouts = [name for t, name in rig.get('lockstep_source_timeouts_at', [])
+                       if t0 <= t <= t_end]
+    if source_timeouts:
+        reasons.append(f'lockstep_source_timeouts={len(source_timeouts)}')
     if rig.get('overruns') and rig.get('lockstep_answers') is None:
         reasons.append(f'rig_overruns={rig["overruns"]}')
     for node, key, name in (('command_bridge', 'late_commands', 'late_commands'),

@@ -73,5 +73,6 @@ PARAMETERS = table(
 )
 _DEFAULTS = {p.name: p.default for p in PARAMETERS}
 # the bridge's default motion limits: stroke (m), velocity (m/s), acceleration (m/s^2), jerk
+SOURCE_LAG_PERIODS = _DEFAULTS['source_lag_periods']
 LIMITS = dict(stroke=_DEFAULTS['stroke_limit'], velocity=_DEFAULTS['velocity_limit'],
               acceleration=_DEFAULTS['acceleration_limit'], jerk=_DEFAULTS['jerk_limit'])

@@ -12,8 +12,9 @@ What it does on top of the controller file runner (``linear_controller``) and th
   in time; duplicate or older stamps are dropped;
 - a watchdog: no estimate for ``estimate_timeout_s`` while active -> the controller is stepped
   with bad input for the elapsed periods (held, then faded out);
-- engage requests (now, or at a slosh-force maximum), disengage (fade-out), emergency stop and
-  a bridge that is not armed any more, each ending in a bumpless fade-out with its reason.
+- engage requests (now, or at a slosh-force maximum; optionally scheduled: armed from a given
+  sample time on), disengage (fade-out), emergency stop and a bridge that is not armed any
+  more, each ending in a bumpless fade-out with its reason.
 
 Times are plain seconds: ``stamp`` is an estimate's sample time, ``now`` the caller's clock.
 What the node should log is queued in ``log`` as (level, text), level 'info' or 'warning'.
@@ -29,6 +30,7 @@ from slosh_controller.linear_controller import LinearController, LinearControlle
 
 MAX_FILL = 10            # most missing estimates filled by interpolation (more: a gap)
 ENGAGED, ARMED, FADING, DISENGAGED = 'engaged', 'armed', 'fading', 'disengaged'
+_STAMP_TOLERANCE = 1e-6   # s: stamps are microsecond-exact on the sample grid
 
 PARAMETERS = table(
     CONTROL_RATE, CASE,
@@ -104,6 +106,7 @@ class ControllerCore:
         self.load_message = ''
         self.load_warned = False     # the controller in force was loaded with a warning
         self.engaged_since = 0.0
+        self.scheduled = None     # (mode, not_before): an engage armed from a sample time on
         self.last_estimate_rx = None
         self.last_estimate_stamp = None    # sample time of the newest estimate
         self.last_input = None             # newest good input (for filling lost estimates)
@@ -125,12 +128,17 @@ class ControllerCore:
         """'engaged', 'armed' (waiting for the engage moment) or 'disengaged'."""
         if self.ctl is not None and self.ctl.engaged:
             return ENGAGED
-        if self.logic.state == 'armed':
+        if self.logic.state == 'armed' or self.scheduled is not None:
             return ARMED
         return DISENGAGED
 
     def busy(self):
-        return self.logic.state == 'armed' or (self.ctl is not None and self.ctl.active)
+        return (self.logic.state == 'armed' or self.scheduled is not None
+                or (self.ctl is not None and self.ctl.active))
+
+    def _cancel_engage(self):
+        self.logic.cancel()
+        self.scheduled = None
 
     def _say(self, level, text):
         self.log.append((level, text))
@@ -221,6 +229,9 @@ class ControllerCore:
         self.last_estimate_stamp = stamp
         self.last_input = force if valid else None
         self.watchdog_active = False
+        if self.scheduled is not None and stamp >= self.scheduled[1] - _STAMP_TOLERANCE:
+            self.logic.arm(self.scheduled[0])
+            self.scheduled = None
         out, fired = self._advance(force, valid, stamp)
         self.last_step_time = now
         self.counts['commands'] += 1
@@ -286,7 +297,7 @@ class ControllerCore:
     # --- requests and safety -------------------------------------------------------------------
     def emergency_stop(self):
         self.counts['emergency_stops'] += 1
-        self.logic.cancel()
+        self._cancel_engage()
         if self.ctl is not None and self.ctl.active:
             was_engaged = self.ctl.engaged
             self.ctl.disengage('emergency stop')
@@ -304,7 +315,7 @@ class ControllerCore:
         if armed or self.ctl is None or not self.ctl.active:
             return
         why = f'hexapod {state_name}: {reason or "not armed"}'
-        self.logic.cancel()
+        self._cancel_engage()
         if self.ctl.engaged:
             self.ctl.disengage(why)
             self._note_disengage(why)
@@ -317,15 +328,17 @@ class ControllerCore:
             return ''
         return f'{self.hexapod_state}: {self.hexapod_reason or "not armed"}'
 
-    def request(self, engage, mode=MODE_AT_MAXIMUM):
+    def request(self, engage, mode=MODE_AT_MAXIMUM, not_before=0.0):
         """An engage (``mode`` MODE_IMMEDIATE or MODE_AT_MAXIMUM) or disengage request.
-        Returns (success, message)."""
+        ``not_before`` > 0 (s, the estimates' clock): the engage logic is armed by the first
+        estimate stamped at or after it, so the engage instant does not depend on when the
+        request arrived. Returns (success, message)."""
         if engage and self.not_armed():
             message = f'refused: the hexapod is not armed ({self.not_armed()})'
             self._say('warning', message)
             return False, message
         if not engage:
-            self.logic.cancel()
+            self._cancel_engage()
             if self.ctl is not None and self.ctl.active and self.ctl.engaged:
                 self.ctl.disengage('requested')
                 self._note_disengage('requested')
@@ -334,13 +347,22 @@ class ControllerCore:
             return False, f'no controller loaded ({self.load_message})'
         if self.ctl.engaged:
             return True, 'already engaged'
-        if mode == MODE_IMMEDIATE:
-            self.logic.arm(MODE_IMMEDIATE)
-            return True, 'engaging at the next estimate'
-        if mode == MODE_AT_MAXIMUM:
-            self.logic.arm(MODE_AT_MAXIMUM)
-            return True, 'armed: engaging at the next force maximum'
-        return False, f'unknown mode {mode}'
+        if mode not in (MODE_IMMEDIATE, MODE_AT_MAXIMUM):
+            return False, f'unknown mode {mode}'
+        if not (isinstance(not_before, (int, float)) and math.isfinite(not_before)
+                and not_before >= 0):
+            return False, f'refused: not_before must be a time >= 0, got {not_before!r}'
+        what = ('at the next estimate' if mode == MODE_IMMEDIATE
+                else 'at the next force maximum')
+        if not_before > 0 and (self.last_estimate_stamp is None
+                               or not_before > self.last_estimate_stamp):
+            self.logic.cancel()
+            self.scheduled = (mode, float(not_before))
+            return True, f'armed from t={not_before:.6f} s: engaging {what} after it'
+        self.scheduled = None
+        self.logic.arm(mode)
+        return True, ('engaging at the next estimate' if mode == MODE_IMMEDIATE
+                      else 'armed: engaging at the next force maximum')
 
     # --- diagnostics ---------------------------------------------------------------------------
     def diagnostics(self, now, timing):

@@ -128,7 +128,8 @@ class ControllerNode(Node):
                  Engage.Request.MODE_AT_FORCE_MAXIMUM: MODE_AT_MAXIMUM}
         refused_unarmed = bool(request.engage and self.core.not_armed())
         response.success, response.message = self.core.request(
-            bool(request.engage), modes.get(request.mode, request.mode))
+            bool(request.engage), modes.get(request.mode, request.mode),
+            not_before=to_seconds(request.not_before))
         self._flush_log()
         if refused_unarmed:
             return response

@@ -1,6 +1,7 @@
-"""Experiment sequencer: excitation, free motion, engage, control; publishes the phases as
-events and exits when the scenario is done (exit code 0), or with 1 when the graph does not
-answer."""
+"""Experiment sequencer: arming, tare, then the scenario's timeline (excitation, free motion,
+engage, control; ``experiment_schedule``, on a fixed slot grid so that its commands and events
+carry the same stamps however late its timer fires); publishes the phases as events and exits
+when the scenario is done (exit code 0), or with 1 when the graph does not answer."""
 import json
 import sys
 
@@ -15,6 +16,8 @@ from lifecycle_msgs.srv import ChangeState, GetState
 
 from slosh_common import qos, topics
 from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, declare_all, table
+from slosh_common.stamps import to_time
+from slosh_controller.experiment_schedule import ExperimentSchedule
 from slosh_model.scenario import load_scenario
 from slosh_model.plant_case import load_case
 
@@ -26,8 +29,10 @@ PARAMETERS = table(
     ParamSpec('run_id', '', 'id written into events'),
     ParamSpec('startup_timeout', 30.0, 's to wait for the graph (setpoints flowing, engage '
               'service up)', 1.0, 600.0),
-    ParamSpec('engage_timeout', 5.0, 's to wait for the controller to engage after the request',
-              0.1, 60.0),
+    ParamSpec('engage_timeout', 5.0, 's to wait for the controller to engage after the engage '
+              'instant', 0.1, 60.0),
+    ParamSpec('engage_lead_s', 0.5, 's before the engage instant the request goes out (it '
+              'carries the instant: when it arrives within the lead does not matter)', 0.0, 10.0),
     ParamSpec('start_time', 0.0, 'ROS time (s) at which the excitation starts, once the graph is '
               'armed and tared (0: as soon as it is); a later start is logged as such (event '
               'detail "late_start")', 0.0, 2.0 ** 31),
@@ -63,6 +68,9 @@ class Sequencer(Node):
         self.setpoint_sub = qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
         qos.subscription(self, topics.CONTROLLER_STATUS, self._on_status)
 
+        self.schedule = None
+        self.engage_future = None
+        self.start_detail = {}
         self.phase = 'arming' if p['arm'] else 'waiting'
         self.phase_start = self._now()
         self.exit_code = None
@@ -77,9 +85,9 @@ class Sequencer(Node):
     def _on_status(self, msg):
         self.status = msg
 
-    def _event(self, phase, **detail):
+    def _event(self, phase, stamp=None, **detail):
         msg = ExperimentEvent()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = self.get_clock().now().to_msg() if stamp is None else to_time(stamp)
         msg.run_id = self.run_id
         msg.phase = phase
         msg.detail = json.dumps(detail)
@@ -90,9 +98,9 @@ class Sequencer(Node):
         self.phase, self.phase_start = phase, self._now()
         self._event(phase, **detail)
 
-    def _command(self, acceleration):
+    def _command(self, acceleration, stamp):
         msg = AccelerationCommand()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = to_time(stamp)
         msg.header.frame_id = topics.HEXAPOD_FRAME
         msg.source = AccelerationCommand.SOURCE_EXCITATION
         msg.acceleration = float(acceleration)
@@ -114,9 +122,43 @@ class Sequencer(Node):
         if self.setpoint_sub is not None:
             self.destroy_subscription(self.setpoint_sub)
             self.setpoint_sub = None
-        ex = self.scenario.excitation
-        self._enter('excitation', scenario=self.scenario.name, kind=ex.kind,
-                    duration=ex.duration, amplitude=ex.amplitude, omega=ex.omega, **detail)
+        self.start_detail = detail
+        self.schedule = ExperimentSchedule(
+            self.scenario, self.rate, start if start > 0.0 else self._now(),
+            engage_lead_s=self.get_parameter('engage_lead_s').value,
+            engage_timeout_s=self.get_parameter('engage_timeout').value)
+        self.phase = 'running'
+        self._run_schedule()
+
+    def _run_schedule(self):
+        """Carry out the timeline's actions of every slot up to now (catching up if the timer
+        came late: each action carries its slot's time)."""
+        sched = self.schedule
+        if self.status and self.status.state == ControllerStatus.STATE_ENGAGED:
+            control = sched.engaged(self.status.engaged_since)
+            if control is not None:
+                self._event('control', control.t, controller=self.status.controller_name,
+                            **control.detail)
+        for a in sched.due(self._now()):
+            if a.kind == 'command':
+                self._command(a.acceleration, a.t)
+            elif a.kind == 'event':
+                detail = dict(a.detail, **self.start_detail) if a.phase == 'excitation' \
+                    else a.detail
+                self._event(a.phase, a.t, **detail)
+            elif a.kind == 'engage':
+                self.engage_future = self.engage_client.call_async(Engage.Request(
+                    engage=True, not_before=to_time(a.not_before), mode=(
+                        Engage.Request.MODE_AT_FORCE_MAXIMUM if a.mode == 'at_force_maximum'
+                        else Engage.Request.MODE_IMMEDIATE)))
+            elif a.kind == 'disengage':
+                self.engage_client.call_async(Engage.Request(engage=False))
+                self.exit_code = 0
+            elif a.kind == 'fail':
+                answer = (self.engage_future.result() if self.engage_future is not None
+                          and self.engage_future.done() else None)
+                self._fail(f'{a.detail["reason"]} (answer: '
+                           f'{answer.message if answer else "none"})')
 
     def _arm_step(self):
         """Advance each managed driver one lifecycle transition towards ACTIVE; True when all
@@ -161,7 +203,6 @@ class Sequencer(Node):
         if self.exit_code is not None:
             return
         elapsed = self._now() - self.phase_start
-        sc = self.scenario
         if self.phase == 'arming':
             try:
                 if self._arm_step():
@@ -198,32 +239,8 @@ class Sequencer(Node):
                 self._fail('the force sensor did not answer the tare request within 10 s')
         elif self.phase == 'ready':
             self._start_excitation()
-        elif self.phase == 'excitation':
-            if elapsed < sc.excitation.duration:
-                self._command(sc.excitation.acceleration(elapsed))
-            else:
-                self._command(0.0)
-                self._enter('free_motion', duration=sc.free_motion)
-        elif self.phase == 'free_motion':
-            if elapsed >= sc.free_motion:
-                request = Engage.Request(engage=True, mode=(
-                    Engage.Request.MODE_AT_FORCE_MAXIMUM if sc.engage_mode == 'at_force_maximum'
-                    else Engage.Request.MODE_IMMEDIATE))
-                self.engage_future = self.engage_client.call_async(request)
-                self._enter('engage_requested', mode=sc.engage_mode)
-        elif self.phase == 'engage_requested':
-            if self.status and self.status.state == ControllerStatus.STATE_ENGAGED:
-                self._enter('control', engaged_since=self.status.engaged_since,
-                            controller=self.status.controller_name, duration=sc.control)
-            elif elapsed > self.get_parameter('engage_timeout').value:
-                answer = self.engage_future.result() if self.engage_future.done() else None
-                self._fail(f'controller did not engage within {elapsed:.1f} s '
-                           f'(answer: {answer.message if answer else "none"})')
-        elif self.phase == 'control':
-            if elapsed >= sc.control:
-                self.engage_client.call_async(Engage.Request(engage=False))
-                self._enter('done')
-                self.exit_code = 0
+        elif self.phase == 'running':
+            self._run_schedule()
 
 
 def main(args=None):

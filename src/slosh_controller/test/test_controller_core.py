@@ -229,3 +229,35 @@ def test_diagnostics_name_state_and_disengage_cause(case):
     assert level == 'warn' and message == 'fading: emergency stop'
     assert values['state'] == 'fading' and values['disengage_cause'] == 'emergency_stop'
     assert np.isfinite(values['last_command'])
+
+
+def test_a_scheduled_engage_arms_at_its_sample_time_whenever_the_request_came(case):
+    """not_before: the engage instant is the first estimate stamped at or after it, for a
+    request that arrived long before or one period before."""
+    engaged_at = []
+    for request_at in (0.0, 0.5 - DT):
+        core = core_with(case)
+        for k in range(200):
+            t = k * DT
+            if abs(t - request_at) < 1e-9:
+                ok, message = core.request(True, MODE_IMMEDIATE, not_before=0.5)
+                assert ok and 'armed from t=0.5' in message and core.state() == 'armed'
+                assert core.busy()
+            step = core.on_estimate(t, 10.0, True, t)
+            if step.engaged_now:
+                engaged_at.append(core.engaged_since)
+    assert engaged_at == [pytest.approx(0.5, abs=1e-12)] * 2
+
+
+def test_a_scheduled_engage_is_cancelled_by_a_disengage_and_bad_times_are_refused(case):
+    core = core_with(case)
+    assert core.request(True, MODE_AT_MAXIMUM, not_before=1.0)[0]
+    assert core.request(False) == (True, 'disengaging (fade-out)')
+    assert core.state() == 'disengaged' and not core.busy()
+    for t in range(300):
+        assert not core.on_estimate(t * DT, 10.0, True, t * DT).engaged_now
+    for bad in (math.nan, -1.0, math.inf):
+        ok, message = core.request(True, MODE_IMMEDIATE, not_before=bad)
+        assert not ok and 'not_before' in message
+    # a time already passed: armed at once
+    assert core.request(True, MODE_IMMEDIATE, not_before=0.1)[1] == 'engaging at the next estimate'

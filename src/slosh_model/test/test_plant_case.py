@@ -54,6 +54,20 @@ def test_scaled_and_truth_cases():
                                                 case.truth_deviation['drive_delay_s'])
 
 
+def test_a_plant_spec_names_relative_k_m_r_zeta_and_an_absolute_delay():
+    case = load_case('600L')
+    p = case.perturbed('k=1.15, m_r=0.9,delay=0.03')
+    assert p.k == pytest.approx(1.15 * case.k) and p.m_r == pytest.approx(0.9 * case.m_r)
+    assert p.rig.drive_delay_s == 0.03
+    assert p.modes[0].zeta == pytest.approx(case.modes[0].zeta)     # nominal, not the truth's
+    assert case.perturbed('zeta=1.5').modes[0].zeta == pytest.approx(1.5 * case.modes[0].zeta)
+    assert case.perturbed('').k == pytest.approx(case.k)
+    for bad, says in (('k=1.1,c=2', "got 'c=2'"), ('k=x', 'not a number'),
+                      ('delay=-0.01', 'positive'), ('k', 'expected')):
+        with pytest.raises(CaseError, match=says):
+            case.perturbed(bad)
+
+
 def test_bad_case_names_the_problem(tmp_path):
     with pytest.raises(CaseError, match='known cases'):
         load_case('700L')

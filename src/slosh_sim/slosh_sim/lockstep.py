@@ -21,6 +21,16 @@ ticks) only when the block before it has been answered:
   clock, never silently (the counters are in the run's metrics and make it invalid), and locks
   again at the next answer.
 
+Paced sources (``window_ticks`` > 0): commands that do not travel with the answer (the stroke
+loop's, computed from setpoints; the sequencer's excitation, from its timer) act at the bridge
+a fixed lag after their stamps. Their senders are not in the answer's chain and can fall behind
+on a busy host. ``source(name, stamp_tick)`` reports a source's newest stamp (the rig sees the
+same command topic); once seen, a source is *paced*: locked, the block ending at ``e`` runs only
+when every paced source has reached ``e - window_ticks``. The window is less than the bridge's
+lag, so a command the rig has seen reaches the bridge before the step that uses it. A paced
+source silent for the wall-clock time-out is dropped (counted, with its tick: ``source_timeouts``;
+a sequencer that ended its run goes this way) and re-admitted by its next command.
+
 The simulated clock is the tick count: it never runs backwards (``clock`` is monotonic by
 construction, ``tick`` only increases).
 """
@@ -28,12 +38,19 @@ import math
 
 
 class Lockstep:
-    def __init__(self, period_ticks, timeout_s=1.0):
+    def __init__(self, period_ticks, timeout_s=1.0, window_ticks=0):
         if int(period_ticks) != period_ticks or period_ticks < 1:
             raise ValueError(f'period_ticks must be an integer >= 1, got {period_ticks!r}')
         if not (math.isfinite(timeout_s) and timeout_s > 0):
             raise ValueError(f'lockstep timeout must be positive and finite, got {timeout_s!r}')
+        if int(window_ticks) != window_ticks or window_ticks < 0:
+            raise ValueError(f'window_ticks must be an integer >= 0, got {window_ticks!r}')
         self.period = int(period_ticks)
+        self.window = int(window_ticks)
+        self.sources = {}            # paced source -> its newest stamp (rig ticks)
+        self.source_timeouts = 0
+        self.source_timeout_ticks = []   # (rig tick, source) of each dropped source
+        self.source_waits = 0        # waits blocked by a source, not by the answer
         self.timeout_s = float(timeout_s)
         self.locked = False
         self.awaited = None          # rig tick of the block end whose answer is awaited
@@ -61,7 +78,24 @@ class Lockstep:
     def due(self, tick=None):
         """May the next tick run?"""
         tick = self.tick if tick is None else tick
-        return not self.locked or tick < self.awaited
+        if not self.locked:
+            return True
+        return tick < self.awaited and not self.lagging(tick)
+
+    def lagging(self, tick=None):
+        """The paced sources behind the block that tick ``tick + 1`` belongs to."""
+        if not self.window or not self.sources:
+            return []
+        need = self.block_end_after(self.tick if tick is None else tick) - self.window
+        return [name for name, newest in self.sources.items() if newest < need]
+
+    def source(self, name, stamp_tick):
+        """A paced source's command stamped at rig tick ``stamp_tick`` (fractional allowed)."""
+        if not self.window:
+            return
+        newest = self.sources.get(name)
+        if newest is None or stamp_tick > newest:
+            self.sources[name] = stamp_tick
 
     def ticked(self, tick):
         """Tick ``tick`` ran (ticks increase by one)."""
@@ -107,13 +141,28 @@ class Lockstep:
         if self._wait_since is None:
             self._wait_since = wall
             self.waits += 1
+            if self.locked and self.tick < self.awaited:
+                self.source_waits += 1
         return self._wait_since + self.timeout_s
 
+    def waited(self, wall):
+        """s (wall) the present wait has lasted (0 when not waiting)."""
+        return 0.0 if self._wait_since is None else max(0.0, wall - self._wait_since)
+
     def timed_out(self, wall):
-        """True (and counted, unlocked) if the present wait has lasted the time-out."""
+        """True (and counted) if the present wait has lasted the time-out: the lagging paced
+        sources are dropped if they are what blocks, else the lockstep unlocks."""
         if not self.locked or self._wait_since is None or wall - self._wait_since < self.timeout_s:
             return False
         self._end_wait(wall)
+        lagging = self.lagging() if self.tick < self.awaited else []
+        if lagging:
+            for name in lagging:
+                del self.sources[name]
+                self.source_timeouts += 1
+                if len(self.source_timeout_ticks) < 1000:
+                    self.source_timeout_ticks.append((self.tick, name))
+            return True
         self.timeouts += 1
         if len(self.timeout_ticks) < 1000:
             self.timeout_ticks.append(self.tick)
@@ -133,4 +182,7 @@ class Lockstep:
                     lockstep_total_wait_s=self.total_wait_s, lockstep_waits=self.waits,
                     lockstep_stale=self.stale, lockstep_duplicates=self.duplicates,
                     lockstep_future=self.future, lockstep_off_grid=self.off_grid,
-                    lockstep_unlocked_ticks=self.unlocked_ticks)
+                    lockstep_unlocked_ticks=self.unlocked_ticks,
+                    lockstep_source_waits=self.source_waits,
+                    lockstep_source_timeouts=self.source_timeouts,
+                    lockstep_paced_sources=sorted(self.sources))

@@ -45,6 +45,7 @@ from collections import deque
 from dataclasses import dataclass
 import json
 import platform
+import queue
 import resource
 import select
 import socket
@@ -84,6 +85,7 @@ class ServerConfig:
     lockstep_period_ticks: int = 0                    # simulated time: ticks per control period
                                                       # (0: real time on the wall clock)
     lockstep_timeout_s: float = 1.0                   # s (wall) to wait for an answer
+    lockstep_source_window_ticks: int = 0             # paced sources' window (0: not paced)
     sim_epoch_s: float = 1.0                          # s, simulated time of rig tick 0
 
 
@@ -131,10 +133,18 @@ class RigServer:
         self.sock_out = None
         self.kernel_stamps = False
         # simulated time (lockstep): the rig's tick count is the clock, sim time = epoch + t
-        self.lockstep = (Lockstep(config.lockstep_period_ticks, config.lockstep_timeout_s)
+        self.lockstep = (Lockstep(config.lockstep_period_ticks, config.lockstep_timeout_s,
+                                  config.lockstep_source_window_ticks)
                          if config.lockstep_period_ticks else None)
+        # paced sources' stamps come from another thread (the node's executor): queued, and a
+        # byte on the wake socket ends a wait in select
+        self._source_queue = queue.SimpleQueue()
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
         self.epoch = float(config.sim_epoch_s)
         self.on_tick = None                  # lockstep: called with (sim time, RigSample) per tick
+        self.on_wait = None                  # lockstep: called with the wall s waited so far
         self.sim_wall_s = 0.0                # lockstep: wall seconds the loop ran
         self.answer_results = {}
 
@@ -168,7 +178,31 @@ class RigServer:
         self.sock_out.setblocking(False)
         return self
 
+    def source_command(self, name, stamp_s):
+        """Simulated time, any thread: the paced source ``name`` sent a command stamped
+        ``stamp_s`` (s, simulated time)."""
+        self._source_queue.put((name, stamp_s))
+        try:
+            self._wake_w.send(b'\0')
+        except (BlockingIOError, OSError):
+            pass       # a full wake socket already wakes the loop
+
+    def _drain_sources(self):
+        while True:
+            try:
+                name, stamp = self._source_queue.get_nowait()
+            except queue.Empty:
+                break
+            self.lockstep.source(name, (stamp - self.epoch) / self.dt + 1e-6)
+        try:
+            while self._wake_r.recv(4096):
+                pass
+        except (BlockingIOError, OSError):
+            pass
+
     def close(self):
+        for sock in (self._wake_r, self._wake_w):
+            sock.close()
         for sock in (self.sock_in, self.sock_out):
             if sock is not None:
                 sock.close()
@@ -435,6 +469,7 @@ class RigServer:
         next_tick = wall0 + dt
         while not stop_event.is_set():
             self._drain()
+            self._drain_sources()
             now = time.monotonic()
             if ls.locked and ls.due():
                 self.tick_lockstep()
@@ -442,7 +477,7 @@ class RigServer:
             elif not ls.locked:
                 wait = next_tick - now
                 if wait > 0:
-                    if select.select([sock], [], [], wait)[0]:
+                    if select.select([sock, self._wake_r], [], [], wait)[0]:
                         continue
                     now = time.monotonic()
                 if now - next_tick > self.config.max_lag_s:
@@ -453,7 +488,9 @@ class RigServer:
             else:
                 give_up = ls.waiting(now)
                 if now < give_up:
-                    select.select([sock], [], [], min(give_up - now, 0.05))
+                    select.select([sock, self._wake_r], [], [], min(give_up - now, 0.05))
+                    if self.on_wait is not None:
+                        self.on_wait(ls.waited(now))
                 elif ls.timed_out(now):
                     next_tick = now
             self.thread_cpu_s = time.thread_time() - cpu0
@@ -508,6 +545,8 @@ class RigServer:
         c.update(sim_time_s=sim, sim_wall_s=self.sim_wall_s,
                  lockstep_timeout_times_s=[self.epoch + k * self.dt
                                            for k in self.lockstep.timeout_ticks],
+                 lockstep_source_timeouts_at=[[self.epoch + k * self.dt, name]
+                                              for k, name in self.lockstep.source_timeout_ticks],
                  sim_speed=sim / self.sim_wall_s if self.sim_wall_s > 0 else 0.0)
         return c
 

@@ -17,12 +17,12 @@ from rcl_interfaces.msg import SetParametersResult
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rosgraph_msgs.msg import Clock
-from slosh_msgs.msg import SimTruth
+from slosh_msgs.msg import AccelerationCommand, SimTruth
 
 from slosh_common import qos, topics
 from slosh_common.node_main import run_node
 from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, declare_all, table
-from hexapod_driver.bridge_params import LIMITS as BRIDGE_LIMITS
+from hexapod_driver.bridge_params import LIMITS as BRIDGE_LIMITS, SOURCE_LAG_PERIODS
 from slosh_model.plant_case import load_case
 from slosh_sim.drive import DriveLimits
 from slosh_sim.fluid import FLUID_MODELS
@@ -55,6 +55,10 @@ PARAMETERS = table(
     ParamSpec('feedback_address', '127.0.0.1', 'host the HXFB feedback goes to (command bridge)'),
     ParamSpec('feedback_port', 25003, 'UDP port of the command bridge for HXFB', 1, 65535),
     ParamSpec('feedback_rate_hz', 1000.0, 'Hz, HXFB rate, at most rate_hz', 1.0, 5000.0),
+    ParamSpec('truth_plant', '', "the simulated plant instead of the case's truth deviation: "
+              "'k=1.15,m_r=0.9,zeta=1,delay=0.03' (k, m_r, zeta relative to the case's nominal, "
+              'drive delay in s; what it does not name is nominal); empty: the case file\'s '
+              'truth_deviation'),
     ParamSpec('truth_rate_hz', 100.0, 'Hz, /sim/truth publishing rate', 1.0, 1000.0),
     ParamSpec('setpoint_limits.stroke', BRIDGE_LIMITS['stroke'], 'm, bridge stroke limit; '
               'setpoints beyond it are counted as violations (default: the bridge\'s)', 1e-6,
@@ -78,6 +82,13 @@ PARAMETERS = table(
     ParamSpec('lockstep_timeout_s', 1.0, "s (wall) the rig waits in clock 'sim' for the setpoint "
               'answering a control period before it moves on (counted, the run is then invalid)',
               0.001, 600.0),
+    ParamSpec('lockstep_source_window_periods', SOURCE_LAG_PERIODS - 4,
+              "clock 'sim': control periods a stroke-loop or excitation command may trail the "
+              'block the rig is about to sample; a source further behind holds the rig (the '
+              "stroke loop and the sequencer are not in the answer's chain). Keep it a few "
+              "periods below the bridge's source_lag_periods, so that a command the rig has seen "
+              'reaches the bridge before the step that uses it. 0: those sources are not waited '
+              'for', 0, 100),
     ParamSpec('clock_period_s', 0.01, "s of simulated time between /clock messages (clock 'sim'; "
               'a multiple of the rig period)', 0.001, 1.0),
     ParamSpec('noise_start_s', 0.0, 's of rig time before which the cells carry no noise (a quiet '
@@ -127,7 +138,8 @@ class RigSim(Node):
             limits=DriveLimits(p['rig_limits.stroke'], p['rig_limits.velocity'],
                                p['rig_limits.acceleration']),
             brake_timeout_s=p['brake_timeout'], geometry_path=p['geometry_file'] or None)
-        self.rig = Rig(case, rig_config)
+        self.rig = (Rig(case.perturbed(p['truth_plant']), rig_config, truth=False)
+                    if p['truth_plant'] else Rig(case, rig_config))
         self.rig.drive.max_stamp_age_s = p['max_setpoint_age']   # not part of RigConfig
         if p['clock'] not in ('wall', 'sim'):
             raise ValueError(f"clock must be 'wall' or 'sim', got {p['clock']!r}")
@@ -139,6 +151,7 @@ class RigSim(Node):
         server_config = ServerConfig(
             lockstep_period_ticks=period_ticks if self.sim else 0,
             lockstep_timeout_s=p['lockstep_timeout_s'],
+            lockstep_source_window_ticks=int(p['lockstep_source_window_periods']) * period_ticks,
             load_cell_address=(p['load_cell_address'], p['load_cell_port']),
             setpoint_address=(p['setpoint_address'], p['setpoint_port']),
             setpoint_peer=p['setpoint_peer'], setpoint_peer_port=p['setpoint_peer_port'],
@@ -157,6 +170,11 @@ class RigSim(Node):
             self._clock_every = max(1, int(round(p['clock_period_s'] * p['rate_hz'])))
             self._truth_every = max(1, int(round(p['rate_hz'] / p['truth_rate_hz'])))
             self.server.on_tick = self._on_sim_tick
+            self.server.on_wait = self._on_sim_wait
+            self._clock_msg = None
+            self._clock_republished = 0.0
+            if p['lockstep_source_window_periods'] > 0:
+                qos.subscription(self, topics.ACCELERATION_COMMAND, self._on_source_command)
         else:
             self.create_timer(1.0 / p['truth_rate_hz'], self._publish_truth)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -205,6 +223,22 @@ class RigSim(Node):
                 self.get_logger().info(f'fault ended: {fault}')
         return SetParametersResult(successful=True)
 
+    def _on_source_command(self, msg):
+        """Simulated time: the stroke loop's and the sequencer's progress (the controller's
+        commands come back with the answer)."""
+        if msg.source != AccelerationCommand.SOURCE_CONTROLLER:
+            self.server.source_command(msg.source, msg.header.stamp.sec
+                                       + msg.header.stamp.nanosec * 1e-9)
+
+    def _on_sim_wait(self, waited):
+        """Simulated time, the loop thread blocked: /clock again every 0.1 s (wall) of a wait,
+        so that a node that lost the newest one (best effort) is not left behind for good."""
+        if self._clock_msg is not None and waited - self._clock_republished >= 0.1:
+            self.clock_pub.publish(self._clock_msg)
+            self._clock_republished = waited
+        elif waited < self._clock_republished:
+            self._clock_republished = 0.0
+
     def _on_sim_tick(self, t, sample):
         """Simulated time (the rig's loop thread): /clock and /sim/truth on the tick grid."""
         steps = self.rig.steps
@@ -212,6 +246,8 @@ class RigSim(Node):
             msg = Clock()
             msg.clock = _stamp(t)
             self.clock_pub.publish(msg)
+            self._clock_msg = msg
+            self._clock_republished = 0.0
         if steps % self._truth_every == 0:
             self._publish_truth((t, sample))
 

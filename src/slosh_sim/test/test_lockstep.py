@@ -87,6 +87,57 @@ def test_duplicate_stale_future_and_off_grid_answers_are_ignored():
     assert ls.answer(15) == 'accepted' and run_ticks(ls, 100) == PERIOD
 
 
+def test_a_paced_source_that_falls_behind_holds_the_block_until_it_catches_up():
+    """Window 30 ticks: the block ending at e runs only when every seen source reached e - 30."""
+    ls = Lockstep(PERIOD, timeout_s=1.0, window_ticks=30)
+    run_ticks(ls, 100)                               # unlocked: sources do not hold it
+    ls.answer(100, wall=0.0)
+    ls.source('stroke_loop', 80)                     # a source's newest stamp
+    assert run_ticks(ls, 100) == PERIOD              # block ending at 105 needs 75: runs
+    ls.answer(105, wall=0.0)
+    assert run_ticks(ls, 100) == PERIOD              # 110 needs 80: runs
+    ls.answer(110, wall=0.0)
+    assert run_ticks(ls, 100) == 0                   # 115 needs 85: the answer is there, but
+    assert ls.lagging() == ['stroke_loop']           # the stroke loop is behind: waits
+    ls.waiting(5.0)
+    assert ls.source_waits == 1
+    ls.source('stroke_loop', 70)                     # an older stamp changes nothing
+    assert run_ticks(ls, 100) == 0
+    ls.source('stroke_loop', 85)
+    assert run_ticks(ls, 100) == PERIOD and ls.tick == 115
+    assert ls.source_timeouts == 0 and ls.timeouts == 0
+
+
+def test_a_silent_paced_source_is_dropped_at_the_time_out_and_readmitted_by_its_next_command():
+    ls = Lockstep(PERIOD, timeout_s=0.5, window_ticks=30)
+    run_ticks(ls, 100)
+    ls.answer(100, wall=0.0)
+    ls.source('excitation', 90)
+    ls.source('stroke_loop', 100)
+    for end in (105, 110, 115, 120):
+        assert run_ticks(ls, 100) == PERIOD
+        ls.answer(end, wall=0.0)
+    assert run_ticks(ls, 100) == 0 and ls.lagging() == ['excitation']   # 125 needs 95
+    ls.waiting(10.0)
+    assert not ls.timed_out(10.4)
+    assert ls.timed_out(10.5)                         # the sequencer ended its run
+    assert ls.source_timeouts == 1 and ls.source_timeout_ticks == [(120, 'excitation')]
+    assert ls.locked and ls.timeouts == 0             # still in lockstep with the answer
+    assert run_ticks(ls, 100) == PERIOD
+    ls.source('excitation', 130)                      # back: paced again
+    assert ls.counters()['lockstep_paced_sources'] == ['excitation', 'stroke_loop']
+
+
+def test_without_a_window_sources_are_not_paced():
+    ls = Lockstep(PERIOD, window_ticks=0)
+    run_ticks(ls, 100)
+    ls.answer(100)
+    ls.source('stroke_loop', 0)
+    assert run_ticks(ls, 100) == PERIOD and ls.sources == {}
+    with pytest.raises(ValueError, match='window_ticks'):
+        Lockstep(PERIOD, window_ticks=-1)
+
+
 def test_the_clock_never_runs_backwards():
     ls = Lockstep(PERIOD)
     ls.ticked(1)

@@ -1,5 +1,5 @@
 """Compare the metrics (to 1e-9) and the recorded /sim/truth (from the excitation start to the
-scenario's end) of two runs:  python tools/compare_runs.py RUN_A RUN_B  (exit 0: the same)."""
+scenario's end) of two runs:  ./bench compare RUN_A RUN_B  (exit 0: the same)."""
 import math
 import sys
 from pathlib import Path
@@ -27,6 +27,11 @@ def figures(run_dir):
 
 
 def main(a, b):
+    for run in (a, b):
+        if not (Path(run) / 'recording.mcap').is_file():
+            print(f'compare: {run} is not a run directory (no recording.mcap in it)',
+                  file=sys.stderr)
+            return 2
     (ma, ta), (mb, tb) = figures(a), figures(b)
     worst, differ = 0.0, []
     for k in sorted(set(ma) | set(mb)):
@@ -44,8 +49,7 @@ def main(a, b):
     print(f'/sim/truth: {ta.shape[0]} vs {tb.shape[0]} samples from the excitation start, '
           + ('bit for bit the same' if same_truth else
              f'max difference {np.max(np.abs(ta - tb)) if ta.shape == tb.shape else "shape"}'))
-    return 0 if not differ and same_truth else 1
-
-
-if __name__ == '__main__':
-    sys.exit(main(*sys.argv[1:3]))
+    same = not differ and same_truth
+    print(f'RESULT same={str(same).lower()} metrics_max_diff={worst:.3g} '
+          f'truth_samples={ta.shape[0]}')
+    return 0 if same else 1
