@@ -1,9 +1,11 @@
 """The process environment of bench runs: the colcon install space, localhost-only discovery and
 a ROS domain of the run's own."""
+import fcntl
 import os
 from pathlib import Path
 import random
 import subprocess
+import tempfile
 
 ROOT = Path(__file__).resolve().parents[2]
 INSTALL = ROOT / 'install'
@@ -46,11 +48,38 @@ def install_env():
     return dict(_install_env)
 
 
+_HELD_DOMAINS = {}          # domain id -> its open lock file (held until this process ends)
+
+
 def pick_domain_id(seed=None):
-    """A domain id for one run; parallel runs pick different ones with high probability."""
+    """A domain id for one run that no other bench process on this machine holds: ids are tried
+    in a random order and the first whose lock file (``flock``, in the temp directory) is free
+    is taken and held until this process ends. Random picks alone collided now and then (two
+    graphs in one domain talk to each other's nodes)."""
     rng = random.Random(seed if seed is not None
                         else os.getpid() ^ int.from_bytes(os.urandom(4), 'little'))
-    return rng.randrange(*domain_range())
+    ids = list(range(*domain_range()))
+    rng.shuffle(ids)
+    for domain in ids:
+        if domain in _HELD_DOMAINS:
+            continue
+        lock = open(Path(tempfile.gettempdir()) / f'slosh-bench-domain-{domain}.lock', 'w')
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            lock.close()
+            continue
+        _HELD_DOMAINS[domain] = lock
+        return domain
+    raise RuntimeError(f'no free ROS domain id in {ids and min(ids)}..{ids and max(ids)}: other '
+                       'bench runs hold them all (BENCH_DOMAIN_RANGE widens or moves the range)')
+
+
+def release_domain_id(domain):
+    """Give a picked id back before this process ends (its runs are over)."""
+    lock = _HELD_DOMAINS.pop(domain, None)
+    if lock is not None:
+        lock.close()
 
 
 def ros_env(domain_id, extra=None):
