@@ -136,9 +136,15 @@ def load_scenario(name_or_path, case):
             if 'amplitude' in ex:
                 amplitude = float(ex['amplitude'])
             else:
-                # X that builds the target slosh at the nominal omega0 (undamped, from rest)
-                amplitude = (float(ex['target_slosh_amplitude'])
-                             / excitation.slosh_gain(case.omega0))
+                # X that builds the target slosh at the nominal omega0 (undamped, from rest);
+                # the target may be given per case: {600L: 0.12, 1100L: 0.15}
+                target = ex['target_slosh_amplitude']
+                if isinstance(target, dict):
+                    if case.name not in target:
+                        raise ScenarioError(f'{path}: target_slosh_amplitude has no value for '
+                                            f'case {case.name!r} (it has {sorted(target)})')
+                    target = target[case.name]
+                amplitude = float(target) / excitation.slosh_gain(case.omega0)
             excitation = replace(excitation, amplitude=amplitude)
         elif kind == 'step':
             excitation = Excitation('step', float(ex['duration']), float(ex['distance']))

@@ -33,6 +33,24 @@ def test_sine_scenario_reaches_the_target_slosh_amplitude_at_resonance():
     assert 2 * ex.amplitude < 0.04          # the excitation itself stays well inside the stroke
 
 
+@pytest.mark.parametrize('name,target', [('600L', 0.12), ('1100L', 0.15)])
+def test_the_large_scenario_builds_its_per_case_target(name, target):
+    case = load_case(name)
+    ex = load_scenario('large', case).excitation
+    w = case.omega0
+    sol = solve_ivp(lambda t, y: [y[1], -w ** 2 * y[0] - ex.acceleration(t)], (0, ex.duration),
+                    [0.0, 0.0], max_step=1e-3, rtol=1e-9, atol=1e-12)
+    assert math.hypot(sol.y[0, -1], sol.y[1, -1] / w) == pytest.approx(target, rel=1e-4)
+
+
+def test_a_per_case_target_without_the_case_names_it(tmp_path):
+    path = tmp_path / 'odd.yaml'
+    path.write_text('name: odd\nexcitation: {kind: sine, cycles: 3, target_slosh_amplitude: '
+                    '{600L: 0.1}}\nfree_motion: 1\ncontrol: 1\n')
+    with pytest.raises(ScenarioError, match="no value for case '1100L'"):
+        load_scenario(str(path), load_case('1100L'))
+
+
 @pytest.mark.parametrize('name', ['600L', '1100L'])
 def test_standard_excitation_is_continuous_and_ends_at_rest_at_the_start(name):
     """Integrated independently of the profile's own position: the ODE x'' = a(t), and the
