@@ -71,6 +71,25 @@ def sim_time_overrides(run_dir):
             'sequencer': {'start_time': SIM_EPOCH_S + SIM_START_S}}
 
 
+def cfd_environment(fluid, sc, run_dir, clock):
+    """The OpenFOAM fluid's run options for a graph run (it reads them from the environment):
+    its run directory inside the run's, the simulated duration for the progress line's
+    expected end, and free-surface snapshots at the end of the excitation, at the engage
+    instant, one second after it and at the end (simulated time: the rig's time from its first
+    tick, so the instants are known beforehand)."""
+    if fluid != 'openfoam':
+        return None
+    start = SIM_START_S if clock == 'sim' else 0.0
+    t_free = start + sc.excitation.duration
+    t_engage = t_free + sc.free_motion
+    t_end = t_engage + sc.control + 1.0
+    env = {'SLOSH_CFD_RUNS': str(run_dir / 'cfd'), 'SLOSH_CFD_DURATION': f'{t_end:.3f}'}
+    if clock == 'sim':
+        env['SLOSH_CFD_SNAPSHOTS'] = ','.join(
+            f'{t:.3f}' for t in (t_free, t_engage, t_engage + 1.0, t_end - 1.0))
+    return env
+
+
 def rig_summary(run_dir):
     """The rig simulator's counters written at its shutdown (``rig_summary.json``), or {}."""
     try:
@@ -102,7 +121,8 @@ def run_experiment(run_dir, case='600L', scenario='standard', controller=None, s
     specs = node_specs(use_sim=True, experiment=True, overrides=overrides)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     logs = run_dir / 'logs'
-    with CpuSteal() as steal, ProcessGroup(domain, logs) as group:
+    with CpuSteal() as steal, ProcessGroup(domain, logs, cfd_environment(
+            fluid, sc, run_dir, clock)) as group:
         group.start('recorder', [sys.executable, '-m', 'benchlib.recorder', str(mcap_path)])
         rest = [s for s in specs if s.name != 'sequencer']
         group.start_nodes(rest)
