@@ -33,6 +33,7 @@ delay range (``case.uncertainty``), nominal damping. CLI::
     python -m slosh_sim.batch --case 600L --controller first_600L -n 20 --fluids linear,pendulum
 """
 import argparse
+from collections import deque
 from dataclasses import asdict, dataclass, field, replace
 import json
 import math
@@ -42,7 +43,7 @@ import time
 import numpy as np
 
 from hexapod_driver import wire
-from hexapod_driver.bridge_params import LIMITS as BRIDGE_LIMITS
+from hexapod_driver.bridge_params import LIMITS as BRIDGE_LIMITS, SOURCE_LAG_PERIODS
 from hexapod_driver.command_shaper import (SOURCE_CONTROLLER, SOURCE_EXCITATION,
                                            SOURCE_STROKE_LOOP, CommandShaper, ShaperParameters)
 from hexapod_driver.load_cell_pipeline import LoadCellPipeline, block_size_for
@@ -53,10 +54,13 @@ from slosh_controller.engage_logic import MODE_AT_MAXIMUM
 from slosh_controller.estimator import SloshEstimator
 from slosh_model.metrics import cycles_to_fraction
 from slosh_model.plant_case import load_case
-from slosh_controller.stroke_loop import StrokeLoop
+from slosh_common.params import defaults
+from slosh_controller.stroke_loop import PARAMETERS as STROKE_PARAMETERS, StrokeLoop
 from slosh_sim.drive import DriveLimits
 from slosh_sim.rig import Rig, RigConfig
 
+STROKE_DEFAULTS = defaults(STROKE_PARAMETERS)
+_STAMP_TOLERANCE = 1e-6   # s: stamps on the period grid compare to the microsecond
 SETPOINT_LIMITS = DriveLimits(BRIDGE_LIMITS['stroke'], BRIDGE_LIMITS['velocity'],
                               BRIDGE_LIMITS['acceleration'])   # the bridge's defaults
 
@@ -64,7 +68,10 @@ SETPOINT_LIMITS = DriveLimits(BRIDGE_LIMITS['stroke'], BRIDGE_LIMITS['velocity']
 @dataclass(frozen=True)
 class LoopConfig:
     control_rate_hz: float = 200.0
-    loop_latency_s: float = 0.002        # block complete -> setpoint at the rig (graph: ~1-3 ms)
+    loop_latency_s: float = 0.003        # block complete -> setpoint at the rig (graph in
+                                         # simulated time: valid 2.5 ms after the block end, the
+                                         # bridge's step phase; the drive takes it at the next
+                                         # tick)
     initial_amplitude: float = 0.06      # m, first-mode slosh displacement at start
     settle_s: float = 0.5                # s before the controller is armed
     control_s: float = 10.0              # s of control after engage
@@ -79,6 +86,10 @@ class LoopConfig:
     stroke_ratio: float = 10.0
     stroke_zeta: float = 1.0
     stroke_limit: float = 0.5
+    stroke_every: int = STROKE_DEFAULTS['publish_every']   # a command every this many periods
+    # bridge: the stroke loop's and the excitation's commands act this many periods after their
+    # stamps (the graph's rule, bridge_params.source_lag_periods)
+    source_lag_periods: float = SOURCE_LAG_PERIODS
     # bridge
     setpoint_limits: DriveLimits = SETPOINT_LIMITS
     jerk_limit: float = BRIDGE_LIMITS['jerk']
@@ -159,6 +170,8 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
     pending = []                      # (rig step at which it arrives, x, v, a)
     applied_a = 0.0
     stroke_cmd = 0.0
+    lag = loop.source_lag_periods * dt_ctl
+    stroke_queue = deque()            # (step time from which it acts, stroke command)
     armed = False
     t_end = None
     times, amps = [], []
@@ -194,12 +207,18 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
             t_end = t + loop.control_s
         command = ctl_step.command
         shaper.set_command(SOURCE_CONTROLLER, command, t)
+        # the graph's timing: the stroke loop's command of every stroke_every-th period and the
+        # sequencer's excitation act source_lag_periods after their stamps
+        while stroke_queue and stroke_queue[0][0] <= t + _STAMP_TOLERANCE:
+            stroke_cmd = stroke_queue.popleft()[1]
         shaper.set_command(SOURCE_STROKE_LOOP, stroke_cmd, t)
-        if excitation is not None and excitation(t) is not None:
-            shaper.set_command(SOURCE_EXCITATION, *excitation(t))
+        held = excitation(t - lag + _STAMP_TOLERANCE) if excitation is not None else None
+        if held is not None:
+            shaper.set_command(SOURCE_EXCITATION, *held)
         out = shaper.step(t)
         applied_a = out.acceleration
-        stroke_cmd = stroke.command(out.position, out.velocity)
+        if round(t / dt_ctl) % loop.stroke_every == 0:
+            stroke_queue.append((t + lag, stroke.command(out.position, out.velocity)))
         if (abs(out.position) > lim.stroke * (1 + 1e-9)
                 or abs(out.velocity) > lim.velocity * (1 + 1e-9)
                 or abs(out.acceleration) > lim.acceleration * (1 + 1e-9)):

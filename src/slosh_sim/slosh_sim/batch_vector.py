@@ -23,6 +23,7 @@ profile's value at the sequencer's ticks, held by the bridge as its excitation s
 engage immediately instead of at a force maximum (``Schedule.engage_mode``).
 """
 from dataclasses import dataclass, replace
+from collections import deque
 import math
 import time as _time
 
@@ -39,7 +40,7 @@ from slosh_controller.estimator import SloshEstimator
 from slosh_controller.linear_controller import LinearController
 from slosh_controller.stroke_loop import StrokeLoop
 from slosh_model.metrics import interpolated_crossing
-from slosh_sim.batch import LoopConfig, RunResult
+from slosh_sim.batch import _STAMP_TOLERANCE, LoopConfig, RunResult
 from slosh_sim.drive import HexapodDrive
 from slosh_sim.fluid import LinearModes, Pendulum, make_fluid_model
 from slosh_sim.rig import RigConfig
@@ -729,6 +730,8 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     # run state
     applied_a = np.zeros(n)
     stroke_cmd = np.zeros(n)
+    source_lag = loop.source_lag_periods * dt_ctl   # stroke loop, excitation: the graph's rule
+    stroke_queue = deque()                       # (step time from which it acts, commands)
     armed = np.zeros(n, dtype=bool)
     logic_armed = np.zeros(n, dtype=bool)
     armed_time = np.zeros(n)
@@ -862,15 +865,18 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         if nk:
             xk = np.where(engaged[:, None], xk @ A.T + slosh[:, None] * B[:, 0], xk)
         # --- bridge ---
+        while stroke_queue and stroke_queue[0][0] <= t + _STAMP_TOLERANCE:
+            stroke_cmd = stroke_queue.popleft()[1]
         requested = 0.0 + out + stroke_cmd
         if exc is not None:
-            cmd = exc(t)
+            cmd = exc(t - source_lag + _STAMP_TOLERANCE)
             if cmd is not None and t - cmd[1] <= 0.5:
                 requested = requested + exc_scale * cmd[0]
         xo, vo, ao = shaper.step(requested)
         applied_a = ao
-        stroke_cmd = -(sw * sw * (xo - stroke.centre) + 2.0 * sz * sw * vo)
-        stroke_cmd = np.maximum(-slim, np.minimum(slim, stroke_cmd))
+        if round(t / dt_ctl) % loop.stroke_every == 0:
+            cmd_s = -(sw * sw * (xo - stroke.centre) + 2.0 * sz * sw * vo)
+            stroke_queue.append((t + source_lag, np.maximum(-slim, np.minimum(slim, cmd_s))))
         viol = ((np.abs(xo) > lim.stroke * (1 + 1e-9)) | (np.abs(vo) > lim.velocity * (1 + 1e-9))
                 | (np.abs(ao) > lim.acceleration * (1 + 1e-9)))
         violations += viol & live
