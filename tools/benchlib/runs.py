@@ -144,7 +144,8 @@ def run_experiment(run_dir, case='600L', scenario='standard', controller=None, s
         code = dead['sequencer']
         time.sleep(0.5)   # the last messages reach the recorder
         for name in [s.name for s in rest]:
-            group.stop(name)
+            # the CFD solver ends after its exchange and the rig draws the free surface
+            group.stop(name, timeout=60.0 if fluid == 'openfoam' and name == 'rig_sim' else 5.0)
         group.stop('recorder', timeout=10.0)
         if code != 0:
             raise RuntimeError(f'the sequencer failed (exit {code}); see {logs / "sequencer.log"}')

@@ -316,6 +316,10 @@ class RigSim(Node):
         self.stop_event.set()
         self.thread.join(timeout=2.0)
         self.server.close()
+        # a fluid with a process behind it (OpenFOAM) ends it cleanly and draws its snapshots
+        close_fluid = getattr(self.rig.fluid, 'close', None)
+        if close_fluid is not None and not self.thread.is_alive():
+            close_fluid()
         path = self.params['latency_log']
         if path:
             self.server.write_latency_log(path)
