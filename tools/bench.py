@@ -33,6 +33,7 @@ def cmd_demo(args):
     from benchlib import evaluate
     stamp = time.strftime('%Y%m%d-%H%M%S')
     run_dir = ROOT / 'runs' / stamp
+    wall0 = time.monotonic()
     args.controller = args.controller or default_controller(args.case)
     extra = None
     if args.plant:
@@ -52,7 +53,8 @@ def cmd_demo(args):
              invalid_reasons=', '.join(reasons))
     # wall-clock figures of this host: beside the run's figures, not in its metrics.json (which
     # must be the same for the same inputs in simulated time); host.json has them
-    host = dict(run_dir=str(run_dir), host_cpu_steal=evaluate.host_steal(run_dir))
+    host = dict(run_dir=str(run_dir), host_cpu_steal=evaluate.host_steal(run_dir),
+                wall_s=time.monotonic() - wall0)
     if args.clock == 'sim':
         host.update(sim_speed=evaluate.sim_speed(s),
                     **{k: rig.get(k) for k in ('lockstep_timeouts', 'lockstep_longest_wait_s',
@@ -114,6 +116,7 @@ def result_line(m, valid, reasons):
         line += f' reason={";".join(reasons)}'
     if m.get('clock') == 'sim':
         line += f' sim_speed={_figure(m.get("sim_speed"), ".2f", "unknown")}'
+        line += f' wall_s={_figure(m.get("wall_s"), ".0f", "unknown")}'
     else:
         line += ' clock=wall'
     return line
