@@ -397,6 +397,7 @@ class _ShaperVec:
         self.p = params
         ref = CommandShaper(params)
         self.max_brake_steps = ref._max_brake_steps
+        self.chunk = 16                  # braking steps evaluated at once
         self.x = np.full(n, ref.x)
         self.v = np.zeros(n)
         self.a = np.zeros(n)
@@ -421,6 +422,12 @@ class _ShaperVec:
         return np.minimum(np.maximum(a_star, low), high)
 
     def violation(self, x, v, a, margin=_POSITION_MARGIN):
+        """``CommandShaper.violation`` for arrays of states. The braking law's clipped phase
+        (a ramping at the jerk limit towards +-A, or held there) is evaluated for a chunk of
+        steps at once: the accelerations of the ramp, the velocities and positions as running
+        sums in the scalar's order of operations (so bit for bit its values), then every
+        step's checks; the first event of each run (rest, deadbeat curve reached, a step out of
+        the limits, the ramp turning, the step bound) ends its chunk."""
         p = self.p
         stroke = p.stroke - margin
         vmax, dt, d, a_lim = p.velocity, p.dt, p.max_delta, p.acceleration
@@ -430,33 +437,120 @@ class _ShaperVec:
         out[:] = bad
         idx = np.flatnonzero(bad == 0)
         x, v, a = x1[idx], v1[idx], a[idx]
-        for _ in range(self.max_brake_steps):
-            if idx.size == 0:
-                return out
-            rest = (np.abs(v) <= _REST_VELOCITY) & (np.abs(a) <= d)
-            r = -v / dt
-            q = np.abs(r) / d
-            n = np.maximum(np.ceil((np.sqrt(8.0 * q + 1.0) - 1.0) / 2.0) - 1, 0.0)
-            a_star = np.copysign((np.abs(r) + d * n * (n + 1) / 2.0) / (n + 1), r)
-            low = np.where(a - d > -a_lim, a - d, -a_lim)
-            high = np.where(a + d < a_lim, a + d, a_lim)
-            dead = ~rest & (low <= a_star) & (a_star <= high)
-            m = np.abs(a_star)
-            travel = (n + 1) * v * dt + np.copysign(
-                dt * dt * (m * (n + 1) ** 2 / 2.0 - d * n * (n + 1) * (2 * n + 1) / 12.0), a_star)
-            out[idx[rest]] = np.where(np.abs(x[rest]) + np.abs(v[rest]) * dt <= stroke, 0,
-                                      LIMIT_STROKE)
-            out[idx[dead]] = np.where(np.abs(x[dead] + travel[dead]) <= stroke, 0, LIMIT_STROKE)
-            cont = ~rest & ~dead
-            idx, x, v = idx[cont], x[cont], v[cont]
-            a = np.where(a_star < low, low, high)[cont]
-            x1, v1 = x + v * dt + 0.5 * a * dt * dt, v + a * dt
-            bad = _step_violation(x, v, a, x1, v1, stroke, vmax)
-            out[idx] = bad
-            keep = bad == 0
-            idx, x, v, a = idx[keep], x1[keep], v1[keep], a[keep]
-        out[idx] = LIMIT_STROKE
+        it = np.zeros(idx.size, dtype=int)
+        chunk = self.chunk
+        with np.errstate(divide='ignore', invalid='ignore'):
+            while idx.size:
+                m = idx.size
+                # direction of the ramp from the first state of the chunk
+                r = -v / dt
+                q = np.abs(r) / d
+                nn = np.maximum(np.ceil((np.sqrt(8.0 * q + 1.0) - 1.0) / 2.0) - 1, 0.0)
+                a_star = np.copysign((np.abs(r) + d * nn * (nn + 1) / 2.0) / (nn + 1), r)
+                low = np.where(a - d > -a_lim, a - d, -a_lim)
+                down = a_star < low
+                # the chunk's accelerations a_0 .. a_K (ramp at -+D, held at -+A)
+                u = np.empty((m, chunk + 1))
+                u[:, 0] = a
+                u[:, 1:] = np.where(down, -d, d)[:, None]
+                np.cumsum(u, axis=1, out=u)
+                aseq = u
+                aseq[:, 1:] = np.where(down[:, None], np.where(u[:, 1:] > -a_lim, u[:, 1:], -a_lim),
+                                       np.where(u[:, 1:] < a_lim, u[:, 1:], a_lim))
+                vseq = np.empty((m, chunk + 1))
+                vseq[:, 0] = v
+                np.multiply(aseq[:, 1:], dt, out=vseq[:, 1:])
+                np.cumsum(vseq, axis=1, out=vseq)
+                # x_(k+1) = (x_k + v_k dt) + a_(k+1) dt^2 / 2, interleaved running sum
+                xi = np.empty((m, 2 * chunk + 1))
+                xi[:, 0] = x
+                np.multiply(vseq[:, :-1], dt, out=xi[:, 1::2])
+                xi[:, 2::2] = 0.5 * aseq[:, 1:] * dt * dt
+                np.cumsum(xi, axis=1, out=xi)
+                xseq = xi[:, ::2]
+                # checks at the states 0 .. K-1 and of the steps k -> k+1
+                vk, ak, xk = vseq[:, :-1], aseq[:, :-1], xseq[:, :-1]
+                rest = (np.abs(vk) <= _REST_VELOCITY) & (np.abs(ak) <= d)
+                r = -vk / dt
+                q = np.abs(r) / d
+                nn = np.maximum(np.ceil((np.sqrt(8.0 * q + 1.0) - 1.0) / 2.0) - 1, 0.0)
+                a_star = np.copysign((np.abs(r) + d * nn * (nn + 1) / 2.0) / (nn + 1), r)
+                low = np.where(ak - d > -a_lim, ak - d, -a_lim)
+                high = np.where(ak + d < a_lim, ak + d, a_lim)
+                dead = ~rest & (low <= a_star) & (a_star <= high)
+                turn = ~rest & ~dead & ((a_star < low) != down[:, None])
+                step_bad = _step_violation(xk, vk, aseq[:, 1:], xseq[:, 1:], vseq[:, 1:],
+                                           stroke, vmax)
+                spent = (it[:, None] + np.arange(chunk)[None, :]) >= self.max_brake_steps
+                event = spent | rest | dead | turn | (step_bad != 0)
+                first = np.argmax(event, axis=1)
+                rows = np.arange(m)
+                hit = event[rows, first]
+                k = np.where(hit, first, chunk)
+                xe, ve, ae = xseq[rows, k], vseq[rows, k], aseq[rows, k]
+                fk = first
+                e_spent, e_rest = spent[rows, fk], rest[rows, fk]
+                e_dead, e_turn = dead[rows, fk], turn[rows, fk]
+                m_ = np.abs(a_star[rows, fk])
+                n_ = nn[rows, fk]
+                travel = (n_ + 1) * ve * dt + np.copysign(
+                    dt * dt * (m_ * (n_ + 1) ** 2 / 2.0 - d * n_ * (n_ + 1) * (2 * n_ + 1) / 12.0),
+                    a_star[rows, fk])
+                res = np.where(
+                    e_spent, LIMIT_STROKE,
+                    np.where(e_rest, np.where(np.abs(xe) + np.abs(ve) * dt <= stroke, 0,
+                                              LIMIT_STROKE),
+                             np.where(e_dead, np.where(np.abs(xe + travel) <= stroke, 0,
+                                                       LIMIT_STROKE),
+                                      step_bad[rows, fk])))
+                final = hit & ~e_turn
+                out[idx[final]] = res[final]
+                cont = ~final
+                idx, x, v, a = idx[cont], xe[cont], ve[cont], ae[cont]
+                it = it[cont] + k[cont]
         return out
+
+    def _bisect(self, xs, vs, lo, hi, active):
+        """The scalar shaper's bisection between a safe ``lo`` and an unsafe ``hi`` (up to 30
+        halvings, until the interval is below 1e-4 D), several halvings per envelope check:
+        the midpoints of ``levels`` halvings (all of them, computed as the scalar does, so the
+        same numbers) are checked at once, then each run walks its own path through them."""
+        tol = 1e-4 * self.p.max_delta
+        done_steps = np.zeros(len(lo), dtype=int)
+        while True:
+            ai = np.flatnonzero(active & (done_steps < 30))
+            m = ai.size
+            if m == 0:
+                return lo
+            levels = 4 if m <= 3 else 3 if m <= 12 else 2 if m <= 40 else 1
+            bounds = np.stack((lo[ai], hi[ai]), axis=1)
+            for _ in range(levels):
+                mids = 0.5 * (bounds[:, :-1] + bounds[:, 1:])
+                nxt = np.empty((m, 2 * bounds.shape[1] - 1))
+                nxt[:, ::2] = bounds
+                nxt[:, 1::2] = mids
+                bounds = nxt
+            width = bounds.shape[1] - 1
+            inner = bounds[:, 1:-1]
+            unsafe = (self.violation(np.repeat(xs[ai], width - 1), np.repeat(vs[ai], width - 1),
+                                     inner.ravel()) != 0).reshape(m, width - 1)
+            i_lo = np.zeros(m, dtype=int)
+            i_hi = np.full(m, width)
+            going = np.ones(m, dtype=bool)
+            rows = np.arange(m)
+            steps = done_steps[ai]
+            for _ in range(levels):
+                go = going & (steps < 30)
+                i_mid = (i_lo + i_hi) // 2
+                u = unsafe[rows, np.clip(i_mid - 1, 0, width - 2)]
+                i_hi = np.where(go & u, i_mid, i_hi)
+                i_lo = np.where(go & ~u, i_mid, i_lo)
+                steps = steps + go
+                going = go & (np.abs(bounds[rows, i_hi] - bounds[rows, i_lo]) > tol)
+            lo[ai] = bounds[rows, i_lo]
+            hi[ai] = bounds[rows, i_hi]
+            done_steps[ai] = steps
+            active[ai] = going
 
     def step(self, requested):
         p = self.p
@@ -483,17 +577,7 @@ class _ShaperVec:
             xs, vs = self.x[bi], self.v[bi]
             safe = self.brake(vs, self.a[bi])
             fallback = self.violation(xs, vs, safe, margin=0.5 * _POSITION_MARGIN) != 0
-            lo, hi = safe.copy(), target[bi].copy()
-            active = ~fallback
-            for _ in range(30):
-                if not np.any(active):
-                    break
-                ai = np.flatnonzero(active)
-                mid = 0.5 * (lo[ai] + hi[ai])
-                unsafe = self.violation(xs[ai], vs[ai], mid) != 0
-                hi[ai] = np.where(unsafe, mid, hi[ai])
-                lo[ai] = np.where(unsafe, lo[ai], mid)
-                active[ai] = np.abs(hi[ai] - lo[ai]) > 1e-4 * d
+            lo = self._bisect(xs, vs, safe.copy(), target[bi].copy(), ~fallback)
             applied[bi] = np.where(fallback, safe, lo)
         x1 = self.x + self.v * p.dt + 0.5 * applied * p.dt * p.dt
         v1 = self.v + applied * p.dt

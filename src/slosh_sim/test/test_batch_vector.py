@@ -99,3 +99,29 @@ def test_runs_of_several_fluids_in_one_call_equal_their_own_calls(case, cf):
              + simulate_many(case, ps, cf, 'pendulum', [1, 2], loop))
     assert [r.fluid_model for r in mixed] == ['linear', 'linear', 'pendulum', 'pendulum']
     assert_same(alone, mixed)
+
+
+def test_vector_envelope_check_equals_the_bridge_shaper():
+    """The stroke-safe envelope check over arrays of states (the braking law evaluated a chunk
+    of steps at once) gives the bridge's own ``CommandShaper.violation`` on every state: random
+    states over the limits, small ones near rest, both margins."""
+    from hexapod_driver.bridge_params import LIMITS
+    from hexapod_driver.command_shaper import CommandShaper, ShaperParameters
+    from slosh_sim.batch_vector import _ShaperVec
+    p = ShaperParameters.from_rate(200.0, **LIMITS)
+    ref, vec = CommandShaper(p), _ShaperVec(p, 1)
+    rng = np.random.default_rng(4)
+    n = 3000
+    x = rng.uniform(-p.stroke, p.stroke, n)
+    v = rng.uniform(-p.velocity, p.velocity, n)
+    a = rng.uniform(-p.acceleration, p.acceleration, n)
+    x[:800] *= 0.3
+    v[:800] *= 0.1
+    a[:800] *= 0.2
+    v[800:1000] = rng.uniform(-1e-9, 1e-9, 200)
+    for margin in (1e-9, 0.5e-9):
+        got = vec.violation(x, v, a, margin=margin)
+        want = [ref.violation(float(xi), float(vi), float(ai), margin=margin)
+                for xi, vi, ai in zip(x, v, a)]
+        assert got.tolist() == want
+    assert 0 < np.count_nonzero(got) < n          # both outcomes occur
