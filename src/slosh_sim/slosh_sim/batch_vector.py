@@ -234,7 +234,11 @@ class _MultimodalVec:
             y0[a] = ref.y.copy()
         self.y = np.array([y0[float(a)] for a in amp])
         self.nm, self.nj = ref._nm, ref._nj
-        self.M, self.Qn = ref._M, ref._Qn
+        self.MT = np.ascontiguousarray(ref._M.T)
+        qn = ref._Qn                    # rows: y1 (nm^2), then y1 (x) beta (index a nm + j)
+        nm = ref._nm
+        q2 = qn[nm * nm:].reshape(nm * nm, nm, nm)       # [a, j, k]
+        self.Qcat = np.ascontiguousarray(np.hstack((qn[:nm * nm], q2.reshape(nm * nm, nm * nm))))
         self.mlam, self.LN, self.G01 = ref._mlam, ref._LN, ref._G01
         self.m_liquid, self.depth, self.g = ref.m_liquid, ref.depth, ref.g
         self.prev = None
@@ -252,16 +256,17 @@ class _MultimodalVec:
         z[:, :nm] = beta
         z[:, nm:-1] = (beta[:, :, None] * beta[:, None, :]).reshape(n, nm * nm)
         z[:, -1] = 1.0
-        lin = z @ self.M.T
+        lin = z @ self.MT
         jm = lin[:, :nj].reshape(n, nm, nm)
         am = lin[:, nj:].reshape(n, nm, nm)
+        # [y1, y1 (x) beta] @ Qn as y1 @ [Q1 | Q2] and a contraction with beta (no y1 (x) beta)
         y1 = (rr[:, :, None] * rr[:, None, :]).reshape(n, nm * nm)
-        yv = np.concatenate((y1, (y1[:, :, None] * beta[:, None, :]).reshape(n, -1)), axis=1)
+        t = y1 @ self.Qcat
+        quad = t[:, :nm] + (beta[:, None, :] @ t[:, nm:].reshape(n, nm, nm))[:, 0]
         ar = np.einsum('pij,pj->pi', am, rr)
         d = np.zeros((n, 2, 2 * nm))
         d[:, 0, :nm] = np.linalg.solve(jm, ar[:, :, None])[:, :, 0]
-        rhs = np.stack((yv @ self.Qn - self.gN * beta, np.broadcast_to(self.mlam, (n, nm))),
-                       axis=2)
+        rhs = np.stack((quad - self.gN * beta, np.broadcast_to(self.mlam, (n, nm))), axis=2)
         sol = np.linalg.solve(jm.transpose(0, 2, 1), rhs)
         d[:, 0, nm:] = sol[:, :, 0] - self.damp * rr
         d[:, 1, nm:] = sol[:, :, 1]
@@ -291,7 +296,7 @@ class _MultimodalVec:
             self.prev = (d, dt)
             dm = self._core(y0 + (0.5 * dt) * (d[:, 0] + a * d[:, 1]))[1]
             self.y = y0 + dt * (dm[:, 0] + a * dm[:, 1])
-        if not np.all(np.isfinite(self.y)):
+        if not np.isfinite(self.y).all():
             raise ValueError('multimodal state became non-finite (amplitude far outside the '
                              'model range)')
         self.a = acc
@@ -383,7 +388,7 @@ def _step_violation(x, v, a, x1, v1, stroke, vmax):
     bad = np.where(np.abs(v1) > vmax, LIMIT_VELOCITY, 0)
     bad = np.where((bad == 0) & (np.abs(x1) > stroke), LIMIT_STROKE, bad)
     cross = (a != 0.0) & (((v > 0.0) & (v1 < 0.0)) | ((v < 0.0) & (v1 > 0.0)))
-    if np.any(cross & (bad == 0)):
+    if (cross & (bad == 0)).any():
         with np.errstate(divide='ignore', invalid='ignore'):
             ext = np.abs(x - v * v / (2.0 * a)) > stroke
         bad = np.where((bad == 0) & cross & ext, LIMIT_STROKE, bad)
@@ -415,7 +420,7 @@ class _ShaperVec:
         low = np.maximum(-a_lim, a_prev - d)
         high = np.minimum(a_lim, a_prev + d)
         inv = low > high
-        if np.any(inv):
+        if inv.any():
             c = np.maximum(-a_lim, np.minimum(a_lim, a_prev))
             low = np.where(inv, c, low)
             high = np.where(inv, c, high)
@@ -563,7 +568,7 @@ class _ShaperVec:
         low = np.maximum(-p.acceleration, self.a - d)
         high = np.minimum(p.acceleration, self.a + d)
         inv = low > high
-        if np.any(inv):
+        if inv.any():
             c = np.maximum(-p.acceleration, np.minimum(p.acceleration, self.a))
             low, high = np.where(inv, c, low), np.where(inv, c, high)
         clip = (target < low) | (target > high)
@@ -581,7 +586,7 @@ class _ShaperVec:
             applied[bi] = np.where(fallback, safe, lo)
         x1 = self.x + self.v * p.dt + 0.5 * applied * p.dt * p.dt
         v1 = self.v + applied * p.dt
-        if not np.all((np.abs(x1) <= p.stroke) & (np.abs(v1) <= p.velocity)):
+        if not ((np.abs(x1) <= p.stroke) & (np.abs(v1) <= p.velocity)).all():
             raise RuntimeError('vector shaper: a state left the envelope (the scalar shaper would '
                                'hard-clamp it; never expected)')
         self.x, self.v, self.a = x1, v1, applied
@@ -630,11 +635,11 @@ class _DriveVec:
         # the next setpoint becomes active when its effective time (arrival + delay) is reached
         nxt = self.active + 1
         has = nxt < self.count
-        if np.any(has):
+        if has.any():
             j = nxt % self.ring
             eff = self.sp_time[j] + self.delay
             go = has & (eff <= t + _EPS_T)
-            if np.any(go):
+            if go.any():
                 gi = np.flatnonzero(go)
                 jj = j[gi]
                 self.active[gi] = nxt[gi]
@@ -667,7 +672,7 @@ class _DriveVec:
         a = np.where(limited, np.copysign(lim.acceleration, a), a)
         v_new = v + a * dt
         vl = np.abs(v_new) > lim.velocity
-        if np.any(vl):
+        if vl.any():
             av = (np.copysign(lim.velocity, v_new) - v) / dt
             av = np.maximum(-lim.acceleration, np.minimum(lim.acceleration, av))
             a = np.where(vl, av, a)
@@ -677,13 +682,13 @@ class _DriveVec:
         remaining = lim.stroke - direction * (x + v * dt + 0.5 * a * dt * dt)
         guard = ((v_new != 0.0) & (v_new * v_new / (2.0 * lim.acceleration) >= remaining)
                  & (direction * a > -lim.acceleration))
-        if np.any(guard):
+        if guard.any():
             a = np.where(guard, -direction * lim.acceleration, a)
             limited |= guard
             v_new = v + a * dt
         x_new = x + v * dt + 0.5 * a * dt * dt
         hard = np.abs(x_new) > lim.stroke
-        if np.any(hard):
+        if hard.any():
             x_new = np.where(hard, np.copysign(lim.stroke, x_new), x_new)
             a = np.where(hard, (0.0 - v) / dt, a)
             v_new = np.where(hard, 0.0, v_new)
@@ -749,13 +754,17 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         offsets = np.tile(np.asarray(cfg.cell_offsets, dtype=float), (n, 1))
     else:
         offsets = np.array([r.normal(0.0, cfg.cell_offset, 6) for r in rngs])
+    wx = geometry.matrix[0]                            # Fx row of the calibration
+    # only Fx of the wrench is used: the cells' block average and the 6x6 matrix are linear,
+    # so each sample's contribution to Fx is summed instead of the six cells
+    cx_fx, cx_fz, cx_my = px @ wx, pz @ wx, pm @ wx
+    off_x = offsets @ wx
     noisy = cfg.noise > 0
-    noise_block = None
+    noise_x = None
     noise_index = 1000
     if noisy:          # the rig's first sample (at reset) used row 0 of the first block
-        noise_block = np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs], axis=1)
+        noise_x = np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs], axis=1) @ wx
         noise_index = 1
-    wx = geometry.matrix[0]                            # Fx row of the calibration
 
     # fluid: one model name for all runs, or one per run (grouped, one vector model a group)
     names = [fluid_model] * n if isinstance(fluid_model, str) else list(fluid_model)
@@ -807,8 +816,8 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     exc = schedule.excitation
     exc_scale = _per_run(schedule.excitation_scale, n, 1.0)
     tare_n = int(schedule.tare_samples)
-    tare_sum = np.zeros((n, 6))
-    tare_offsets = np.zeros((n, 6))
+    tare_sum = np.zeros(n)
+    tare_x = np.zeros(n)
 
     # run state
     applied_a = np.zeros(n)
@@ -821,6 +830,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     engaged = np.zeros(n, dtype=bool)
     engage_time = np.full(n, math.nan)
     amp_engage = np.full(n, math.nan)
+    threshold = np.full(n, math.nan)       # 10 % of the amplitude at engage
     t_end = np.full(n, math.inf)
     done = np.zeros(n, dtype=bool)
     max_stroke = np.zeros(n)
@@ -837,7 +847,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     cell_sum = None
     blk_count = 0
     step = 0
-    while not np.all(done):
+    while not done.all():
         while pending and pending[0][0] <= step:
             _, x, v, a = pending.pop(0)
             drive.command(step * dt, x, v, a)
@@ -851,41 +861,41 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         fx = m_struct * acc - fx_l
         fz = m_struct * g - fz_l
         my = m_struct * cfg.structure_cg_height * acc - (my_l + cfg.tank_bottom_height * fx_l)
-        cells = px * fx[:, None] + pz * fz[:, None] + pm * my[:, None]
-        cells = cells + offsets
+        cx = cx_fx * fx + cx_fz * fz + cx_my * my + off_x
         if noisy:
             if noise_index >= 1000:
-                noise_block = np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs], axis=1)
+                noise_x = np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs],
+                                   axis=1) @ wx
                 noise_index = 0
-            cells = cells + noise_block[noise_index]
+            cx = cx + noise_x[noise_index]
             noise_index += 1
         amp = fluid.amplitude()
         live = ~done
         np.maximum(max_stroke, np.where(live, np.abs(drive.x), 0.0), out=max_stroke)
         np.maximum(peak_accel, np.where(live, np.abs(acc), 0.0), out=peak_accel)
-        above = live & engaged & (amp >= 0.1 * amp_engage)
-        following = live & engaged & ~above & (last_above == step - 1)
-        amp_next[following] = amp[following]
-        last_above[above] = step
-        amp_above[above] = amp[above]
+        watch = live & engaged
+        above = watch & (amp >= threshold)
+        following = watch & ~above & (last_above == step - 1)
+        amp_next = np.where(following, amp, amp_next)
+        last_above = np.where(above, step, last_above)
+        amp_above = np.where(above, amp, amp_above)
         final_amp = np.where(live, amp, final_amp)
         final_step = np.where(live, step, final_step)
         if step <= tare_n:
-            tare_sum = tare_sum + cells
+            tare_sum = tare_sum + cx
             if step == tare_n:
-                tare_offsets = tare_sum / tare_n
-        cell_sum = cells.copy() if cell_sum is None else cell_sum + cells
+                tare_x = tare_sum / tare_n
+        cell_sum = cx if cell_sum is None else cell_sum + cx
         blk_count += 1
         timed_out = live & (step >= max_steps)
         if blk_count < block:
             done |= timed_out
             continue
-        mean = cell_sum / block
+        force_x = cell_sum / block
         if tare_n:
-            mean = mean - tare_offsets
+            force_x = force_x - tare_x
         cell_sum = None
         blk_count = 0
-        force_x = mean @ wx
         # --- estimator ---
         hist = np.vstack((hist[1:], applied_a))
         for ad, bd, lag in pieces:
@@ -894,7 +904,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         slosh = est.m_r * a_model - force_x
         # --- engage logic ---
         newly = ~armed & (t >= arm_time) & live
-        if np.any(newly):
+        if newly.any():
             armed |= newly
             logic_armed |= newly
             armed_time[newly] = 0.0
@@ -902,7 +912,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         fbuf = np.concatenate((fbuf[:, 1:], slosh[:, None]), axis=1)
         fcount += 1
         fire = np.zeros(n, dtype=bool)
-        if np.any(logic_armed):
+        if logic_armed.any():
             if schedule.engage_mode == MODE_IMMEDIATE:
                 fire = logic_armed.copy()
             else:
@@ -928,10 +938,11 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
                     fire |= hit
                     rising |= chk & ~hit & (rate > loop.engage_rise_threshold) & big
             logic_armed &= ~fire
-        if np.any(fire):
+        if fire.any():
             engaged |= fire
             engage_time[fire] = t
             amp_engage[fire] = amp[fire]
+            threshold = 0.1 * amp_engage
             last_above[fire] = step
             amp_above[fire] = amp[fire]
             t_end[fire] = t + loop.control_s
