@@ -37,7 +37,7 @@ FLUIDS = ('linear', 'pendulum', 'two_mode', 'multimodal')
 SCENARIOS = ('standard', 'large')
 
 __all__ = ['LARGE_AMPLITUDE', 'FLUIDS', 'SCENARIOS', 'Plant', 'Run', 'VerifyResult',
-           'box_plants', 'parse_plant', 'slosh_damping_over_box', 'verify']
+           'box_plants', 'check_arguments', 'parse_plant', 'slosh_damping_over_box', 'verify']
 
 
 @dataclass(frozen=True)
@@ -209,6 +209,28 @@ def scenario_excitation(case, name):
     return ex, sc
 
 
+def check_arguments(plants, fluids, scenarios, phases, free_motion, control_s):
+    """ValueError naming the first bad argument of :func:`verify` (before anything runs)."""
+    from slosh_sim.fluid import FLUID_MODELS
+    if not plants:
+        raise ValueError('verify: no plant')
+    if not fluids:
+        raise ValueError('verify: no fluid model')
+    unknown = [f for f in fluids if f not in FLUID_MODELS]
+    if unknown:
+        raise ValueError(f'verify: unknown fluid models {unknown}; have {sorted(FLUID_MODELS)}')
+    bad = [s for s in scenarios if s not in SCENARIOS]
+    if bad or not scenarios:
+        raise ValueError(f'verify: scenarios {list(bad or scenarios)}; have {", ".join(SCENARIOS)}')
+    if isinstance(phases, bool) or not isinstance(phases, int) or phases < 1:
+        raise ValueError(f'verify: phases must be an integer >= 1, got {phases!r}')
+    if not (isinstance(free_motion, (int, float)) and math.isfinite(free_motion)
+            and free_motion >= 0):
+        raise ValueError(f'verify: free motion must be a finite time >= 0 s, got {free_motion!r}')
+    if not (isinstance(control_s, (int, float)) and math.isfinite(control_s) and control_s > 0):
+        raise ValueError(f'verify: control time must be a finite time > 0 s, got {control_s!r}')
+
+
 def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_motion=1.0,
            control_s=8.0, as_graph=False, seed=0, linear_checks=True, say=print,
            zeta_points=(5, 3, 3)):
@@ -221,8 +243,7 @@ def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_
     from slosh_sim import batch
     from slosh_sim.batch_vector import ExcitationSource, Schedule, simulate_many
     t0 = time.perf_counter()
-    if phases < 1:
-        raise ValueError(f'phases must be >= 1, got {phases}')
+    check_arguments(plants, fluids, scenarios, phases, free_motion, control_s)
     T = case.period
     tare = 500 if as_graph else 0
     start = tare * 1e-3 + 0.2

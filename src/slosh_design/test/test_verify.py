@@ -7,7 +7,7 @@ import pytest
 
 from slosh_model.plant_case import load_case
 from slosh_design import cli
-from slosh_design.verify import box_plants, parse_plant, slosh_pole
+from slosh_design.verify import box_plants, check_arguments, parse_plant, slosh_pole
 
 
 @pytest.fixture(scope='module')
@@ -72,3 +72,33 @@ def test_verify_command_on_one_plant(capsys, tmp_path):
     assert math.isnan(float(fields['zeta_min']))
     assert (tmp_path / 'mu_600L_verify.png').is_file()
     assert 'batch speed' in out
+
+
+@pytest.mark.parametrize('args, message', [
+    (['no_such_controller'], 'no controller file'),
+    (['mu_600L', '--plant', 'k=abc'], 'not a number'),
+    (['mu_600L', '--plant', 'k=1.1,stiffness=2'], 'expected k=.., m_r=.., delay=..'),
+    (['mu_600L', '--plant', 'm_r=-1'], 'm_r must be positive'),
+    (['mu_600L', '--fluids', 'water'], "unknown fluid models ['water']"),
+    (['mu_600L', '--scenario', 'huge'], 'huge'),
+    (['mu_600L', '--phases', '0'], 'phases must be an integer >= 1'),
+    (['mu_600L', '--control-s', '-1'], 'control time must be a finite time > 0 s'),
+    (['mu_600L', '--free-motion', 'nan'], 'free motion must be a finite time >= 0 s'),
+    (['mu_600L', '--case', '999L'], '999L'),
+])
+def test_verify_refuses_bad_input_with_a_clear_error(capsys, tmp_path, args, message):
+    """Bad input ends with exit code 2 and one line naming the problem, before any run."""
+    code = cli.main(['verify'] + args + ['--no-linear', '--figures', str(tmp_path)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert message in err and 'Traceback' not in err
+    assert not list(tmp_path.iterdir())
+
+
+def test_check_arguments_names_the_problem(case):
+    plants = box_plants(case, 0)
+    check_arguments(plants, ('linear',), ('standard',), 2, 1.0, 8.0)
+    with pytest.raises(ValueError, match='no plant'):
+        check_arguments([], ('linear',), ('standard',), 2, 1.0, 8.0)
+    with pytest.raises(ValueError, match='phases'):
+        check_arguments(plants, ('linear',), ('standard',), 1.5, 1.0, 8.0)

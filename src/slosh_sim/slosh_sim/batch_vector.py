@@ -95,14 +95,21 @@ class Schedule:
     tare_samples: int = 0               # force-sensor tare over the first samples (0: none)
 
 
-def _per_run(value, n, default):
+def _per_run(value, n, default, name='value'):
     if value is None:
         value = default
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name}: need numbers, got {value!r:.80}') from None
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
-    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f'need one finite value per run ({n}), got {value!r}')
+    if arr.shape != (n,):
+        raise ValueError(f'{name}: need one value per run ({n}), got shape {arr.shape}')
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        raise ValueError(f'{name}: not finite for {bad.size} of {n} runs (run {bad[0]}: '
+                         f'{arr[bad[0]]!r})')
     return arr
 
 
@@ -726,8 +733,8 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         raise ValueError(f'simulate_many: {len(seeds)} seeds for {n} plants')
     if schedule.engage_mode not in (MODE_AT_MAXIMUM, MODE_IMMEDIATE):
         raise ValueError(f'engage mode {schedule.engage_mode!r}')
-    amp0 = _per_run(schedule.initial_amplitude, n, loop.initial_amplitude)
-    arm_time = _per_run(schedule.arm_time, n, loop.settle_s)
+    amp0 = _per_run(schedule.initial_amplitude, n, loop.initial_amplitude, 'initial amplitude')
+    arm_time = _per_run(schedule.arm_time, n, loop.settle_s, 'arm time')
     dt_ctl = 1.0 / loop.control_rate_hz
     cfg = replace(rig_config or RigConfig(), fluid_model=fluid_model)
     geometry = default_geometry() if cfg.geometry_path is None else \
@@ -814,7 +821,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         loop.control_rate_hz, stroke=lim.stroke, velocity=lim.velocity,
         acceleration=lim.acceleration, jerk=loop.jerk_limit), n)
     exc = schedule.excitation
-    exc_scale = _per_run(schedule.excitation_scale, n, 1.0)
+    exc_scale = _per_run(schedule.excitation_scale, n, 1.0, 'excitation scale')
     tare_n = int(schedule.tare_samples)
     tare_sum = np.zeros(n)
     tare_x = np.zeros(n)
