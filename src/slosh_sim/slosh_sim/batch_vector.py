@@ -534,7 +534,7 @@ class _ShaperVec:
             m = ai.size
             if m == 0:
                 return lo
-            levels = 4 if m <= 3 else 3 if m <= 12 else 2 if m <= 40 else 1
+            levels = 5 if m <= 2 else 4 if m <= 6 else 3 if m <= 16 else 2 if m <= 48 else 1
             bounds = np.stack((lo[ai], hi[ai]), axis=1)
             for _ in range(levels):
                 mids = 0.5 * (bounds[:, :-1] + bounds[:, 1:])
@@ -554,7 +554,7 @@ class _ShaperVec:
             for _ in range(levels):
                 go = going & (steps < 30)
                 i_mid = (i_lo + i_hi) // 2
-                u = unsafe[rows, np.clip(i_mid - 1, 0, width - 2)]
+                u = unsafe[rows, np.maximum(i_mid - 1, 0)]     # (a stopped run: any index)
                 i_hi = np.where(go & u, i_mid, i_hi)
                 i_lo = np.where(go & ~u, i_mid, i_lo)
                 steps = steps + go
