@@ -96,14 +96,21 @@ class Schedule:
     tare_samples: int = 0               # force-sensor tare over the first samples (0: none)
 
 
-def _per_run(value, n, default):
+def _per_run(value, n, default, name='value'):
     if value is None:
         value = default
-    arr = np.asarray(value, dtype=float)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f'{name}: need numbers, got {value!r:.80}') from None
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
-    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
-        raise ValueError(f'need one finite value per run ({n}), got {value!r}')
+    if arr.shape != (n,):
+        raise ValueError(f'{name}: need one value per run ({n}), got shape {arr.shape}')
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        raise ValueError(f'{name}: not finite for {bad.size} of {n} runs (run {bad[0]}: '
+                         f'{arr[bad[0]]!r})')
     return arr
 
 
@@ -235,7 +242,11 @@ class _MultimodalVec:
             y0[a] = ref.y.copy()
         self.y = np.array([y0[float(a)] for a in amp])
         self.nm, self.nj = ref._nm, ref._nj
-        self.M, self.Qn = ref._M, ref._Qn
+        self.MT = np.ascontiguousarray(ref._M.T)
+        qn = ref._Qn                    # rows: y1 (nm^2), then y1 (x) beta (index a nm + j)
+        nm = ref._nm
+        q2 = qn[nm * nm:].reshape(nm * nm, nm, nm)       # [a, j, k]
+        self.Qcat = np.ascontiguousarray(np.hstack((qn[:nm * nm], q2.reshape(nm * nm, nm * nm))))
         self.mlam, self.LN, self.G01 = ref._mlam, ref._LN, ref._G01
         self.m_liquid, self.depth, self.g = ref.m_liquid, ref.depth, ref.g
         self.prev = None
@@ -253,16 +264,17 @@ class _MultimodalVec:
         z[:, :nm] = beta
         z[:, nm:-1] = (beta[:, :, None] * beta[:, None, :]).reshape(n, nm * nm)
         z[:, -1] = 1.0
-        lin = z @ self.M.T
+        lin = z @ self.MT
         jm = lin[:, :nj].reshape(n, nm, nm)
         am = lin[:, nj:].reshape(n, nm, nm)
+        # [y1, y1 (x) beta] @ Qn as y1 @ [Q1 | Q2] and a contraction with beta (no y1 (x) beta)
         y1 = (rr[:, :, None] * rr[:, None, :]).reshape(n, nm * nm)
-        yv = np.concatenate((y1, (y1[:, :, None] * beta[:, None, :]).reshape(n, -1)), axis=1)
+        t = y1 @ self.Qcat
+        quad = t[:, :nm] + (beta[:, None, :] @ t[:, nm:].reshape(n, nm, nm))[:, 0]
         ar = np.einsum('pij,pj->pi', am, rr)
         d = np.zeros((n, 2, 2 * nm))
         d[:, 0, :nm] = np.linalg.solve(jm, ar[:, :, None])[:, :, 0]
-        rhs = np.stack((yv @ self.Qn - self.gN * beta, np.broadcast_to(self.mlam, (n, nm))),
-                       axis=2)
+        rhs = np.stack((quad - self.gN * beta, np.broadcast_to(self.mlam, (n, nm))), axis=2)
         sol = np.linalg.solve(jm.transpose(0, 2, 1), rhs)
         d[:, 0, nm:] = sol[:, :, 0] - self.damp * rr
         d[:, 1, nm:] = sol[:, :, 1]
@@ -292,7 +304,7 @@ class _MultimodalVec:
             self.prev = (d, dt)
             dm = self._core(y0 + (0.5 * dt) * (d[:, 0] + a * d[:, 1]))[1]
             self.y = y0 + dt * (dm[:, 0] + a * dm[:, 1])
-        if not np.all(np.isfinite(self.y)):
+        if not np.isfinite(self.y).all():
             raise ValueError('multimodal state became non-finite (amplitude far outside the '
                              'model range)')
         self.a = acc
@@ -384,7 +396,7 @@ def _step_violation(x, v, a, x1, v1, stroke, vmax):
     bad = np.where(np.abs(v1) > vmax, LIMIT_VELOCITY, 0)
     bad = np.where((bad == 0) & (np.abs(x1) > stroke), LIMIT_STROKE, bad)
     cross = (a != 0.0) & (((v > 0.0) & (v1 < 0.0)) | ((v < 0.0) & (v1 > 0.0)))
-    if np.any(cross & (bad == 0)):
+    if (cross & (bad == 0)).any():
         with np.errstate(divide='ignore', invalid='ignore'):
             ext = np.abs(x - v * v / (2.0 * a)) > stroke
         bad = np.where((bad == 0) & cross & ext, LIMIT_STROKE, bad)
@@ -398,6 +410,7 @@ class _ShaperVec:
         self.p = params
         ref = CommandShaper(params)
         self.max_brake_steps = ref._max_brake_steps
+        self.chunk = 16                  # braking steps evaluated at once
         self.x = np.full(n, ref.x)
         self.v = np.zeros(n)
         self.a = np.zeros(n)
@@ -415,13 +428,19 @@ class _ShaperVec:
         low = np.maximum(-a_lim, a_prev - d)
         high = np.minimum(a_lim, a_prev + d)
         inv = low > high
-        if np.any(inv):
+        if inv.any():
             c = np.maximum(-a_lim, np.minimum(a_lim, a_prev))
             low = np.where(inv, c, low)
             high = np.where(inv, c, high)
         return np.minimum(np.maximum(a_star, low), high)
 
     def violation(self, x, v, a, margin=_POSITION_MARGIN):
+        """``CommandShaper.violation`` for arrays of states. The braking law's clipped phase
+        (a ramping at the jerk limit towards +-A, or held there) is evaluated for a chunk of
+        steps at once: the accelerations of the ramp, the velocities and positions as running
+        sums in the scalar's order of operations (so bit for bit its values), then every
+        step's checks; the first event of each run (rest, deadbeat curve reached, a step out of
+        the limits, the ramp turning, the step bound) ends its chunk."""
         p = self.p
         stroke = p.stroke - margin
         vmax, dt, d, a_lim = p.velocity, p.dt, p.max_delta, p.acceleration
@@ -431,33 +450,120 @@ class _ShaperVec:
         out[:] = bad
         idx = np.flatnonzero(bad == 0)
         x, v, a = x1[idx], v1[idx], a[idx]
-        for _ in range(self.max_brake_steps):
-            if idx.size == 0:
-                return out
-            rest = (np.abs(v) <= _REST_VELOCITY) & (np.abs(a) <= d)
-            r = -v / dt
-            q = np.abs(r) / d
-            n = np.maximum(np.ceil((np.sqrt(8.0 * q + 1.0) - 1.0) / 2.0) - 1, 0.0)
-            a_star = np.copysign((np.abs(r) + d * n * (n + 1) / 2.0) / (n + 1), r)
-            low = np.where(a - d > -a_lim, a - d, -a_lim)
-            high = np.where(a + d < a_lim, a + d, a_lim)
-            dead = ~rest & (low <= a_star) & (a_star <= high)
-            m = np.abs(a_star)
-            travel = (n + 1) * v * dt + np.copysign(
-                dt * dt * (m * (n + 1) ** 2 / 2.0 - d * n * (n + 1) * (2 * n + 1) / 12.0), a_star)
-            out[idx[rest]] = np.where(np.abs(x[rest]) + np.abs(v[rest]) * dt <= stroke, 0,
-                                      LIMIT_STROKE)
-            out[idx[dead]] = np.where(np.abs(x[dead] + travel[dead]) <= stroke, 0, LIMIT_STROKE)
-            cont = ~rest & ~dead
-            idx, x, v = idx[cont], x[cont], v[cont]
-            a = np.where(a_star < low, low, high)[cont]
-            x1, v1 = x + v * dt + 0.5 * a * dt * dt, v + a * dt
-            bad = _step_violation(x, v, a, x1, v1, stroke, vmax)
-            out[idx] = bad
-            keep = bad == 0
-            idx, x, v, a = idx[keep], x1[keep], v1[keep], a[keep]
-        out[idx] = LIMIT_STROKE
+        it = np.zeros(idx.size, dtype=int)
+        chunk = self.chunk
+        with np.errstate(divide='ignore', invalid='ignore'):
+            while idx.size:
+                m = idx.size
+                # direction of the ramp from the first state of the chunk
+                r = -v / dt
+                q = np.abs(r) / d
+                nn = np.maximum(np.ceil((np.sqrt(8.0 * q + 1.0) - 1.0) / 2.0) - 1, 0.0)
+                a_star = np.copysign((np.abs(r) + d * nn * (nn + 1) / 2.0) / (nn + 1), r)
+                low = np.where(a - d > -a_lim, a - d, -a_lim)
+                down = a_star < low
+                # the chunk's accelerations a_0 .. a_K (ramp at -+D, held at -+A)
+                u = np.empty((m, chunk + 1))
+                u[:, 0] = a
+                u[:, 1:] = np.where(down, -d, d)[:, None]
+                np.cumsum(u, axis=1, out=u)
+                aseq = u
+                aseq[:, 1:] = np.where(down[:, None], np.where(u[:, 1:] > -a_lim, u[:, 1:], -a_lim),
+                                       np.where(u[:, 1:] < a_lim, u[:, 1:], a_lim))
+                vseq = np.empty((m, chunk + 1))
+                vseq[:, 0] = v
+                np.multiply(aseq[:, 1:], dt, out=vseq[:, 1:])
+                np.cumsum(vseq, axis=1, out=vseq)
+                # x_(k+1) = (x_k + v_k dt) + a_(k+1) dt^2 / 2, interleaved running sum
+                xi = np.empty((m, 2 * chunk + 1))
+                xi[:, 0] = x
+                np.multiply(vseq[:, :-1], dt, out=xi[:, 1::2])
+                xi[:, 2::2] = 0.5 * aseq[:, 1:] * dt * dt
+                np.cumsum(xi, axis=1, out=xi)
+                xseq = xi[:, ::2]
+                # checks at the states 0 .. K-1 and of the steps k -> k+1
+                vk, ak, xk = vseq[:, :-1], aseq[:, :-1], xseq[:, :-1]
+                rest = (np.abs(vk) <= _REST_VELOCITY) & (np.abs(ak) <= d)
+                r = -vk / dt
+                q = np.abs(r) / d
+                nn = np.maximum(np.ceil((np.sqrt(8.0 * q + 1.0) - 1.0) / 2.0) - 1, 0.0)
+                a_star = np.copysign((np.abs(r) + d * nn * (nn + 1) / 2.0) / (nn + 1), r)
+                low = np.where(ak - d > -a_lim, ak - d, -a_lim)
+                high = np.where(ak + d < a_lim, ak + d, a_lim)
+                dead = ~rest & (low <= a_star) & (a_star <= high)
+                turn = ~rest & ~dead & ((a_star < low) != down[:, None])
+                step_bad = _step_violation(xk, vk, aseq[:, 1:], xseq[:, 1:], vseq[:, 1:],
+                                           stroke, vmax)
+                spent = (it[:, None] + np.arange(chunk)[None, :]) >= self.max_brake_steps
+                event = spent | rest | dead | turn | (step_bad != 0)
+                first = np.argmax(event, axis=1)
+                rows = np.arange(m)
+                hit = event[rows, first]
+                k = np.where(hit, first, chunk)
+                xe, ve, ae = xseq[rows, k], vseq[rows, k], aseq[rows, k]
+                fk = first
+                e_spent, e_rest = spent[rows, fk], rest[rows, fk]
+                e_dead, e_turn = dead[rows, fk], turn[rows, fk]
+                m_ = np.abs(a_star[rows, fk])
+                n_ = nn[rows, fk]
+                travel = (n_ + 1) * ve * dt + np.copysign(
+                    dt * dt * (m_ * (n_ + 1) ** 2 / 2.0 - d * n_ * (n_ + 1) * (2 * n_ + 1) / 12.0),
+                    a_star[rows, fk])
+                res = np.where(
+                    e_spent, LIMIT_STROKE,
+                    np.where(e_rest, np.where(np.abs(xe) + np.abs(ve) * dt <= stroke, 0,
+                                              LIMIT_STROKE),
+                             np.where(e_dead, np.where(np.abs(xe + travel) <= stroke, 0,
+                                                       LIMIT_STROKE),
+                                      step_bad[rows, fk])))
+                final = hit & ~e_turn
+                out[idx[final]] = res[final]
+                cont = ~final
+                idx, x, v, a = idx[cont], xe[cont], ve[cont], ae[cont]
+                it = it[cont] + k[cont]
         return out
+
+    def _bisect(self, xs, vs, lo, hi, active):
+        """The scalar shaper's bisection between a safe ``lo`` and an unsafe ``hi`` (up to 30
+        halvings, until the interval is below 1e-4 D), several halvings per envelope check:
+        the midpoints of ``levels`` halvings (all of them, computed as the scalar does, so the
+        same numbers) are checked at once, then each run walks its own path through them."""
+        tol = 1e-4 * self.p.max_delta
+        done_steps = np.zeros(len(lo), dtype=int)
+        while True:
+            ai = np.flatnonzero(active & (done_steps < 30))
+            m = ai.size
+            if m == 0:
+                return lo
+            levels = 5 if m <= 2 else 4 if m <= 6 else 3 if m <= 16 else 2 if m <= 48 else 1
+            bounds = np.stack((lo[ai], hi[ai]), axis=1)
+            for _ in range(levels):
+                mids = 0.5 * (bounds[:, :-1] + bounds[:, 1:])
+                nxt = np.empty((m, 2 * bounds.shape[1] - 1))
+                nxt[:, ::2] = bounds
+                nxt[:, 1::2] = mids
+                bounds = nxt
+            width = bounds.shape[1] - 1
+            inner = bounds[:, 1:-1]
+            unsafe = (self.violation(np.repeat(xs[ai], width - 1), np.repeat(vs[ai], width - 1),
+                                     inner.ravel()) != 0).reshape(m, width - 1)
+            i_lo = np.zeros(m, dtype=int)
+            i_hi = np.full(m, width)
+            going = np.ones(m, dtype=bool)
+            rows = np.arange(m)
+            steps = done_steps[ai]
+            for _ in range(levels):
+                go = going & (steps < 30)
+                i_mid = (i_lo + i_hi) // 2
+                u = unsafe[rows, np.maximum(i_mid - 1, 0)]     # (a stopped run: any index)
+                i_hi = np.where(go & u, i_mid, i_hi)
+                i_lo = np.where(go & ~u, i_mid, i_lo)
+                steps = steps + go
+                going = go & (np.abs(bounds[rows, i_hi] - bounds[rows, i_lo]) > tol)
+            lo[ai] = bounds[rows, i_lo]
+            hi[ai] = bounds[rows, i_hi]
+            done_steps[ai] = steps
+            active[ai] = going
 
     def step(self, requested):
         p = self.p
@@ -470,7 +576,7 @@ class _ShaperVec:
         low = np.maximum(-p.acceleration, self.a - d)
         high = np.minimum(p.acceleration, self.a + d)
         inv = low > high
-        if np.any(inv):
+        if inv.any():
             c = np.maximum(-p.acceleration, np.minimum(p.acceleration, self.a))
             low, high = np.where(inv, c, low), np.where(inv, c, high)
         clip = (target < low) | (target > high)
@@ -484,21 +590,11 @@ class _ShaperVec:
             xs, vs = self.x[bi], self.v[bi]
             safe = self.brake(vs, self.a[bi])
             fallback = self.violation(xs, vs, safe, margin=0.5 * _POSITION_MARGIN) != 0
-            lo, hi = safe.copy(), target[bi].copy()
-            active = ~fallback
-            for _ in range(30):
-                if not np.any(active):
-                    break
-                ai = np.flatnonzero(active)
-                mid = 0.5 * (lo[ai] + hi[ai])
-                unsafe = self.violation(xs[ai], vs[ai], mid) != 0
-                hi[ai] = np.where(unsafe, mid, hi[ai])
-                lo[ai] = np.where(unsafe, lo[ai], mid)
-                active[ai] = np.abs(hi[ai] - lo[ai]) > 1e-4 * d
+            lo = self._bisect(xs, vs, safe.copy(), target[bi].copy(), ~fallback)
             applied[bi] = np.where(fallback, safe, lo)
         x1 = self.x + self.v * p.dt + 0.5 * applied * p.dt * p.dt
         v1 = self.v + applied * p.dt
-        if not np.all((np.abs(x1) <= p.stroke) & (np.abs(v1) <= p.velocity)):
+        if not ((np.abs(x1) <= p.stroke) & (np.abs(v1) <= p.velocity)).all():
             raise RuntimeError('vector shaper: a state left the envelope (the scalar shaper would '
                                'hard-clamp it; never expected)')
         self.x, self.v, self.a = x1, v1, applied
@@ -547,11 +643,11 @@ class _DriveVec:
         # the next setpoint becomes active when its effective time (arrival + delay) is reached
         nxt = self.active + 1
         has = nxt < self.count
-        if np.any(has):
+        if has.any():
             j = nxt % self.ring
             eff = self.sp_time[j] + self.delay
             go = has & (eff <= t + _EPS_T)
-            if np.any(go):
+            if go.any():
                 gi = np.flatnonzero(go)
                 jj = j[gi]
                 self.active[gi] = nxt[gi]
@@ -584,7 +680,7 @@ class _DriveVec:
         a = np.where(limited, np.copysign(lim.acceleration, a), a)
         v_new = v + a * dt
         vl = np.abs(v_new) > lim.velocity
-        if np.any(vl):
+        if vl.any():
             av = (np.copysign(lim.velocity, v_new) - v) / dt
             av = np.maximum(-lim.acceleration, np.minimum(lim.acceleration, av))
             a = np.where(vl, av, a)
@@ -594,13 +690,13 @@ class _DriveVec:
         remaining = lim.stroke - direction * (x + v * dt + 0.5 * a * dt * dt)
         guard = ((v_new != 0.0) & (v_new * v_new / (2.0 * lim.acceleration) >= remaining)
                  & (direction * a > -lim.acceleration))
-        if np.any(guard):
+        if guard.any():
             a = np.where(guard, -direction * lim.acceleration, a)
             limited |= guard
             v_new = v + a * dt
         x_new = x + v * dt + 0.5 * a * dt * dt
         hard = np.abs(x_new) > lim.stroke
-        if np.any(hard):
+        if hard.any():
             x_new = np.where(hard, np.copysign(lim.stroke, x_new), x_new)
             a = np.where(hard, (0.0 - v) / dt, a)
             v_new = np.where(hard, 0.0, v_new)
@@ -638,8 +734,8 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         raise ValueError(f'simulate_many: {len(seeds)} seeds for {n} plants')
     if schedule.engage_mode not in (MODE_AT_MAXIMUM, MODE_IMMEDIATE):
         raise ValueError(f'engage mode {schedule.engage_mode!r}')
-    amp0 = _per_run(schedule.initial_amplitude, n, loop.initial_amplitude)
-    arm_time = _per_run(schedule.arm_time, n, loop.settle_s)
+    amp0 = _per_run(schedule.initial_amplitude, n, loop.initial_amplitude, 'initial amplitude')
+    arm_time = _per_run(schedule.arm_time, n, loop.settle_s, 'arm time')
     dt_ctl = 1.0 / loop.control_rate_hz
     cfg = replace(rig_config or RigConfig(), fluid_model=fluid_model)
     geometry = default_geometry() if cfg.geometry_path is None else \
@@ -666,13 +762,17 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         offsets = np.tile(np.asarray(cfg.cell_offsets, dtype=float), (n, 1))
     else:
         offsets = np.array([r.normal(0.0, cfg.cell_offset, 6) for r in rngs])
+    wx = geometry.matrix[0]                            # Fx row of the calibration
+    # only Fx of the wrench is used: the cells' block average and the 6x6 matrix are linear,
+    # so each sample's contribution to Fx is summed instead of the six cells
+    cx_fx, cx_fz, cx_my = px @ wx, pz @ wx, pm @ wx
+    off_x = offsets @ wx
     noisy = cfg.noise > 0
-    noise_block = None
+    noise_x = None
     noise_index = 1000
     if noisy:          # the rig's first sample (at reset) used row 0 of the first block
-        noise_block = np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs], axis=1)
+        noise_x = np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs], axis=1) @ wx
         noise_index = 1
-    wx = geometry.matrix[0]                            # Fx row of the calibration
 
     # fluid: one model name for all runs, or one per run (grouped, one vector model a group)
     names = [fluid_model] * n if isinstance(fluid_model, str) else list(fluid_model)
@@ -722,10 +822,10 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         loop.control_rate_hz, stroke=lim.stroke, velocity=lim.velocity,
         acceleration=lim.acceleration, jerk=loop.jerk_limit), n)
     exc = schedule.excitation
-    exc_scale = _per_run(schedule.excitation_scale, n, 1.0)
+    exc_scale = _per_run(schedule.excitation_scale, n, 1.0, 'excitation scale')
     tare_n = int(schedule.tare_samples)
-    tare_sum = np.zeros((n, 6))
-    tare_offsets = np.zeros((n, 6))
+    tare_sum = np.zeros(n)
+    tare_x = np.zeros(n)
 
     # run state
     applied_a = np.zeros(n)
@@ -740,6 +840,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     engaged = np.zeros(n, dtype=bool)
     engage_time = np.full(n, math.nan)
     amp_engage = np.full(n, math.nan)
+    threshold = np.full(n, math.nan)       # 10 % of the amplitude at engage
     t_end = np.full(n, math.inf)
     done = np.zeros(n, dtype=bool)
     max_stroke = np.zeros(n)
@@ -756,7 +857,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     cell_sum = None
     blk_count = 0
     step = 0
-    while not np.all(done):
+    while not done.all():
         while pending and pending[0][0] <= step:
             _, x, v, a = pending.pop(0)
             drive.command(step * dt, x, v, a)
@@ -770,41 +871,41 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         fx = m_struct * acc - fx_l
         fz = m_struct * g - fz_l
         my = m_struct * cfg.structure_cg_height * acc - (my_l + cfg.tank_bottom_height * fx_l)
-        cells = px * fx[:, None] + pz * fz[:, None] + pm * my[:, None]
-        cells = cells + offsets
+        cx = cx_fx * fx + cx_fz * fz + cx_my * my + off_x
         if noisy:
             if noise_index >= 1000:
-                noise_block = np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs], axis=1)
+                noise_x = np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs],
+                                   axis=1) @ wx
                 noise_index = 0
-            cells = cells + noise_block[noise_index]
+            cx = cx + noise_x[noise_index]
             noise_index += 1
         amp = fluid.amplitude()
         live = ~done
         np.maximum(max_stroke, np.where(live, np.abs(drive.x), 0.0), out=max_stroke)
         np.maximum(peak_accel, np.where(live, np.abs(acc), 0.0), out=peak_accel)
-        above = live & engaged & (amp >= 0.1 * amp_engage)
-        following = live & engaged & ~above & (last_above == step - 1)
-        amp_next[following] = amp[following]
-        last_above[above] = step
-        amp_above[above] = amp[above]
+        watch = live & engaged
+        above = watch & (amp >= threshold)
+        following = watch & ~above & (last_above == step - 1)
+        amp_next = np.where(following, amp, amp_next)
+        last_above = np.where(above, step, last_above)
+        amp_above = np.where(above, amp, amp_above)
         final_amp = np.where(live, amp, final_amp)
         final_step = np.where(live, step, final_step)
         if step <= tare_n:
-            tare_sum = tare_sum + cells
+            tare_sum = tare_sum + cx
             if step == tare_n:
-                tare_offsets = tare_sum / tare_n
-        cell_sum = cells.copy() if cell_sum is None else cell_sum + cells
+                tare_x = tare_sum / tare_n
+        cell_sum = cx if cell_sum is None else cell_sum + cx
         blk_count += 1
         timed_out = live & (step >= max_steps)
         if blk_count < block:
             done |= timed_out
             continue
-        mean = cell_sum / block
+        force_x = cell_sum / block
         if tare_n:
-            mean = mean - tare_offsets
+            force_x = force_x - tare_x
         cell_sum = None
         blk_count = 0
-        force_x = mean @ wx
         # --- estimator ---
         hist = np.vstack((hist[1:], applied_a))
         for ad, bd, lag in pieces:
@@ -813,7 +914,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         slosh = est.m_r * a_model - force_x
         # --- engage logic ---
         newly = ~armed & (t >= arm_time) & live
-        if np.any(newly):
+        if newly.any():
             armed |= newly
             logic_armed |= newly
             armed_time[newly] = 0.0
@@ -821,7 +922,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         fbuf = np.concatenate((fbuf[:, 1:], slosh[:, None]), axis=1)
         fcount += 1
         fire = np.zeros(n, dtype=bool)
-        if np.any(logic_armed):
+        if logic_armed.any():
             if schedule.engage_mode == MODE_IMMEDIATE:
                 fire = logic_armed.copy()
             else:
@@ -847,10 +948,11 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
                     fire |= hit
                     rising |= chk & ~hit & (rate > loop.engage_rise_threshold) & big
             logic_armed &= ~fire
-        if np.any(fire):
+        if fire.any():
             engaged |= fire
             engage_time[fire] = t
             amp_engage[fire] = amp[fire]
+            threshold = 0.1 * amp_engage
             last_above[fire] = step
             amp_above[fire] = amp[fire]
             t_end[fire] = t + loop.control_s
