@@ -11,7 +11,7 @@ safety checks only."""
 import pytest
 
 from benchlib import compare, evaluate
-from benchlib.runs import bridge_limits, rig_summary, run_experiment
+from benchlib.runs import bridge_limits, default_controller, rig_summary, run_experiment
 
 pytestmark = pytest.mark.e2e
 
@@ -60,6 +60,26 @@ def test_the_same_run_again_gives_the_same_figures_and_the_same_truth(sim_run, t
     for key in ma:
         assert ma[key] == pytest.approx(mb[key], abs=1e-9, nan_ok=True), key
     assert ta.shape == tb.shape and (ta == tb).all()
+
+
+def test_the_batch_simulator_gives_the_graphs_figure_on_the_same_plant(sim_run):
+    """The vectorised batch on the graph's schedule (tare, the scenario's free motion, engage at
+    the force maximum) and the graph in simulated time: the same cores, the same command timing,
+    so the same damping to 0.05 cycles (the cell noise differs)."""
+    from slosh_controller import controller_file
+    from slosh_design.verify import parse_plant, verify
+    from slosh_model.plant_case import load_case
+    case = load_case('600L')
+    dev = case.truth_deviation      # the graph simulates the case's truth
+    spec = (f"k={1 + dev['k']},m_r={1 + dev['m_r']},zeta={1 + dev['zeta']},"
+            f"delay={case.rig.drive_delay_s + dev['drive_delay_s']}")
+    cf = controller_file.load(controller_file.find(default_controller('600L')), expected_dt=0.005)
+    out = verify(cf, case, [parse_plant(spec, case)], fluids=('pendulum',),
+                 scenarios=('standard',), as_graph=True, linear_checks=False,
+                 say=lambda *a: None)
+    batch = out.runs[0].result
+    assert batch.cycles_to_10pct == pytest.approx(sim_run['cycles_to_10pct'], abs=0.05)
+    assert batch.max_stroke == pytest.approx(sim_run['max_stroke_true_m'], rel=0.1)
 
 
 def test_excitation_leaves_enough_slosh_and_it_barely_decays_by_itself(sim_run):

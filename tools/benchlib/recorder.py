@@ -6,6 +6,7 @@
 import copy
 import gc
 import os
+import struct
 import sys
 import time
 
@@ -14,6 +15,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
+from rosgraph_msgs.msg import Clock
 
 from slosh_common.executor import WaitSetExecutor
 from slosh_common.msgdefs import definition
@@ -35,6 +37,10 @@ class Recorder(Node):
         super().__init__('bench_recorder')
         self.writer = writer
         self.channels, self.schemas, self.subs, self.counts = {}, {}, {}, {}
+        # simulated time: the newest wrench stamp written, so the rig can wait for the recorder
+        self.progress = qos.publisher(self, topics.RECORDER_PROGRESS)
+        self.progress_msg = Clock()
+        self._progress_slot = -1
         for topic in topics.ALL_TOPICS:
             self._subscribe(topic.name, topic.type, _deep(qos.qos_profile(topic.qos)))
         self.create_timer(1.0, self._discover)
@@ -69,7 +75,31 @@ class Recorder(Node):
             add(channel, now, data, now, sequence)
             counts[name] = sequence + 1
 
+        if name == topics.WRENCH.name:
+            record = on_message
+
+            def on_message(data):      # noqa: F811 - the wrench's: record, then report
+                record(data)
+                self._report_progress(data)
+
         self.subs[name] = self.create_subscription(cls, name, on_message, profile, raw=True)
+
+
+    def _report_progress(self, data):
+        """The wrench's header stamp (CDR: 4-byte encapsulation whose second byte says the byte
+        order, then int32 sec, uint32 nanosec), published every 10 ms of it."""
+        if len(data) < 12:
+            return
+        sec, nanosec = (_STAMP_LE if data[1] & 1 else _STAMP_BE).unpack_from(data, 4)
+        slot = (sec * 1_000_000_000 + nanosec) // 10_000_000
+        if slot <= self._progress_slot:
+            return
+        self._progress_slot = slot
+        self.progress_msg.clock.sec, self.progress_msg.clock.nanosec = sec, nanosec
+        self.progress.publish(self.progress_msg)
+
+
+_STAMP_LE, _STAMP_BE = struct.Struct('<iI'), struct.Struct('>iI')
 
 
 def main(argv=None):

@@ -36,6 +36,9 @@ SIM_TRUTH = Topic('/sim/truth', 'slosh_msgs/msg/SimTruth', SENSOR)
 # subscribes by itself, best effort); nothing in the nodes names it
 CLOCK = Topic('/clock', 'rosgraph_msgs/msg/Clock', SENSOR)
 DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', STATUS)
+# Simulated time, bench only: the newest wrench stamp the bench's recorder has written; the rig
+# simulator paces itself on it, so the recording loses nothing on a busy host
+RECORDER_PROGRESS = Topic('/bench/recorder_progress', 'rosgraph_msgs/msg/Clock', COMMAND)
 # Safety (issue 4): publishing data=true latches the bridge's emergency stop (controlled stop)
 EMERGENCY_STOP = Topic('/hexapod/emergency_stop', 'std_msgs/msg/Bool', COMMAND)
 HEXAPOD_STATE = Topic('/hexapod/state', 'slosh_msgs/msg/HexapodState', STATUS)

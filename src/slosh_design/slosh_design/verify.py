@@ -47,9 +47,10 @@ class Plant:
     m_r: float          # relative
     delay: float        # s, drive delay
     kind: str = 'random'    # 'corner', 'nominal', 'random', 'given'
+    zeta: float = 1.0       # relative damping of every mode (the design box keeps it nominal)
 
     def case(self, case):
-        return case.scaled(k=self.k, m_r=self.m_r, drive_delay_s=self.delay)
+        return case.scaled(k=self.k, m_r=self.m_r, zeta=self.zeta, drive_delay_s=self.delay)
 
 
 def _plant(k, m_r, delay, kind):
@@ -74,20 +75,16 @@ def box_plants(case, n_random=8, seed=0):
 
 
 def parse_plant(text, case):
-    """``k=1.15,m_r=0.9,delay=0.03``: relative k and m_r, absolute drive delay (s); missing
-    entries nominal."""
-    values = {'k': 1.0, 'm_r': 1.0, 'delay': case.rig.drive_delay_s}
-    for item in filter(None, (s.strip() for s in text.split(','))):
-        name, sep, value = item.partition('=')
-        if not sep or name not in values:
-            raise ValueError(f'--plant {text!r}: expected k=.., m_r=.., delay=.. (got {item!r})')
-        try:
-            values[name] = float(value)
-        except ValueError:
-            raise ValueError(f'--plant {text!r}: {value!r} is not a number') from None
-        if not (math.isfinite(values[name]) and values[name] > 0):
-            raise ValueError(f'--plant {text!r}: {name} must be positive')
-    return _plant(values['k'], values['m_r'], values['delay'], 'given')
+    """``k=1.15,m_r=0.9,delay=0.03`` (``PlantCase.plant_spec``: relative k, m_r, zeta,
+    absolute drive delay; missing entries nominal): the plant ``./bench demo --plant`` runs."""
+    try:
+        v = case.plant_spec(text)
+    except ValueError as err:
+        raise ValueError(f'--plant: {err}') from None
+    label = f'k={v["k"]:.3f},m_r={v["m_r"]:.3f},delay={v["delay"]:.3f}'
+    if v['zeta'] != 1.0:
+        label += f',zeta={v["zeta"]:.3f}'
+    return Plant(label, v['k'], v['m_r'], v['delay'], 'given', v['zeta'])
 
 
 def slosh_pole(guy, K, omega, steps=40):

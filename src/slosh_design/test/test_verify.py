@@ -37,6 +37,8 @@ def test_parse_plant(case):
     assert parse_plant('k=1.1', case).delay == case.rig.drive_delay_s
     with pytest.raises(ValueError, match='expected'):
         parse_plant('c=3', case)
+    damped = parse_plant('zeta=1.5', case)
+    assert damped.case(case).modes[0].zeta == pytest.approx(1.5 * case.modes[0].zeta)
 
 
 @pytest.mark.parametrize('zeta', [0.05, 0.3, 0.7])
@@ -77,7 +79,7 @@ def test_verify_command_on_one_plant(capsys, tmp_path):
 @pytest.mark.parametrize('args, message', [
     (['no_such_controller'], 'no controller file'),
     (['mu_600L', '--plant', 'k=abc'], 'not a number'),
-    (['mu_600L', '--plant', 'k=1.1,stiffness=2'], 'expected k=.., m_r=.., delay=..'),
+    (['mu_600L', '--plant', 'k=1.1,stiffness=2'], 'expected k=.., m_r=.., zeta=.., delay=..'),
     (['mu_600L', '--plant', 'm_r=-1'], 'm_r must be positive'),
     (['mu_600L', '--fluids', 'water'], "unknown fluid models ['water']"),
     (['mu_600L', '--scenario', 'huge'], 'huge'),

@@ -139,10 +139,12 @@ class PlantCase:
                            zeta=1.0 + dev.get('zeta', 0.0),
                            drive_delay_s=self.rig.drive_delay_s + dev.get('drive_delay_s', 0.0))
 
-    def perturbed(self, spec):
-        """The plant a spec such as ``k=1.15,m_r=0.9,delay=0.03`` names: k, m_r and zeta
-        relative to this case's nominal values, the drive delay absolute (s); what it does not
-        name is nominal (zeta too: the case's ``truth_deviation`` is not applied)."""
+    def plant_spec(self, spec):
+        """The values a spec such as ``k=1.15,m_r=0.9,delay=0.03`` names, as
+        ``{k, m_r, zeta, delay}``: k, m_r and zeta relative to this case's nominal values, the
+        drive delay absolute (s); what it does not name is nominal (zeta too: the case's
+        ``truth_deviation`` is not applied). The one parser of the simulated rig's
+        ``truth_plant``, ``./bench demo --plant`` and ``./bench design verify --plant``."""
         values = dict(k=1.0, m_r=1.0, zeta=1.0, delay=self.rig.drive_delay_s)
         for item in filter(None, (part.strip() for part in str(spec).split(','))):
             name, sep, text = item.partition('=')
@@ -156,8 +158,12 @@ class PlantCase:
                 raise CaseError(f'plant {spec!r}: {text.strip()!r} is not a number') from None
             if not (math.isfinite(values[name]) and values[name] > 0):
                 raise CaseError(f'plant {spec!r}: {name} must be positive and finite')
-        return self.scaled(k=values['k'], m_r=values['m_r'], zeta=values['zeta'],
-                           drive_delay_s=values['delay'])
+        return values
+
+    def perturbed(self, spec):
+        """The plant ``spec`` names (``plant_spec``)."""
+        v = self.plant_spec(spec)
+        return self.scaled(k=v['k'], m_r=v['m_r'], zeta=v['zeta'], drive_delay_s=v['delay'])
 
     # --- the paper's design model ---------------------------------------------------------------
     def design_matrices(self):

@@ -185,4 +185,4 @@ class Lockstep:
                     lockstep_unlocked_ticks=self.unlocked_ticks,
                     lockstep_source_waits=self.source_waits,
                     lockstep_source_timeouts=self.source_timeouts,
-                    lockstep_paced_sources=sorted(self.sources))
+                    lockstep_paced_sources=sorted(map(str, self.sources)))

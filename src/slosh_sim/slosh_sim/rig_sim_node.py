@@ -83,9 +83,9 @@ PARAMETERS = table(
               'answering a control period before it moves on (counted, the run is then invalid)',
               0.001, 600.0),
     ParamSpec('lockstep_source_window_periods', SOURCE_LAG_PERIODS - 4,
-              "clock 'sim': control periods a stroke-loop or excitation command may trail the "
-              'block the rig is about to sample; a source further behind holds the rig (the '
-              "stroke loop and the sequencer are not in the answer's chain). Keep it a few "
+              "clock 'sim': control periods a stroke-loop or excitation command (or the bench "
+              "recorder's progress) may trail the block the rig is about to sample; a source "
+              "further behind holds the rig (none is in the answer's chain). Keep it a few "
               "periods below the bridge's source_lag_periods, so that a command the rig has seen "
               'reaches the bridge before the step that uses it. 0: those sources are not waited '
               'for', 0, 100),
@@ -119,6 +119,10 @@ FAULT_SPECS = table(*(ParamSpec(name, 0.0, text, 0.0, MAX_FAULT_S)
 def _stamp(seconds):
     sec = int(seconds // 1)
     return Time(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 1000000000)
+
+
+_PACED_SOURCES = {AccelerationCommand.SOURCE_STROKE_LOOP: 'stroke_loop',
+                  AccelerationCommand.SOURCE_EXCITATION: 'excitation'}
 
 
 class RigSim(Node):
@@ -175,6 +179,10 @@ class RigSim(Node):
             self._clock_republished = 0.0
             if p['lockstep_source_window_periods'] > 0:
                 qos.subscription(self, topics.ACCELERATION_COMMAND, self._on_source_command)
+                # the bench's recorder, when one runs: the recording then loses nothing
+                qos.subscription(self, topics.RECORDER_PROGRESS, lambda msg: (
+                    self.server.source_command('recorder', msg.clock.sec
+                                               + msg.clock.nanosec * 1e-9)))
         else:
             self.create_timer(1.0 / p['truth_rate_hz'], self._publish_truth)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -226,8 +234,9 @@ class RigSim(Node):
     def _on_source_command(self, msg):
         """Simulated time: the stroke loop's and the sequencer's progress (the controller's
         commands come back with the answer)."""
-        if msg.source != AccelerationCommand.SOURCE_CONTROLLER:
-            self.server.source_command(msg.source, msg.header.stamp.sec
+        name = _PACED_SOURCES.get(msg.source)
+        if name is not None:
+            self.server.source_command(name, msg.header.stamp.sec
                                        + msg.header.stamp.nanosec * 1e-9)
 
     def _on_sim_wait(self, waited):
