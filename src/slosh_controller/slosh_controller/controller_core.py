@@ -169,7 +169,7 @@ class ControllerCore:
                     f'discretisation is above max_gain {p["max_gain"]:g} (units? a broken '
                     'design?)')
             ctl = LinearController.from_discretisation(
-                dz, output_limit=p['output_limit'], engage_ramp_s=p['engage_ramp_s'],
+                dz, schedule=cf.schedule, output_limit=p['output_limit'], engage_ramp_s=p['engage_ramp_s'],
                 fade_s=p['fade_s'], max_invalid=p['max_invalid'], state_init=p['state_init'],
                 input_limit=p['input_limit'])
         except (ControllerFileError, LinearControllerError) as err:

@@ -94,6 +94,7 @@ class ControllerFile:
     case: dict = field(default_factory=dict)
     path: str = ''
     document: dict = field(default_factory=dict, repr=False)
+    schedule: dict | None = None   # amplitude schedule {'kind', 'force_ref_N', 'window_s'}
 
     @property
     def order(self):
@@ -141,12 +142,14 @@ class ControllerFile:
 # --- writing ---------------------------------------------------------------------------------
 
 def make_document(name, structure, case_name, sys_c, design=None, provenance=None,
-                  rates=(200.0, 500.0)):
+                  rates=(200.0, 500.0), schedule=None):
     """A controller document (plain JSON-able dict) for the continuous SISO ``sys_c``.
 
     sys_c: python-control StateSpace (or anything ``control.ss`` accepts), input slosh force in
     N, output acceleration in m/s^2. case_name: the case name, or a PlantCase (its name and
-    summary are stored). Discretised with Tustin at each of ``rates`` (Hz). Raises
+    summary are stored). Discretised with Tustin at each of ``rates`` (Hz). ``schedule``: an
+    amplitude schedule of the input (``{'force_ref_N': F, 'window_s': W}``,
+    ``linear_controller``), or None. Raises
     ControllerFileError if the result would not pass ``load`` (non-finite, unstable, ...).
     """
     import control
@@ -201,6 +204,8 @@ def make_document(name, structure, case_name, sys_c, design=None, provenance=Non
         'design': _jsonable(design or {}, 'design'),
         'provenance': _jsonable({**default_provenance(), **(provenance or {})}, 'provenance'),
     }
+    if schedule:
+        doc['schedule'] = {'kind': 'amplitude', **_jsonable(dict(schedule), 'schedule')}
     from_document(doc)   # the document must pass the validation of load
     return doc
 
@@ -366,9 +371,11 @@ def from_document(doc, expected_dt=None, source=''):
     provenance = doc.get('provenance', {})
     if not isinstance(design, dict) or not isinstance(provenance, dict):
         raise ControllerFileError(f'{where}: design and provenance must be objects')
+    schedule = _read_schedule(doc.get('schedule'), where)
     cf = ControllerFile(name=name, structure=structure, case_name=case['name'], a=a, b=b, c=c, d=d,
                         discretisations=tuple(discretisations), design=design,
-                        provenance=provenance, case=case, path=source, document=doc)
+                        provenance=provenance, case=case, path=source, document=doc,
+                        schedule=schedule)
     if expected_dt is not None:
         if not _is_number(expected_dt) or not (math.isfinite(expected_dt) and expected_dt > 0):
             raise ControllerFileError(f'expected_dt must be a positive number, got {expected_dt!r}')
@@ -381,6 +388,24 @@ def from_document(doc, expected_dt=None, source=''):
 
 
 # --- helpers ---------------------------------------------------------------------------------
+
+def _read_schedule(obj, where):
+    """The optional amplitude schedule: None, or {'kind': 'amplitude', 'force_ref_N' > 0,
+    'window_s' > 0}."""
+    if obj is None:
+        return None
+    if not isinstance(obj, dict) or obj.get('kind') != 'amplitude':
+        raise ControllerFileError(f"{where}: schedule must be an object with kind 'amplitude', "
+                                  f'got {obj!r}')
+    out = {'kind': 'amplitude'}
+    for key in ('force_ref_N', 'window_s'):
+        v = obj.get(key)
+        if not _is_number(v) or not (math.isfinite(v) and v > 0):
+            raise ControllerFileError(f'{where}: schedule.{key} must be a positive number, '
+                                      f'got {v!r}')
+        out[key] = float(v)
+    return out
+
 
 def _refuse_constant(token):
     raise ControllerFileError(f'non-finite number {token} in the file (JSON has no NaN/Infinity)')

@@ -1,6 +1,15 @@
 """Discrete state-space controller runner with bumpless engage / disengage (no rclpy).
 
-    x+ = A x + B u,   y = C x + D u,   output = sat(g * y)
+    x+ = A x + B s u,   y = C x + D s u,   output = sat(g * y)
+
+``s`` is the amplitude schedule's input gain (1 without one): with ``schedule_force`` F_ref
+(N) and ``schedule_window`` (samples, about half a slosh period), ``s = min(1, F_ref / e)``,
+``e`` the largest |u| of the last window samples (for a sine of half-period window exactly its
+amplitude). The linear law then acts on a slosh force of at most F_ref: at large slosh the
+command, and with it the stroke, stays at what F_ref asks for while the slosh decays at a
+constant rate (a fixed stroke amplitude removes a fixed amount of amplitude per cycle), instead
+of the command growing with the amplitude into the stroke envelope; below F_ref it is the
+linear design.
 
 ``g`` is a blend gain in [0, 1] that follows a raised-cosine ramp: 0 -> 1 on engage
 (``engage_ramp_s``, may be 0), 1 -> 0 on disengage (``fade_s``). The output is therefore
@@ -40,7 +49,8 @@ class LinearControllerError(ValueError):
 
 class LinearController:
     def __init__(self, a, b, c, d, dt, output_limit=math.inf, engage_ramp_s=0.0, fade_s=0.2,
-                 max_invalid=3, state_init='zero', input_limit=math.inf):
+                 max_invalid=3, state_init='zero', input_limit=math.inf,
+                 schedule_force=math.inf, schedule_window=1):
         a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (a, b, c, d))
         n = a.shape[0] if a.size else 0
         a = a.reshape(n, n)
@@ -65,6 +75,10 @@ class LinearController:
                                         "state's output would be switched in with a jump)")
         if not (input_limit > 0):
             raise LinearControllerError(f'input_limit must be positive, got {input_limit!r}')
+        if not (schedule_force > 0):
+            raise LinearControllerError(f'schedule_force must be positive, got {schedule_force!r}')
+        if int(schedule_window) < 1:
+            raise LinearControllerError(f'schedule_window must be >= 1, got {schedule_window!r}')
         if int(max_invalid) < 1:
             raise LinearControllerError(f'max_invalid must be >= 1, got {max_invalid!r}')
         self.a, self.b, self.c, self.d = a, b, c, d
@@ -75,6 +89,8 @@ class LinearController:
         self.max_invalid = int(max_invalid)
         self.state_init = state_init
         self.input_limit = float(input_limit)
+        self.schedule_force = float(schedule_force)
+        self.schedule_window = int(schedule_window)
         self._ramp_s = self.engage_ramp_s    # ramp in use (a re-engage during a fade: fade_s)
         with np.errstate(all='ignore'):
             self._c_pinv = np.linalg.pinv(c) if n else np.zeros((0, 1))
@@ -87,8 +103,12 @@ class LinearController:
         self.reset()
 
     @classmethod
-    def from_discretisation(cls, dz, **kw):
-        """From a ``controller_file.Discretisation``."""
+    def from_discretisation(cls, dz, schedule=None, **kw):
+        """From a ``controller_file.Discretisation``; ``schedule``: a controller file's
+        amplitude schedule (``{'force_ref_N', 'window_s'}``) or None."""
+        if schedule:
+            kw['schedule_force'] = float(schedule['force_ref_N'])
+            kw['schedule_window'] = max(1, int(round(float(schedule['window_s']) / dz.dt)))
         return cls(dz.a, dz.b, dz.c, dz.d, dz.dt, **kw)
 
     @property
@@ -111,6 +131,9 @@ class LinearController:
         self.disengage_reason = ''
         self._u_last = 0.0
         self._init_pending = False
+        self._window = np.zeros(self.schedule_window)    # |u| of the last samples
+        self._window_i = 0
+        self.schedule_gain = 1.0
 
     @property
     def engaged(self):
@@ -128,7 +151,7 @@ class LinearController:
         self._ramp_s = self.engage_ramp_s
         if self.mode == DISENGAGED:
             if self.state_init == 'zero':
-                self._init_state_for_output(0.0, self._u_last)
+                self._init_state_for_output(0.0, self._u_last * self.schedule_gain)
                 self._init_pending = True     # redone with the first input after engage
                 if self._ramp_s <= 0.0 and not self._can_cancel:
                     self._ramp_s = self.fade_s if self.fade_s > 0 else COLD_RAMP_S
@@ -184,9 +207,16 @@ class LinearController:
             u = self._u_last
             if self.invalid_count >= self.max_invalid and self.engaged:
                 self.disengage('invalid input')
+        if math.isfinite(self.schedule_force):
+            if good:
+                self._window[self._window_i] = abs(u)
+                self._window_i = (self._window_i + 1) % self.schedule_window
+            peak = float(np.max(self._window))
+            self.schedule_gain = min(1.0, self.schedule_force / peak) if peak > 0 else 1.0
+        u_raw, u = u, u * self.schedule_gain
         run_state = self.mode != DISENGAGED or self.state_init == 'track'
         if self.mode == DISENGAGED and not run_state:
-            self._u_last = u
+            self._u_last = u_raw
             self.raw_output = 0.0
             self.output = 0.0
             self.saturated = False
@@ -230,7 +260,7 @@ class LinearController:
             if not np.all(np.isfinite(self.x)):
                 self.x = np.zeros((self.order, 1))
                 self.fault = 'non-finite controller state'
-        self._u_last = u
+        self._u_last = u_raw
         self.raw_output = y
         self.gain = gain
         self.output = out

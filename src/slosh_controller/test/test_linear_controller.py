@@ -160,3 +160,27 @@ def test_engage_ramp_pauses_on_bad_input_and_track_needs_a_ramp():
     assert out == pytest.approx(0.5 - 0.5 * math.cos(math.pi * DT / 0.02))
     with pytest.raises(LinearControllerError, match='track'):
         LinearController([[0.5]], [[1]], [[1]], [[0]], DT, state_init='track')
+
+
+def test_amplitude_schedule_caps_the_input_at_the_reference_force():
+    """A pure gain (y = 3 u) with schedule F_ref = 100 N over a half-period window: a sine of
+    400 N acts as a sine of 100 N once the window holds a whole half period (the window's
+    maximum of |sin| is the amplitude), and a sine below F_ref passes unchanged."""
+    w = 2 * np.pi * 1.0                  # 1 Hz; half period 100 samples at 200 Hz
+    for amp, expect in ((400.0, 100.0), (50.0, 50.0)):
+        ctl = LinearController(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[3.0]],
+                               DT, schedule_force=100.0, schedule_window=100)
+        ctl.engage()
+        t = np.arange(400) * DT
+        out = np.array([ctl.step(amp * math.sin(w * tk + 0.3)) for tk in t])
+        ref = 3.0 * expect * np.sin(w * t + 0.3)
+        # the window samples the sine: its maximum is within (1 - cos(pi / 200)) of the peak
+        assert np.max(np.abs(out[100:] - ref[100:])) < 3.0 * expect * 2e-4
+        assert ctl.schedule_gain == pytest.approx(min(1.0, 100.0 / amp), rel=1e-3)
+
+
+def test_amplitude_schedule_rejects_bad_parameters():
+    with pytest.raises(LinearControllerError):
+        first_order(schedule_force=0.0)
+    with pytest.raises(LinearControllerError):
+        first_order(schedule_window=0)

@@ -67,13 +67,25 @@ def _build_provenance():
     return out
 
 
-def _write_controller(name, structure, case, K, design, path, provenance=None):
+def _schedule(case, amplitude):
+    """The amplitude schedule of a controller file (``linear_controller``): the linear law
+    acts on at most the slosh force of ``amplitude`` m of first-mode slosh on the nominal case
+    (``k A``), measured as the largest |force| over half a slosh period; None for 0."""
+    if not amplitude:
+        return None
+    if not (np.isfinite(amplitude) and amplitude > 0):
+        raise ValueError(f'--schedule-amplitude must be positive, got {amplitude!r}')
+    return {'force_ref_N': float(case.k * amplitude), 'window_s': float(case.period / 2),
+            'amplitude_m': float(amplitude)}
+
+
+def _write_controller(name, structure, case, K, design, path, provenance=None, schedule=None):
     """Through slosh_controller.controller_file (continuous + Tustin at 200 and 500 Hz)."""
     from slosh_controller import controller_file
     doc = controller_file.make_document(name, structure, case, K, design=design,
                                         provenance={'tool': 'slosh_design.cli',
                                                     **_build_provenance(),
-                                                    **(provenance or {})})
+                                                    **(provenance or {})}, schedule=schedule)
     controller_file.save(doc, path)
     return doc
 
@@ -103,11 +115,14 @@ def _ss_dict(K):
 
 
 def cmd_mu(args):
-    from .mu_design import design_mu
+    from .mu_design import Shaping, design_mu
     case = _case(args.case)
     weights = _weights(args.weight)
+    shaping = Shaping(washout=args.washout, lead=args.lead, lead_ratio=args.lead_ratio,
+                      notches=tuple(Shaping.parse_notch(n) for n in args.notch or ()))
     t0 = time.perf_counter()
-    d = design_mu(case, weights=weights, max_iter=args.max_iter)
+    d = design_mu(case, weights=weights, max_iter=args.max_iter,
+                  higher_mode_zeta=args.higher_mode_zeta, shaping=shaping)
     seconds = time.perf_counter() - t0
     name = args.name or f'mu_{case.name}'
     out = Path(args.output or f'{name}.json')
@@ -120,8 +135,14 @@ def cmd_mu(args):
                           'lower': sw.lower if sw.lower is not None else []}
     # the exact command: every option that changes the design (output and name do not)
     cmd = f'design mu --case {args.case}' + ''.join(f' --weight {w}' for w in args.weight or ()) + \
-        (f' --max-iter {args.max_iter}' if args.max_iter != 6 else '')
-    _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd})
+        (f' --max-iter {args.max_iter}' if args.max_iter != 6 else '') + \
+        (f' --higher-mode-zeta {args.higher_mode_zeta}' if args.higher_mode_zeta else '') + \
+        (f' --washout {args.washout}' if args.washout else '') + \
+        (f' --lead {args.lead} --lead-ratio {args.lead_ratio}' if args.lead else '') + \
+        ''.join(f' --notch {n}' for n in args.notch or ()) + \
+        (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '')
+    _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd},
+                      schedule=_schedule(case, args.schedule_amplitude))
     print(f'wrote {out}')
     if args.figures:
         from . import analysis_plots
@@ -143,9 +164,12 @@ def cmd_fixed(args):
                              f'{case.name}')
     goals = Goals(**({'zeta_cl': args.zeta_cl} if args.zeta_cl is not None else {}),
                   higher_modes=not args.no_higher_modes)
+    from .mu_design import Shaping
+    shaping = Shaping(washout=args.washout).tf(case.omega0)
     t0 = time.perf_counter()
     res = design_fixed(case, reference=ref.sys_c() if ref else None, goals=goals,
-                       starts=args.starts, seed=args.seed, initial_set=args.initial_set)
+                       starts=args.starts, seed=args.seed, initial_set=args.initial_set,
+                       shaping=shaping)
     seconds = time.perf_counter() - t0
     name = args.name or f'fixed_{case.name}'
     out = Path(args.output or f'{name}.json')
@@ -153,12 +177,16 @@ def cmd_fixed(args):
     design['seconds'] = seconds
     if ref is not None:
         design['reference'] = ref.name
+    design['shaping'] = {'washout': args.washout}
     command = f'design fixed --case {args.case}' + \
         (f' --reference {args.reference}' if args.reference else '') + \
         (f' --zeta-cl {args.zeta_cl}' if args.zeta_cl is not None else '') + \
         (' --no-higher-modes' if args.no_higher_modes else '') + \
-        f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}'
-    _write_controller(name, 'fixed', case, res.K, design, out, provenance={'command': command})
+        f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}' + \
+        (f' --washout {args.washout}' if args.washout else '') + \
+        (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '')
+    _write_controller(name, 'fixed', case, res.K_shaped, design, out, provenance={'command': command},
+                      schedule=_schedule(case, args.schedule_amplitude))
     print(f'wrote {out}')
     print(f'RESULT worst_case_hinf={res.worst_case:.4f} mu_peak={res.mu_peak:.4f} '
           f'params={json.dumps(res.params_dict())} seconds={seconds:.1f}')
@@ -390,7 +418,7 @@ def cmd_verify(args):
           f'{"the graph schedule" if args.as_graph else f"{phases} engage instants"}', flush=True)
     res = vf.verify(cf, case, plants, fluids, scenarios, phases, free_motion=args.free_motion,
                     control_s=args.control_s, as_graph=args.as_graph, seed=args.seed,
-                    linear_checks=not args.no_linear,
+                    linear_checks=not args.no_linear, metric=args.metric,
                     say=lambda m: print(m, flush=True))
     st = res.statistics()
     for fluid in fluids:
@@ -432,7 +460,18 @@ def cmd_verify(args):
                         for r in res.runs]}
         Path(args.json).write_text(json.dumps(doc, indent=1))
         print(f'wrote {args.json}')
-    print(res.result_line())
+    line = res.result_line()
+    if args.metric == 'first_mode':
+        # the higher modes in the time domain: their amplitude at the end of the control time
+        # against the one at engage, worst run (< 1: they decayed)
+        ratios = [r.result.higher_mode_amplitude_final / r.result.higher_mode_amplitude_at_engage
+                  for r in res.runs if r.result.engaged and r.fluid in ('two_mode', 'multimodal')
+                  and r.result.higher_mode_amplitude_at_engage > 1e-4]
+        hm_ratio = max(ratios) if ratios else float('nan')
+        print(f'  higher modes (two_mode, multimodal; amplitude at engage > 0.1 mm): final / '
+              f'engage amplitude max {hm_ratio:.3f} over {len(ratios)} runs')
+        line += f' metric=first_mode higher_mode_ratio_max={hm_ratio:.3f}'
+    print(line)
     return 0
 
 
@@ -491,6 +530,18 @@ def build_parser():
     q.add_argument('--figures', help='directory for PNG figures')
     q.add_argument('--weight', action='append', metavar='NAME=VALUE',
                    help='override a weight parameter of weights.py (repeatable)')
+    q.add_argument('--higher-mode-zeta', type=float, default=None, metavar='Z',
+                   help='put the slosh modes n >= 2 into the design model with damping ratio Z')
+    q.add_argument('--washout', type=float, default=0.0, metavar='R',
+                   help='fixed washout s/(s + R omega0) in series (zero DC gain; 0: none)')
+    q.add_argument('--lead', type=float, default=0.0, metavar='R',
+                   help='fixed lead section centred at R omega0 in series (0: none)')
+    q.add_argument('--lead-ratio', type=float, default=4.0, help='its pole/zero ratio')
+    q.add_argument('--notch', action='append', metavar='R:ZZ:ZP',
+                   help='fixed notch at R omega0 (zero / pole damping) in series (repeatable)')
+    q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
+                   help='amplitude schedule: the linear law acts on at most the slosh force of '
+                   'A m of slosh (0: none; linear_controller)')
     q.set_defaults(func=cmd_mu)
     q = sub.add_parser('fixed', help='fixed-structure robust tuning')
     q.add_argument('--case', default='600L')
@@ -505,6 +556,12 @@ def build_parser():
                    help='drop the constraint that the slosh modes n >= 2 keep decaying')
     q.add_argument('--initial-set', choices=('corners', 'nominal'), default='corners',
                    help='model set of the first round (default: nominal and box corners)')
+    q.add_argument('--washout', type=float, default=0.0, metavar='R',
+                   help='fixed washout s/(s + R omega0) in series with the structure (zero DC '
+                   'gain; 0: none)')
+    q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
+                   help='amplitude schedule: the linear law acts on at most the slosh force of '
+                   'A m of slosh (0: none; linear_controller)')
     q.set_defaults(func=cmd_fixed)
     q = sub.add_parser('identify', help='identify m_r, k, m_s, c from a pulse record')
     q.add_argument('run', help='run directory (with an MCAP file), .mcap or .csv')
@@ -558,6 +615,9 @@ def build_parser():
     q.add_argument('--figures', default='runs/verify', help="directory of the figure ('none': "
                    'no figure)')
     q.add_argument('--json', help='write statistics and every run here')
+    q.add_argument('--metric', choices=('energy', 'first_mode'), default='energy',
+                   help="amplitude of the cycles: 'energy' (all modes) or 'first_mode' (the "
+                   'first mode alone, the higher modes judged separately; docs/verification.md)')
     q.set_defaults(func=cmd_verify)
     q = sub.add_parser('compare-dkpy', help='dkpy next to ours on the same problem')
     q.add_argument('--case', default='600L')

@@ -497,6 +497,7 @@ class FixedDesign:
     reference: bool = False
     higher_modes: dict = field(default_factory=dict)
     converged: bool = False           # the last worst point was within `significant` of the set
+    K_shaped: ct.StateSpace | None = None   # F C with a shaping filter (else C)
 
     def params_dict(self) -> dict:
         return {k: float(v) for k, v in zip(PARAM_NAMES, self.params)}
@@ -549,14 +550,17 @@ def _fit_structure(reference, w0, omega, goals):
 def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(),
                  starts: int = 4, seed: int = 0, progress=print, grid=(80, 40),
                  worst_starts: int = 6, mu_check: bool = True,
-                 initial_set: str = 'corners') -> FixedDesign:
+                 initial_set: str = 'corners', shaping=None) -> FixedDesign:
     """Tune the structure for ``case`` (see the module docstring). ``reference``: the mu
     controller (an LTI system) for the shape, roll-off and impulse goals. ``grid``: (points,
     dense points near omega0) of the design frequency grid. ``mu_check``: compute the mixed mu
     of the result (robust performance and stability) for the report. ``initial_set``:
     ``'corners'`` (nominal and the corners of the real parameter box, the default) or
     ``'nominal'`` (the nominal plant alone; it can end in a brittle local optimum that the
-    re-tunes on the growing set do not leave, docs/history.md)."""
+    re-tunes on the growing set do not leave, docs/history.md). ``shaping``: a fixed filter
+    ``F`` (transfer function) in series with the structure, inside every model of the tuning
+    (``lft_model.build_design_model(shaping=F)``); the controller is then ``F C``
+    (:attr:`FixedDesign.K_shaped`)."""
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
     if starts < 1:
@@ -570,7 +574,7 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
         if reference.nstates and np.max(np.linalg.eigvals(reference.A).real) >= 0:
             raise ValueError('fixed design: the reference controller is unstable; its impulse '
                              'response cannot be a goal')
-    dm = build_design_model(case, weights)
+    dm = build_design_model(case, weights, shaping=shaping)
     w0 = dm.omega0
     omega = dm.omega_grid(*grid)
     soft = _Soft(dm, reference, goals, omega)
@@ -707,12 +711,15 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
         n = dm.structure.n
         rp = mu_bounds.mu_sweep(R, dm.structure_rp, om_mu).peak
         rs = mu_bounds.mu_sweep(R[:n, :n], dm.structure, om_mu).peak
+    if shaping is not None:
+        d_shaped = ct.ss(ct.series(K, ct.ss(shaping)))
     d = FixedDesign(p, K, worst_exact, [sp.values for sp in model_set], norms, worst_vals,
                     pen, rp, rs, rounds, time.perf_counter() - t0, goals, reference is not None,
                     hm, converged)
     say(f'fixed {case.name}: {_fmt(d.params_dict())}; worst-case requirement (exact, ab13dd) '
         f'{worst_exact:.4f}; mixed mu {rp:.4f}, robust stability mu {rs:.4f}; '
         f'{d.seconds:.1f} s')
+    d.K_shaped = K if shaping is None else d_shaped
     return d
 
 

@@ -89,6 +89,7 @@ class DesignModel:
     blocks: dict = field(default_factory=dict)
     stroke_loop: bool = True
     higher_modes: tuple = ()     # the case's modes n >= 2 that are in the model (SloshMode)
+    higher_mode_zeta: float | None = None   # their damping in the model (None: the case's)
 
     nmeas: int = 1
     ncon: int = 1
@@ -162,7 +163,7 @@ def stroke_loop_parts(omega: float, zeta: float, inp: str = 'u', out: str = 'u_a
     return [integ, law, total]
 
 
-def higher_mode_parts(case, k_block):
+def higher_mode_parts(case, k_block, zeta=None):
     """The case's slosh modes n >= 2 as parts of the loop: each a mass ``m_n`` on a spring
     ``k_n = m_n w_n^2`` and damper ``2 zeta_n w_n m_n``, driven by ``a_h``. The springs scale
     with the first mode's uncertain k (one Dodge formula, one error: the parameter repeats).
@@ -174,7 +175,7 @@ def higher_mode_parts(case, k_block):
     parts, names = [], []
     for md in case.modes[1:]:
         n, m, w = md.n, md.mass, md.omega
-        c_n = 2.0 * md.zeta * w * m
+        c_n = 2.0 * (md.zeta if zeta is None else float(zeta)) * w * m
         # state [Delta_n, Delta_n']: m Delta_n'' = -F_k - c_n Delta_n' - m a_h
         parts.append(ct.ss([[0.0, 1.0], [0.0, -c_n / m]], [[0.0, 0.0], [-1.0, -1.0 / m]],
                            [[1.0, 0.0], [0.0, c_n]], [[0.0, 0.0], [m, 1.0]],
@@ -190,7 +191,8 @@ def higher_mode_parts(case, k_block):
 
 def build_design_model(case, weights: Weights = PAPER_LIKE,
                        shape: UncertaintyShape = UncertaintyShape(),
-                       stroke_loop: bool = True, higher_modes: bool = False) -> DesignModel:
+                       stroke_loop: bool = True, higher_modes: bool = False,
+                       higher_mode_zeta: float | None = None, shaping=None) -> DesignModel:
     """The uncertain loop of ``case``. ``stroke_loop``: include the graph's outer stroke loop
     (``slosh_controller.stroke_loop`` defaults, omega0 / 10, critically damped) between the
     controller's command ``u`` and the applied acceleration ``u_app``, which the estimator and
@@ -199,7 +201,19 @@ def build_design_model(case, weights: Weights = PAPER_LIKE,
     ``higher_modes``: put the case's slosh modes n >= 2 into the loop (:func:`higher_mode_parts`),
     for analysis (does a controller keep them decaying?) and for trying designs over them. They
     have no performance output; a controller only has to keep them stable over the k range, by
-    its phase at 1.9-2.5 omega0 (their loop gain at the ~5e-4 damped peak is far above 1)."""
+    its phase at 1.9-2.5 omega0 (their loop gain at the ~5e-4 damped peak is far above 1).
+    ``higher_mode_zeta``: their damping ratio in the model instead of the case's (a design
+    model: the synthesis sees the modes and their phase without their razor-thin peaks).
+
+    ``shaping``: a fixed filter ``F`` (transfer function) between the synthesised controller's
+    output ``u`` and the loop (``u_f = F u`` drives the stroke loop and the drive); the effort
+    weight stays on ``u``, so the synthesis problem keeps its regularity (an ``F`` with a zero at
+    DC on the weighted channel would put a zero of ``P12`` on the imaginary axis). The model of
+    such a design is for synthesis only: the file's controller is ``F K0``, to be analysed on
+    the unshaped model."""
+    if higher_mode_zeta is not None and not (np.isfinite(higher_mode_zeta)
+                                             and 0 < higher_mode_zeta < 1):
+        raise ValueError(f'higher_mode_zeta must be in (0, 1), got {higher_mode_zeta!r}')
     blocks, W_a, W_s = uncertain_blocks(case)
     rig = case.rig
     m_s, c = case.m_s, case.c
@@ -208,11 +222,14 @@ def build_design_model(case, weights: Weights = PAPER_LIKE,
     ws = ct.ss(multiplicative_weight(W_s, 2 * np.pi * rig.sensor_bandwidth_hz, shape.low_ratio))
 
     # actuation chain: drive low-pass, complex multiplicative uncertainty, uncertain delay
+    u_in = 'u' if shaping is None else 'u_f'
     if stroke_loop:
         from slosh_controller.stroke_loop import DEFAULT_RATIO, DEFAULT_ZETA
-        outer = stroke_loop_parts(case.omega0 / DEFAULT_RATIO, DEFAULT_ZETA, 'u', 'u_app')
+        outer = stroke_loop_parts(case.omega0 / DEFAULT_RATIO, DEFAULT_ZETA, u_in, 'u_app')
     else:
-        outer = [_gain(1.0, 'u', 'u_app')]
+        outer = [_gain(1.0, u_in, 'u_app')]
+    if shaping is not None:
+        outer.append(ct.ss(shaping, inputs=['u'], outputs=['u_f']))
     lp_drive = _lp(rig.drive_bandwidth_hz, 'u_app', 'v')
     act = (1 + wa * ucomplex(blocks['actuator'])).relabel(inputs=['v'], outputs=['v2'])
     delay = udelay(blocks['delay'], 2, 'v2', 'a_h')
@@ -231,7 +248,7 @@ def build_design_model(case, weights: Weights = PAPER_LIKE,
 
     # force measurement and estimator
     rigid = ureal(blocks['m_r'], 'a_h', 'F_rig')
-    hm = higher_mode_parts(case, blocks['k']) if higher_modes else []
+    hm = higher_mode_parts(case, blocks['k'], higher_mode_zeta) if higher_modes else []
     f_true = ct.summing_junction(['F_rig', '-F_slosh'] + (['-F_hm'] if hm else []), 'F_s')
     sensor = ((1 + ws * ucomplex(blocks['sensor'])) *
               _lp(rig.sensor_bandwidth_hz, 'F_s', 'F_lp')).relabel(inputs=['F_s'], outputs=['F_lp'])
@@ -251,7 +268,8 @@ def build_design_model(case, weights: Weights = PAPER_LIKE,
     generalized = uconnect(parts + [wd, wc], inputs, PERF_OUTPUTS + ['y'])
     physical = uconnect(parts, inputs, PHYSICAL_OUTPUTS + (['x_c'] if stroke_loop else []))
     return DesignModel(case, weights, generalized, physical, blocks, stroke_loop=stroke_loop,
-                       higher_modes=tuple(case.modes[1:]) if hm else ())
+                       higher_modes=tuple(case.modes[1:]) if hm else (),
+                       higher_mode_zeta=higher_mode_zeta if hm else None)
 
 
 def _lp_coeffs(hz):

@@ -211,12 +211,13 @@ def scenario_excitation(case, name):
 
 def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_motion=1.0,
            control_s=8.0, as_graph=False, seed=0, linear_checks=True, say=print,
-           zeta_points=(5, 3, 3)):
+           zeta_points=(5, 3, 3), metric='energy'):
     """Every plant x fluid x scenario x engage instant through the vectorised batch
     simulation (one call: all runs at once, the fluids side by side). ``as_graph``: the graph's
     schedule
     (the scenario file's free motion and control time, engage at the force maximum, tare).
-    Returns a :class:`VerifyResult`."""
+    ``metric``: the amplitude of the cycles (``batch_vector.simulate_many``: 'energy' or
+    'first_mode'). Returns a :class:`VerifyResult`."""
     from slosh_controller.engage_logic import MODE_AT_MAXIMUM, MODE_IMMEDIATE
     from slosh_sim import batch
     from slosh_sim.batch_vector import ExcitationSource, Schedule, simulate_many
@@ -261,7 +262,8 @@ def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_
     res = simulate_many(case, [cases[s[0]] for s, _ in spec_all], cf, [f for _, f in spec_all],
                         seeds * len(fluids), loop, schedule=replace(
                             schedule, arm_time=list(schedule.arm_time) * len(fluids),
-                            excitation_scale=list(schedule.excitation_scale) * len(fluids)))
+                            excitation_scale=list(schedule.excitation_scale) * len(fluids)),
+                        metric=metric)
     wall = time.perf_counter() - w0
     speeds = {'+'.join(fluids): (res[0].speed, len(res), res[0].cpu_speed)}
     say(f'  {len(res)} runs at once ({len(fluids)} fluids), {wall:.0f} s wall: batch speed '

@@ -155,6 +155,11 @@ class _LinearVec:
             e = e + (0.5 * mass * self.v[i] ** 2 + 0.5 * k * self.d[i] ** 2)
         return np.sqrt(2.0 * e / self.k1)
 
+    def amplitude1(self):
+        """The first mode's energy-equivalent amplitude alone."""
+        mass, k, _, _ = self.par[0]
+        return np.sqrt((mass * self.v[0] ** 2 + k * self.d[0] ** 2) / self.k1)
+
 
 class _PendulumVec:
     def __init__(self, plants, amp):
@@ -206,6 +211,8 @@ class _PendulumVec:
         e = (0.5 * self.mass * (ln * self.omega) ** 2
              + self.mass * self.gv * ln * (1.0 - np.cos(self.theta)))
         return np.sqrt(2.0 * e / self.k1)
+
+    amplitude1 = amplitude      # one mode
 
 
 class _MultimodalVec:
@@ -315,6 +322,13 @@ class _MultimodalVec:
                    + np.sum(self.gN * (beta * beta), axis=1))
         return np.sqrt(np.maximum(2.0 * e / self.k_ref, 0.0))
 
+    def amplitude1(self):
+        """The first (lowest) mode's share of the energy: its kinetic term with the coupled
+        mass row and its potential term (the cross terms of the kinetic energy are small at
+        slosh amplitudes)."""
+        e = 0.5 * (self.y[:, self.nm] * self.cache[0][:, 0] + self.gN[:, 0] * self.y[:, 0] ** 2)
+        return np.sqrt(np.maximum(2.0 * e / self.k_ref, 0.0))
+
 
 class _PerPlant:
     """Fallback: one scalar fluid model per run, stepped in a loop."""
@@ -334,6 +348,8 @@ class _PerPlant:
 
     def amplitude(self):
         return np.array([m.truth().amplitude for m in self.models])
+
+    amplitude1 = amplitude      # no per-mode split in the scalar interface
 
 
 def _make_fluid(name, plants, dt, amp):
@@ -374,6 +390,12 @@ class _Grouped:
         out = np.empty(self.n)
         for idx, f in self.groups.values():
             out[idx] = f.amplitude()
+        return out
+
+    def amplitude1(self):
+        out = np.empty(self.n)
+        for idx, f in self.groups.values():
+            out[idx] = f.amplitude1()
         return out
 
 
@@ -617,7 +639,7 @@ def _check_controller(ctl):
 
 
 def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, loop=LoopConfig(),
-                  rig_config=None, schedule=Schedule(), record=False):
+                  rig_config=None, schedule=Schedule(), record=False, metric='energy'):
     """One closed-loop run per plant of ``plants`` (PlantCases; the rig simulates each as is),
     all at once; ``fluid_model``: a name, or one name per run (runs of several fluids share
     the loop). ``case``: the nominal design case; ``controller``: a ControllerFile; ``seeds``:
@@ -625,7 +647,12 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     each run's amplitude and platform position (``result.trace_t``, ``.trace_amp``, ``.trace_x``,
     every control period). Returns a list of ``batch.RunResult`` (``.speed`` on the first:
     simulated seconds per wall second, all runs together; ``.cpu_speed``: per CPU second of
-    this process, which a loaded machine does not change as much)."""
+    this process, which a loaded machine does not change as much). ``metric``: the amplitude
+    of cycles_to_10pct: ``'energy'`` (all modes, energy-equivalent) or ``'first_mode'`` (the
+    first mode's alone; each result then also carries ``higher_mode_amplitude_at_engage`` and
+    ``higher_mode_amplitude_final``, the rest of the energy as an amplitude)."""
+    if metric not in ('energy', 'first_mode'):
+        raise ValueError(f"metric must be 'energy' or 'first_mode', got {metric!r}")
     wall0 = _time.perf_counter()
     cpu0 = _time.process_time()
     plants = list(plants)
@@ -707,8 +734,12 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     fbuf = np.zeros((n, win))
     fcount = 0
     ctl_ref = LinearController.from_discretisation(controller.discrete(dt_ctl),
+                                                   schedule=controller.schedule,
                                                    output_limit=loop.output_limit,
                                                    fade_s=loop.fade_s)
+    sched_f = ctl_ref.schedule_force          # amplitude schedule (inf: none)
+    sched_buf = np.zeros((n, ctl_ref.schedule_window))
+    sched_i = 0
     _check_controller(ctl_ref)
     A, B, C, D = ctl_ref.a, ctl_ref.b, ctl_ref.c, float(ctl_ref.d[0, 0])
     c_pinv = ctl_ref._c_pinv[:, 0]
@@ -746,6 +777,8 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     amp_next = np.zeros(n)                 # and at the sample after it (metrics: the crossing)
     final_step = np.zeros(n, dtype=int)
     final_amp = np.full(n, math.nan)
+    hm_engage = np.full(n, math.nan)       # metric 'first_mode': the higher modes' amplitude
+    hm_final = np.full(n, math.nan)
     violations = np.zeros(n, dtype=int)
     max_steps = np.round((arm_time + loop.engage_timeout_s + loop.control_s + 1.0) / dt).astype(int)
     pending = []                           # (rig step of arrival, x, v, a)
@@ -776,6 +809,9 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
             cells = cells + noise_block[noise_index]
             noise_index += 1
         amp = fluid.amplitude()
+        if metric == 'first_mode':
+            amp_all, amp = amp, fluid.amplitude1()
+            hm_now = np.sqrt(np.maximum(amp_all * amp_all - amp * amp, 0.0))
         live = ~done
         np.maximum(max_stroke, np.where(live, np.abs(drive.x), 0.0), out=max_stroke)
         np.maximum(peak_accel, np.where(live, np.abs(acc), 0.0), out=peak_accel)
@@ -785,6 +821,8 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         last_above[above] = step
         amp_above[above] = amp[above]
         final_amp = np.where(live, amp, final_amp)
+        if metric == 'first_mode':
+            hm_final = np.where(live, hm_now, hm_final)
         final_step = np.where(live, step, final_step)
         if step <= tare_n:
             tare_sum = tare_sum + cells
@@ -848,10 +886,18 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
             engaged |= fire
             engage_time[fire] = t
             amp_engage[fire] = amp[fire]
+            if metric == 'first_mode':
+                hm_engage[fire] = hm_now[fire]
             last_above[fire] = step
             amp_above[fire] = amp[fire]
             t_end[fire] = t + loop.control_s
         # --- controller (cold start: x = pinv(C) (0 - D u) with the first input) ---
+        if math.isfinite(sched_f):            # the input's amplitude schedule (linear_controller)
+            sched_buf[:, sched_i] = np.abs(slosh)
+            sched_i = (sched_i + 1) % sched_buf.shape[1]
+            peak = sched_buf.max(axis=1)
+            with np.errstate(divide='ignore'):
+                slosh = slosh * np.where(peak > 0, np.minimum(1.0, sched_f / peak), 1.0)
         if nk:
             xk[fire] = c_pinv[None, :] * (0.0 - D * slosh[fire])[:, None]
             y = xk @ C[0] + D * slosh
@@ -889,6 +935,9 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         r.peak_accel = float(peak_accel[i])
         r.final_amplitude = float(final_amp[i])
         r.limit_violations = int(violations[i])
+        if metric == 'first_mode':
+            r.higher_mode_amplitude_at_engage = float(hm_engage[i])
+            r.higher_mode_amplitude_final = float(hm_final[i])
         r.shaper_limit_counts = {str(b): int(c[i]) for b, c in shaper.limit_counts.items()}
         if engaged[i]:
             r.engage_time = float(engage_time[i])
