@@ -168,9 +168,12 @@ class ControllerCore:
                     f'{cf.path}: peak gain {peak:.4g} (m/s^2)/N of the {1 / self.dt:g} Hz '
                     f'discretisation is above max_gain {p["max_gain"]:g} (units? a broken '
                     'design?)')
+            start = cf.engage or {}       # a file's own start overrides the parameters
             ctl = LinearController.from_discretisation(
-                dz, schedule=cf.schedule, output_limit=p['output_limit'], engage_ramp_s=p['engage_ramp_s'],
-                fade_s=p['fade_s'], max_invalid=p['max_invalid'], state_init=p['state_init'],
+                dz, schedule=cf.schedule, output_limit=p['output_limit'],
+                engage_ramp_s=start.get('ramp_s', p['engage_ramp_s']),
+                fade_s=p['fade_s'], max_invalid=p['max_invalid'],
+                state_init=start.get('state_init', p['state_init']),
                 input_limit=p['input_limit'])
         except (ControllerFileError, LinearControllerError) as err:
             return self._refuse(name, err)

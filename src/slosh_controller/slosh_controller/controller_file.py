@@ -95,6 +95,7 @@ class ControllerFile:
     path: str = ''
     document: dict = field(default_factory=dict, repr=False)
     schedule: dict | None = None   # amplitude schedule {'kind', 'force_ref_N', 'window_s'}
+    engage: dict | None = None     # how it starts: {'state_init', 'ramp_s'} (None: the node's)
 
     @property
     def order(self):
@@ -142,14 +143,16 @@ class ControllerFile:
 # --- writing ---------------------------------------------------------------------------------
 
 def make_document(name, structure, case_name, sys_c, design=None, provenance=None,
-                  rates=(200.0, 500.0), schedule=None):
+                  rates=(200.0, 500.0), schedule=None, engage=None):
     """A controller document (plain JSON-able dict) for the continuous SISO ``sys_c``.
 
     sys_c: python-control StateSpace (or anything ``control.ss`` accepts), input slosh force in
     N, output acceleration in m/s^2. case_name: the case name, or a PlantCase (its name and
     summary are stored). Discretised with Tustin at each of ``rates`` (Hz). ``schedule``: an
     amplitude schedule of the input (``{'force_ref_N': F, 'window_s': W}``,
-    ``linear_controller``), or None. Raises
+    ``linear_controller``), or None. ``engage``: how the controller starts
+    (``{'state_init': 'track' | 'zero', 'ramp_s': s}``, overriding the node's parameters), or
+    None. Raises
     ControllerFileError if the result would not pass ``load`` (non-finite, unstable, ...).
     """
     import control
@@ -206,6 +209,8 @@ def make_document(name, structure, case_name, sys_c, design=None, provenance=Non
     }
     if schedule:
         doc['schedule'] = {'kind': 'amplitude', **_jsonable(dict(schedule), 'schedule')}
+    if engage:
+        doc['engage'] = _jsonable(dict(engage), 'engage')
     from_document(doc)   # the document must pass the validation of load
     return doc
 
@@ -372,10 +377,11 @@ def from_document(doc, expected_dt=None, source=''):
     if not isinstance(design, dict) or not isinstance(provenance, dict):
         raise ControllerFileError(f'{where}: design and provenance must be objects')
     schedule = _read_schedule(doc.get('schedule'), where)
+    engage = _read_engage(doc.get('engage'), where)
     cf = ControllerFile(name=name, structure=structure, case_name=case['name'], a=a, b=b, c=c, d=d,
                         discretisations=tuple(discretisations), design=design,
                         provenance=provenance, case=case, path=source, document=doc,
-                        schedule=schedule)
+                        schedule=schedule, engage=engage)
     if expected_dt is not None:
         if not _is_number(expected_dt) or not (math.isfinite(expected_dt) and expected_dt > 0):
             raise ControllerFileError(f'expected_dt must be a positive number, got {expected_dt!r}')
@@ -388,6 +394,22 @@ def from_document(doc, expected_dt=None, source=''):
 
 
 # --- helpers ---------------------------------------------------------------------------------
+
+def _read_engage(obj, where):
+    """The optional start: None, or {'state_init': 'zero' | 'track', 'ramp_s' >= 0} ('track'
+    needs a ramp: the running state's output is switched in by the gain ramp)."""
+    if obj is None:
+        return None
+    if not isinstance(obj, dict) or obj.get('state_init') not in ('zero', 'track'):
+        raise ControllerFileError(f"{where}: engage.state_init must be 'zero' or 'track', got "
+                                  f'{obj!r}')
+    ramp = obj.get('ramp_s', 0.0)
+    if not _is_number(ramp) or not (math.isfinite(ramp) and ramp >= 0):
+        raise ControllerFileError(f'{where}: engage.ramp_s must be a number >= 0, got {ramp!r}')
+    if obj['state_init'] == 'track' and not ramp > 0:
+        raise ControllerFileError(f"{where}: engage.state_init 'track' needs ramp_s > 0")
+    return {'state_init': obj['state_init'], 'ramp_s': float(ramp)}
+
 
 def _read_schedule(obj, where):
     """The optional amplitude schedule: None, or {'kind': 'amplitude', 'force_ref_N' > 0,

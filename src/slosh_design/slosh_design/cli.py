@@ -79,13 +79,25 @@ def _schedule(case, amplitude):
             'amplitude_m': float(amplitude)}
 
 
-def _write_controller(name, structure, case, K, design, path, provenance=None, schedule=None):
+def _engage(ramp_s):
+    """The file's start: 'track' (the state runs on the estimate while disengaged, the output
+    is switched in by a raised-cosine ramp of ``ramp_s``), None for 0 (the node's default)."""
+    if not ramp_s:
+        return None
+    if not (np.isfinite(ramp_s) and ramp_s > 0):
+        raise ValueError(f'--engage-ramp must be positive, got {ramp_s!r}')
+    return {'state_init': 'track', 'ramp_s': float(ramp_s)}
+
+
+def _write_controller(name, structure, case, K, design, path, provenance=None, schedule=None,
+                      engage=None):
     """Through slosh_controller.controller_file (continuous + Tustin at 200 and 500 Hz)."""
     from slosh_controller import controller_file
     doc = controller_file.make_document(name, structure, case, K, design=design,
                                         provenance={'tool': 'slosh_design.cli',
                                                     **_build_provenance(),
-                                                    **(provenance or {})}, schedule=schedule)
+                                                    **(provenance or {})}, schedule=schedule,
+                                        engage=engage)
     controller_file.save(doc, path)
     return doc
 
@@ -140,9 +152,11 @@ def cmd_mu(args):
         (f' --washout {args.washout}' if args.washout else '') + \
         (f' --lead {args.lead} --lead-ratio {args.lead_ratio}' if args.lead else '') + \
         ''.join(f' --notch {n}' for n in args.notch or ()) + \
-        (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '')
+        (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '') + \
+        (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else '')
     _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd},
-                      schedule=_schedule(case, args.schedule_amplitude))
+                      schedule=_schedule(case, args.schedule_amplitude),
+                      engage=_engage(args.engage_ramp))
     print(f'wrote {out}')
     if args.figures:
         from . import analysis_plots
@@ -184,9 +198,11 @@ def cmd_fixed(args):
         (' --no-higher-modes' if args.no_higher_modes else '') + \
         f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}' + \
         (f' --washout {args.washout}' if args.washout else '') + \
-        (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '')
+        (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '') + \
+        (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else '')
     _write_controller(name, 'fixed', case, res.K_shaped, design, out, provenance={'command': command},
-                      schedule=_schedule(case, args.schedule_amplitude))
+                      schedule=_schedule(case, args.schedule_amplitude),
+                      engage=_engage(args.engage_ramp))
     print(f'wrote {out}')
     print(f'RESULT worst_case_hinf={res.worst_case:.4f} mu_peak={res.mu_peak:.4f} '
           f'params={json.dumps(res.params_dict())} seconds={seconds:.1f}')
@@ -542,6 +558,9 @@ def build_parser():
     q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
                    help='amplitude schedule: the linear law acts on at most the slosh force of '
                    'A m of slosh (0: none; linear_controller)')
+    q.add_argument('--engage-ramp', type=float, default=0.0, metavar='S',
+                   help="the file's start: state tracking while disengaged, gain ramp of S s "
+                   "(0: the node's default, cold start)")
     q.set_defaults(func=cmd_mu)
     q = sub.add_parser('fixed', help='fixed-structure robust tuning')
     q.add_argument('--case', default='600L')
@@ -562,6 +581,9 @@ def build_parser():
     q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
                    help='amplitude schedule: the linear law acts on at most the slosh force of '
                    'A m of slosh (0: none; linear_controller)')
+    q.add_argument('--engage-ramp', type=float, default=0.0, metavar='S',
+                   help="the file's start: state tracking while disengaged, gain ramp of S s "
+                   "(0: the node's default, cold start)")
     q.set_defaults(func=cmd_fixed)
     q = sub.add_parser('identify', help='identify m_r, k, m_s, c from a pulse record')
     q.add_argument('run', help='run directory (with an MCAP file), .mcap or .csv')

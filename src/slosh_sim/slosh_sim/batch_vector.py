@@ -633,9 +633,12 @@ class _DriveVec:
 # --- the loop ---------------------------------------------------------------------------------
 
 def _check_controller(ctl):
+    if ctl.state_init == 'track' and ctl.engage_ramp_s > 0:
+        return
     if ctl.engage_ramp_s != 0.0 or ctl.state_init != 'zero' or not ctl._can_cancel:
         raise ValueError('vector batch: the controller must run cold-started without an engage '
-                         'ramp, with a state that cancels its feed-through (the batch defaults)')
+                         'ramp, with a state that cancels its feed-through (the batch defaults), '
+                         'or track with a ramp (a file that says so)')
 
 
 def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, loop=LoopConfig(),
@@ -733,10 +736,15 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     cv, cs, cc = logic_ref._c_value, logic_ref._c_slope, logic_ref._c_curv
     fbuf = np.zeros((n, win))
     fcount = 0
+    start = controller.engage or {}
     ctl_ref = LinearController.from_discretisation(controller.discrete(dt_ctl),
                                                    schedule=controller.schedule,
                                                    output_limit=loop.output_limit,
-                                                   fade_s=loop.fade_s)
+                                                   fade_s=loop.fade_s,
+                                                   engage_ramp_s=start.get('ramp_s', 0.0),
+                                                   state_init=start.get('state_init', 'zero'))
+    track = ctl_ref.state_init == 'track'     # state runs while disengaged, raised-cosine ramp
+    ramp_phase = np.zeros(n)
     sched_f = ctl_ref.schedule_force          # amplitude schedule (inf: none)
     sched_buf = np.zeros((n, ctl_ref.schedule_window))
     sched_i = 0
@@ -898,15 +906,17 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
             peak = sched_buf.max(axis=1)
             with np.errstate(divide='ignore'):
                 slosh = slosh * np.where(peak > 0, np.minimum(1.0, sched_f / peak), 1.0)
-        if nk:
+        if nk and not track:
             xk[fire] = c_pinv[None, :] * (0.0 - D * slosh[fire])[:, None]
-            y = xk @ C[0] + D * slosh
-        else:
-            y = D * slosh
+        y = xk @ C[0] + D * slosh if nk else D * slosh
+        if track:
+            ramp_phase = np.where(engaged, np.minimum(1.0, ramp_phase + dt_ctl /
+                                                      ctl_ref.engage_ramp_s), 0.0)
+            y = y * (0.5 - 0.5 * np.cos(np.pi * ramp_phase))
         out = np.where(engaged, y, 0.0)
         out = np.where(np.abs(out) > loop.output_limit, np.copysign(loop.output_limit, out), out)
         if nk:
-            xk = np.where(engaged[:, None], xk @ A.T + slosh[:, None] * B[:, 0], xk)
+            xk = np.where((engaged | track)[:, None], xk @ A.T + slosh[:, None] * B[:, 0], xk)
         # --- bridge ---
         requested = 0.0 + out + stroke_cmd
         if exc is not None:
