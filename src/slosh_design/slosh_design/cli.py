@@ -130,7 +130,8 @@ def cmd_mu(args):
     from .mu_design import Shaping, design_mu
     case = _case(args.case)
     weights = _weights(args.weight)
-    shaping = Shaping(washout=args.washout, lead=args.lead, lead_ratio=args.lead_ratio,
+    shaping = Shaping(washout=args.washout, washout_order=args.washout_order, lead=args.lead,
+                      lead_ratio=args.lead_ratio,
                       notches=tuple(Shaping.parse_notch(n) for n in args.notch or ()))
     t0 = time.perf_counter()
     d = design_mu(case, weights=weights, max_iter=args.max_iter,
@@ -150,6 +151,7 @@ def cmd_mu(args):
         (f' --max-iter {args.max_iter}' if args.max_iter != 6 else '') + \
         (f' --higher-mode-zeta {args.higher_mode_zeta}' if args.higher_mode_zeta else '') + \
         (f' --washout {args.washout}' if args.washout else '') + \
+        (f' --washout-order {args.washout_order}' if args.washout_order != 1 else '') + \
         (f' --lead {args.lead} --lead-ratio {args.lead_ratio}' if args.lead else '') + \
         ''.join(f' --notch {n}' for n in args.notch or ()) + \
         (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '') + \
@@ -179,7 +181,7 @@ def cmd_fixed(args):
     goals = Goals(**({'zeta_cl': args.zeta_cl} if args.zeta_cl is not None else {}),
                   higher_modes=not args.no_higher_modes)
     from .mu_design import Shaping
-    shaping = Shaping(washout=args.washout).tf(case.omega0)
+    shaping = Shaping(washout=args.washout, washout_order=args.washout_order).tf(case.omega0)
     t0 = time.perf_counter()
     res = design_fixed(case, reference=ref.sys_c() if ref else None, goals=goals,
                        starts=args.starts, seed=args.seed, initial_set=args.initial_set,
@@ -191,13 +193,14 @@ def cmd_fixed(args):
     design['seconds'] = seconds
     if ref is not None:
         design['reference'] = ref.name
-    design['shaping'] = {'washout': args.washout}
+    design['shaping'] = {'washout': args.washout, 'washout_order': args.washout_order}
     command = f'design fixed --case {args.case}' + \
         (f' --reference {args.reference}' if args.reference else '') + \
         (f' --zeta-cl {args.zeta_cl}' if args.zeta_cl is not None else '') + \
         (' --no-higher-modes' if args.no_higher_modes else '') + \
         f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}' + \
         (f' --washout {args.washout}' if args.washout else '') + \
+        (f' --washout-order {args.washout_order}' if args.washout_order != 1 else '') + \
         (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '') + \
         (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else '')
     _write_controller(name, 'fixed', case, res.K_shaped, design, out, provenance={'command': command},
@@ -368,6 +371,15 @@ def cmd_analyze(args):
         hm = analysis.higher_mode_decay(case, K)
         if hm is not None:
             print('  ' + analysis.describe_higher_modes(hm))
+        from .verify import slosh_damping_over_box
+        zeta, zeta_at = slosh_damping_over_box(case, K, (5, 3, 3))
+        s['zeta_min'] = zeta
+        s['higher_mode_decay_min'] = hm['closed_loop_slowest_decay_1_s'] if hm else float('nan')
+        s['dc_gain'] = float(np.real(np.asarray(K(0j)).ravel()[0])) if K.nstates else \
+            float(K.D[0, 0])
+        print(f'  slosh pole damping ratio over the box (5 x 3 x 3 grid): min {zeta:.4f} at '
+              + ', '.join(f'{k}={v:.4g}' for k, v in (zeta_at or {}).items())
+              + f'; DC gain {s["dc_gain"]:.3g} (m/s^2)/N')
         wc = {'gain': float('nan')}
         if not args.no_worst_case:
             wc = analysis.worst_case_gain(dm, K)
@@ -409,7 +421,9 @@ def cmd_analyze(args):
         print(f'RESULT controller={name} mu_rs={s["mu_rs_peak"]:.4f} '
               f'stability_margin={s["stability_margin"]:.3f} mu_rp={s["mu_rp_peak"]:.4f} '
               f'worst_case_gain={wc["gain"]:.4f} cycles_p95={_fmt(st["cycles_p95"], 2)} '
-              f'stroke_p95={st["stroke_p95"]:.4f}')
+              f'stroke_p95={st["stroke_p95"]:.4f} zeta_min={s["zeta_min"]:.4f} '
+              f'higher_mode_decay_min={s["higher_mode_decay_min"]:.4f} '
+              f'dc_gain={s["dc_gain"]:.3g}')
     return 0
 
 
@@ -550,6 +564,8 @@ def build_parser():
                    help='put the slosh modes n >= 2 into the design model with damping ratio Z')
     q.add_argument('--washout', type=float, default=0.0, metavar='R',
                    help='fixed washout s/(s + R omega0) in series (zero DC gain; 0: none)')
+    q.add_argument('--washout-order', type=int, choices=(1, 2), default=1,
+                   help='order of the washout (2: no position offset from a switch-on)')
     q.add_argument('--lead', type=float, default=0.0, metavar='R',
                    help='fixed lead section centred at R omega0 in series (0: none)')
     q.add_argument('--lead-ratio', type=float, default=4.0, help='its pole/zero ratio')
@@ -578,6 +594,8 @@ def build_parser():
     q.add_argument('--washout', type=float, default=0.0, metavar='R',
                    help='fixed washout s/(s + R omega0) in series with the structure (zero DC '
                    'gain; 0: none)')
+    q.add_argument('--washout-order', type=int, choices=(1, 2), default=1,
+                   help='order of the washout (2: no position offset from a switch-on)')
     q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
                    help='amplitude schedule: the linear law acts on at most the slosh force of '
                    'A m of slosh (0: none; linear_controller)')

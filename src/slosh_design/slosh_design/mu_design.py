@@ -32,6 +32,10 @@ class Shaping:
     - ``washout`` (``w_h / omega0``, 0: none): ``F = s / (s + w_h)``, an exact zero at DC. The
       effort weight only makes the DC gain small (1e-4 (m/s^2)/N with the defaults); a force
       offset times that walks the platform against the stroke loop. With the zero it cannot.
+      ``washout_order`` 2: ``(s / (s + w_h))^2``, a double zero: the platform position is then
+      ``x = K y / s^2`` without an integrator, so a sine switched on at any phase leaves no
+      offset of the position (with one zero the velocity integrates the switch-on transient
+      and the platform swings once to the side by about the damping motion's amplitude).
     - ``lead`` (``w_l / omega0``, 0: none) and ``lead_ratio`` ``r``: a lead section
       ``(s / w_l r^-1/2 + 1) / (s / (w_l r^1/2) + 1)``, maximum phase ``asin((r-1)/(r+1))`` at
       ``w_l``: it fixes the controller's phase at the higher slosh modes (the first mode's
@@ -43,6 +47,7 @@ class Shaping:
     """
 
     washout: float = 0.0
+    washout_order: int = 1
     lead: float = 0.0
     lead_ratio: float = 4.0
     notches: tuple = ()
@@ -51,7 +56,7 @@ class Shaping:
         F = None
         if self.washout > 0:
             wh = self.washout * omega0
-            F = ct.tf([1.0, 0.0], [1.0, wh])
+            F = ct.tf([1.0, 0.0], [1.0, wh]) ** int(self.washout_order)
         if self.lead > 0:
             wl, r = self.lead * omega0, float(self.lead_ratio)
             L = ct.tf([1.0 / (wl / np.sqrt(r)), 1.0], [1.0 / (wl * np.sqrt(r)), 1.0])
@@ -63,7 +68,7 @@ class Shaping:
         return F
 
     def as_dict(self) -> dict:
-        return {'washout': self.washout, 'lead': self.lead, 'lead_ratio': self.lead_ratio,
+        return {'washout': self.washout, 'washout_order': self.washout_order, 'lead': self.lead, 'lead_ratio': self.lead_ratio,
                 'notches': [list(map(float, n)) for n in self.notches]}
 
     @staticmethod

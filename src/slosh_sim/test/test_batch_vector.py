@@ -99,3 +99,18 @@ def test_runs_of_several_fluids_in_one_call_equal_their_own_calls(case, cf):
              + simulate_many(case, ps, cf, 'pendulum', [1, 2], loop))
     assert [r.fluid_model for r in mixed] == ['linear', 'linear', 'pendulum', 'pendulum']
     assert_same(alone, mixed)
+
+
+def test_vector_equals_scalar_with_amplitude_schedule_and_tracking_start(case, cf):
+    """A file with an amplitude schedule (a force reference well below the slosh force, so
+    that it acts) and a tracking start with a gain ramp: the same runs in both simulators."""
+    doc = dict(cf.document)
+    doc['schedule'] = {'kind': 'amplitude', 'force_ref_N': 150.0, 'window_s': case.period / 2}
+    doc['engage'] = {'state_init': 'track', 'ramp_s': 0.1}
+    sched = controller_file.from_document(doc)
+    loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
+    ps = plants(case, 2)
+    vector = simulate_many(case, ps, sched, 'linear', [3, 4], loop)
+    scalar = [batch.simulate(case, p, sched, 'linear', s, loop) for p, s in zip(ps, [3, 4])]
+    assert all(r.engaged for r in scalar)
+    assert_same(scalar, vector)
