@@ -190,5 +190,34 @@ def test_higher_mode_warning_follows_the_design_check(record, warns):
 
 def test_shipped_fixed_controllers_keep_the_higher_modes_decaying():
     # the shipped files' own records; the check itself is tested in test_design_analysis
-    for name in ('fixed_600L', 'fixed_1100L'):
+    for name in ('fixed_600L', 'fixed_1100L', 'mu_600L', 'mu_1100L'):
         assert cfm.load(cfm.find(name)).higher_mode_warning() is None
+
+
+def test_schedule_and_engage_sections_round_trip_and_are_checked(tmp_path):
+    doc = doc_first_order(schedule={'force_ref_N': 250.0, 'window_s': 0.7},
+                          engage={'state_init': 'track', 'ramp_s': 0.1})
+    path = tmp_path / 'c.json'
+    cfm.save(doc, path)
+    cf = cfm.load(path)
+    assert cf.schedule == {'kind': 'amplitude', 'force_ref_N': 250.0, 'window_s': 0.7}
+    assert cf.engage == {'state_init': 'track', 'ramp_s': 0.1}
+    assert cfm.load(cfm.find('first_600L')).schedule is None
+    for key, bad, message in (('schedule', {'kind': 'amplitude', 'force_ref_N': -1.0,
+                                            'window_s': 0.7}, 'force_ref_N'),
+                              ('schedule', {'kind': 'stroke'}, 'kind'),
+                              ('engage', {'state_init': 'track', 'ramp_s': 0.0}, 'ramp_s'),
+                              ('engage', {'state_init': 'warm'}, 'state_init')):
+        d = copy.deepcopy(doc)
+        d[key] = bad
+        with pytest.raises(ControllerFileError, match=message):
+            cfm.from_document(d)
+
+
+def test_shipped_mu_and_fixed_controllers_have_no_dc_gain():
+    """A washout zero in series: a force offset must not move the platform."""
+    for name in ('fixed_600L', 'fixed_1100L', 'mu_600L', 'mu_1100L'):
+        cf = cfm.load(cfm.find(name))
+        dc = cf.d - cf.c @ np.linalg.solve(cf.a, cf.b)
+        peak = cf.discrete(0.005).peak_gain()
+        assert abs(float(dc[0, 0])) < 1e-9 * peak
