@@ -203,7 +203,8 @@ def cmd_fixed(args):
         (f' --washout-order {args.washout_order}' if args.washout_order != 1 else '') + \
         (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '') + \
         (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else '')
-    _write_controller(name, 'fixed', case, res.K_shaped, design, out, provenance={'command': command},
+    _write_controller(name, 'fixed', case, res.K_shaped, design, out,
+                      provenance={'command': command},
                       schedule=_schedule(case, args.schedule_amplitude),
                       engage=_engage(args.engage_ramp))
     print(f'wrote {out}')

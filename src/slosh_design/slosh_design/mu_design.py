@@ -68,7 +68,8 @@ class Shaping:
         return F
 
     def as_dict(self) -> dict:
-        return {'washout': self.washout, 'washout_order': self.washout_order, 'lead': self.lead, 'lead_ratio': self.lead_ratio,
+        return {'washout': self.washout, 'washout_order': self.washout_order, 'lead': self.lead,
+                'lead_ratio': self.lead_ratio,
                 'notches': [list(map(float, n)) for n in self.notches]}
 
     @staticmethod
