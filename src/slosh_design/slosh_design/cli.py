@@ -67,13 +67,37 @@ def _build_provenance():
     return out
 
 
-def _write_controller(name, structure, case, K, design, path, provenance=None):
+def _schedule(case, amplitude):
+    """The amplitude schedule of a controller file (``linear_controller``): the linear law
+    acts on at most the slosh force of ``amplitude`` m of first-mode slosh on the nominal case
+    (``k A``), measured as the largest |force| over half a slosh period; None for 0."""
+    if not amplitude:
+        return None
+    if not (np.isfinite(amplitude) and amplitude > 0):
+        raise ValueError(f'--schedule-amplitude must be positive, got {amplitude!r}')
+    return {'force_ref_N': float(case.k * amplitude), 'window_s': float(case.period / 2),
+            'amplitude_m': float(amplitude)}
+
+
+def _engage(ramp_s):
+    """The file's start: 'track' (the state runs on the estimate while disengaged, the output
+    is switched in by a raised-cosine ramp of ``ramp_s``), None for 0 (the node's default)."""
+    if not ramp_s:
+        return None
+    if not (np.isfinite(ramp_s) and ramp_s > 0):
+        raise ValueError(f'--engage-ramp must be positive, got {ramp_s!r}')
+    return {'state_init': 'track', 'ramp_s': float(ramp_s)}
+
+
+def _write_controller(name, structure, case, K, design, path, provenance=None, schedule=None,
+                      engage=None):
     """Through slosh_controller.controller_file (continuous + Tustin at 200 and 500 Hz)."""
     from slosh_controller import controller_file
     doc = controller_file.make_document(name, structure, case, K, design=design,
                                         provenance={'tool': 'slosh_design.cli',
                                                     **_build_provenance(),
-                                                    **(provenance or {})})
+                                                    **(provenance or {})}, schedule=schedule,
+                                        engage=engage)
     controller_file.save(doc, path)
     return doc
 
@@ -103,11 +127,15 @@ def _ss_dict(K):
 
 
 def cmd_mu(args):
-    from .mu_design import design_mu
+    from .mu_design import Shaping, design_mu
     case = _case(args.case)
     weights = _weights(args.weight)
+    shaping = Shaping(washout=args.washout, washout_order=args.washout_order, lead=args.lead,
+                      lead_ratio=args.lead_ratio,
+                      notches=tuple(Shaping.parse_notch(n) for n in args.notch or ()))
     t0 = time.perf_counter()
-    d = design_mu(case, weights=weights, max_iter=args.max_iter)
+    d = design_mu(case, weights=weights, max_iter=args.max_iter,
+                  higher_mode_zeta=args.higher_mode_zeta, shaping=shaping)
     seconds = time.perf_counter() - t0
     name = args.name or f'mu_{case.name}'
     out = Path(args.output or f'{name}.json')
@@ -120,8 +148,17 @@ def cmd_mu(args):
                           'lower': sw.lower if sw.lower is not None else []}
     # the exact command: every option that changes the design (output and name do not)
     cmd = f'design mu --case {args.case}' + ''.join(f' --weight {w}' for w in args.weight or ()) + \
-        (f' --max-iter {args.max_iter}' if args.max_iter != 6 else '')
-    _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd})
+        (f' --max-iter {args.max_iter}' if args.max_iter != 6 else '') + \
+        (f' --higher-mode-zeta {args.higher_mode_zeta}' if args.higher_mode_zeta else '') + \
+        (f' --washout {args.washout}' if args.washout else '') + \
+        (f' --washout-order {args.washout_order}' if args.washout_order != 1 else '') + \
+        (f' --lead {args.lead} --lead-ratio {args.lead_ratio}' if args.lead else '') + \
+        ''.join(f' --notch {n}' for n in args.notch or ()) + \
+        (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '') + \
+        (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else '')
+    _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd},
+                      schedule=_schedule(case, args.schedule_amplitude),
+                      engage=_engage(args.engage_ramp))
     print(f'wrote {out}')
     if args.figures:
         from . import analysis_plots
@@ -143,9 +180,12 @@ def cmd_fixed(args):
                              f'{case.name}')
     goals = Goals(**({'zeta_cl': args.zeta_cl} if args.zeta_cl is not None else {}),
                   higher_modes=not args.no_higher_modes)
+    from .mu_design import Shaping
+    shaping = Shaping(washout=args.washout, washout_order=args.washout_order).tf(case.omega0)
     t0 = time.perf_counter()
     res = design_fixed(case, reference=ref.sys_c() if ref else None, goals=goals,
-                       starts=args.starts, seed=args.seed, initial_set=args.initial_set)
+                       starts=args.starts, seed=args.seed, initial_set=args.initial_set,
+                       shaping=shaping)
     seconds = time.perf_counter() - t0
     name = args.name or f'fixed_{case.name}'
     out = Path(args.output or f'{name}.json')
@@ -153,12 +193,20 @@ def cmd_fixed(args):
     design['seconds'] = seconds
     if ref is not None:
         design['reference'] = ref.name
+    design['shaping'] = {'washout': args.washout, 'washout_order': args.washout_order}
     command = f'design fixed --case {args.case}' + \
         (f' --reference {args.reference}' if args.reference else '') + \
         (f' --zeta-cl {args.zeta_cl}' if args.zeta_cl is not None else '') + \
         (' --no-higher-modes' if args.no_higher_modes else '') + \
-        f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}'
-    _write_controller(name, 'fixed', case, res.K, design, out, provenance={'command': command})
+        f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}' + \
+        (f' --washout {args.washout}' if args.washout else '') + \
+        (f' --washout-order {args.washout_order}' if args.washout_order != 1 else '') + \
+        (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '') + \
+        (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else '')
+    _write_controller(name, 'fixed', case, res.K_shaped, design, out,
+                      provenance={'command': command},
+                      schedule=_schedule(case, args.schedule_amplitude),
+                      engage=_engage(args.engage_ramp))
     print(f'wrote {out}')
     print(f'RESULT worst_case_hinf={res.worst_case:.4f} mu_peak={res.mu_peak:.4f} '
           f'params={json.dumps(res.params_dict())} seconds={seconds:.1f}')
@@ -324,6 +372,15 @@ def cmd_analyze(args):
         hm = analysis.higher_mode_decay(case, K)
         if hm is not None:
             print('  ' + analysis.describe_higher_modes(hm))
+        from .verify import slosh_damping_over_box
+        zeta, zeta_at = slosh_damping_over_box(case, K, (5, 3, 3))
+        s['zeta_min'] = zeta
+        s['higher_mode_decay_min'] = hm['closed_loop_slowest_decay_1_s'] if hm else float('nan')
+        s['dc_gain'] = float(np.real(np.asarray(K(0j)).ravel()[0])) if K.nstates else \
+            float(K.D[0, 0])
+        print(f'  slosh pole damping ratio over the box (5 x 3 x 3 grid): min {zeta:.4f} at '
+              + ', '.join(f'{k}={v:.4g}' for k, v in (zeta_at or {}).items())
+              + f'; DC gain {s["dc_gain"]:.3g} (m/s^2)/N')
         wc = {'gain': float('nan')}
         if not args.no_worst_case:
             wc = analysis.worst_case_gain(dm, K)
@@ -365,7 +422,9 @@ def cmd_analyze(args):
         print(f'RESULT controller={name} mu_rs={s["mu_rs_peak"]:.4f} '
               f'stability_margin={s["stability_margin"]:.3f} mu_rp={s["mu_rp_peak"]:.4f} '
               f'worst_case_gain={wc["gain"]:.4f} cycles_p95={_fmt(st["cycles_p95"], 2)} '
-              f'stroke_p95={st["stroke_p95"]:.4f}')
+              f'stroke_p95={st["stroke_p95"]:.4f} zeta_min={s["zeta_min"]:.4f} '
+              f'higher_mode_decay_min={s["higher_mode_decay_min"]:.4f} '
+              f'dc_gain={s["dc_gain"]:.3g}')
     return 0
 
 
@@ -390,7 +449,7 @@ def cmd_verify(args):
           f'{"the graph schedule" if args.as_graph else f"{phases} engage instants"}', flush=True)
     res = vf.verify(cf, case, plants, fluids, scenarios, phases, free_motion=args.free_motion,
                     control_s=args.control_s, as_graph=args.as_graph, seed=args.seed,
-                    linear_checks=not args.no_linear,
+                    linear_checks=not args.no_linear, metric=args.metric,
                     say=lambda m: print(m, flush=True))
     st = res.statistics()
     for fluid in fluids:
@@ -432,7 +491,18 @@ def cmd_verify(args):
                         for r in res.runs]}
         Path(args.json).write_text(json.dumps(doc, indent=1))
         print(f'wrote {args.json}')
-    print(res.result_line())
+    line = res.result_line()
+    if args.metric == 'first_mode':
+        # the higher modes in the time domain: their amplitude at the end of the control time
+        # against the one at engage, worst run (< 1: they decayed)
+        ratios = [r.result.higher_mode_amplitude_final / r.result.higher_mode_amplitude_at_engage
+                  for r in res.runs if r.result.engaged and r.fluid in ('two_mode', 'multimodal')
+                  and r.result.higher_mode_amplitude_at_engage > 1e-4]
+        hm_ratio = max(ratios) if ratios else float('nan')
+        print(f'  higher modes (two_mode, multimodal; amplitude at engage > 0.1 mm): final / '
+              f'engage amplitude max {hm_ratio:.3f} over {len(ratios)} runs')
+        line += f' metric=first_mode higher_mode_ratio_max={hm_ratio:.3f}'
+    print(line)
     return 0
 
 
@@ -491,6 +561,23 @@ def build_parser():
     q.add_argument('--figures', help='directory for PNG figures')
     q.add_argument('--weight', action='append', metavar='NAME=VALUE',
                    help='override a weight parameter of weights.py (repeatable)')
+    q.add_argument('--higher-mode-zeta', type=float, default=None, metavar='Z',
+                   help='put the slosh modes n >= 2 into the design model with damping ratio Z')
+    q.add_argument('--washout', type=float, default=0.0, metavar='R',
+                   help='fixed washout s/(s + R omega0) in series (zero DC gain; 0: none)')
+    q.add_argument('--washout-order', type=int, choices=(1, 2), default=1,
+                   help='order of the washout (2: no position offset from a switch-on)')
+    q.add_argument('--lead', type=float, default=0.0, metavar='R',
+                   help='fixed lead section centred at R omega0 in series (0: none)')
+    q.add_argument('--lead-ratio', type=float, default=4.0, help='its pole/zero ratio')
+    q.add_argument('--notch', action='append', metavar='R:ZZ:ZP',
+                   help='fixed notch at R omega0 (zero / pole damping) in series (repeatable)')
+    q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
+                   help='amplitude schedule: the linear law acts on at most the slosh force of '
+                   'A m of slosh (0: none; linear_controller)')
+    q.add_argument('--engage-ramp', type=float, default=0.0, metavar='S',
+                   help="the file's start: state tracking while disengaged, gain ramp of S s "
+                   "(0: the node's default, cold start)")
     q.set_defaults(func=cmd_mu)
     q = sub.add_parser('fixed', help='fixed-structure robust tuning')
     q.add_argument('--case', default='600L')
@@ -505,6 +592,17 @@ def build_parser():
                    help='drop the constraint that the slosh modes n >= 2 keep decaying')
     q.add_argument('--initial-set', choices=('corners', 'nominal'), default='corners',
                    help='model set of the first round (default: nominal and box corners)')
+    q.add_argument('--washout', type=float, default=0.0, metavar='R',
+                   help='fixed washout s/(s + R omega0) in series with the structure (zero DC '
+                   'gain; 0: none)')
+    q.add_argument('--washout-order', type=int, choices=(1, 2), default=1,
+                   help='order of the washout (2: no position offset from a switch-on)')
+    q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
+                   help='amplitude schedule: the linear law acts on at most the slosh force of '
+                   'A m of slosh (0: none; linear_controller)')
+    q.add_argument('--engage-ramp', type=float, default=0.0, metavar='S',
+                   help="the file's start: state tracking while disengaged, gain ramp of S s "
+                   "(0: the node's default, cold start)")
     q.set_defaults(func=cmd_fixed)
     q = sub.add_parser('identify', help='identify m_r, k, m_s, c from a pulse record')
     q.add_argument('run', help='run directory (with an MCAP file), .mcap or .csv')
@@ -558,6 +656,9 @@ def build_parser():
     q.add_argument('--figures', default='runs/verify', help="directory of the figure ('none': "
                    'no figure)')
     q.add_argument('--json', help='write statistics and every run here')
+    q.add_argument('--metric', choices=('energy', 'first_mode'), default='energy',
+                   help="amplitude of the cycles: 'energy' (all modes) or 'first_mode' (the "
+                   'first mode alone, the higher modes judged separately; docs/verification.md)')
     q.set_defaults(func=cmd_verify)
     q = sub.add_parser('compare-dkpy', help='dkpy next to ours on the same problem')
     q.add_argument('--case', default='600L')
