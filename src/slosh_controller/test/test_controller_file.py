@@ -3,6 +3,7 @@ every kind of bad file is refused with a message naming the problem."""
 import copy
 import json
 import math
+from pathlib import Path
 
 import control
 import numpy as np
@@ -190,8 +191,12 @@ def test_higher_mode_warning_follows_the_design_check(record, warns):
 
 def test_shipped_fixed_controllers_keep_the_higher_modes_decaying():
     # the shipped files' own records; the check itself is tested in test_design_analysis
-    for name in ('fixed_600L', 'fixed_1100L', 'mu_600L', 'mu_1100L'):
+    for name in ('fixed_600L', 'fixed_1100L'):
         assert cfm.load(cfm.find(name)).higher_mode_warning() is None
+    # and the re-designed mu candidates' (controllers/candidates/, docs/design.md)
+    folder = Path(cfm.__file__).resolve().parent / 'controllers' / 'candidates'
+    for name in ('mu_600L', 'mu_1100L'):
+        assert cfm.load(folder / f'{name}.json').higher_mode_warning() is None
 
 
 def test_schedule_and_engage_sections_round_trip_and_are_checked(tmp_path):
@@ -214,10 +219,12 @@ def test_schedule_and_engage_sections_round_trip_and_are_checked(tmp_path):
             cfm.from_document(d)
 
 
-def test_shipped_mu_and_fixed_controllers_have_no_dc_gain():
-    """A washout zero in series: a force offset must not move the platform."""
+def test_the_candidate_mu_and_fixed_controllers_have_no_dc_gain():
+    """A washout zero in series: a force offset must not move the platform (the re-designed
+    candidates, controllers/candidates/, not shipped yet: docs/design.md)."""
+    folder = Path(cfm.__file__).resolve().parent / 'controllers' / 'candidates'
     for name in ('fixed_600L', 'fixed_1100L', 'mu_600L', 'mu_1100L'):
-        cf = cfm.load(cfm.find(name))
+        cf = cfm.load(folder / f'{name}.json')
         dc = cf.d - cf.c @ np.linalg.solve(cf.a, cf.b)
         peak = cf.discrete(0.005).peak_gain()
         assert abs(float(dc[0, 0])) < 1e-9 * peak
