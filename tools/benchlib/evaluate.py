@@ -226,7 +226,8 @@ def metrics(s, limits=None):
         'setpoints_received_by_rig': int(received),
         'setpoints_published': int(np.sum(run)),
         't_engage_s': t_engage - t_start,
-        'wrench_gaps': wrench_gaps(s['wrench_t']),
+        # from the excitation start: a gap while the graph starts leaves nothing in the run
+        'wrench_gaps': wrench_gaps(s['wrench_t'][s['wrench_t'] >= t_start]),
     }
     if limits:
         tol = 1e-9
