@@ -104,7 +104,7 @@ class WaitSetExecutor(SingleThreadedExecutor):
         self._plan = None
         self._stale = True
         self._next_event_poll = 0.0
-        self._pending = []
+        self._pending = False
 
     def wake(self):
         # rclpy calls this when a node gains or loses an entity, a task is created, a future
@@ -115,17 +115,20 @@ class WaitSetExecutor(SingleThreadedExecutor):
     def spin_once(self, timeout_sec=None):
         if self._is_shutdown:
             return
+        if self._tasks:
+            with self._tasks_lock:     # what the stock path would drop at its next wait
+                self._tasks = [t for t in self._tasks if not t[0].done()]
         if self._stale or self._plan is None or self._tasks:
             # a new node or entity, or tasks (futures, coroutines) to run: the stock path first
             self._stale = False
-            super().spin_once(0.0)
+            self._stock()
             self._plan = _Plan(self)
         plan = self._plan
         if self._pending:
             # subscriptions left undrained when a callback changed the entities: they may not
             # be reported ready again, so take from them before waiting
-            pending, self._pending = self._pending, []
-            self._dispatch(plan, [], [s for s in pending if s in plan.subs], [])
+            self._pending = False
+            self._dispatch(plan, [], plan.subs, [])
             return
         now = time.monotonic()
         with_events = now >= self._next_event_poll
@@ -160,8 +163,18 @@ class WaitSetExecutor(SingleThreadedExecutor):
             # the stock executor takes what is ready for it (its own wait, timeout 0); its
             # handlers trigger its guard condition, which brings us back here until done
             self._stale = False
-            super().spin_once(0.0)
+            self._stock()
             self._plan = None
+
+    def _stock(self):
+        """The stock executor's turn (its own wait, timeout 0), through to the end of what that
+        wait found ready: a list left half done would be resumed at a later turn and take
+        messages reported ready long before, out of order with the direct calls."""
+        super().spin_once(0.0)
+        pending = self._cb_iter
+        while (pending is not None and pending is self._cb_iter and pending.gi_frame is not None
+               and not self._is_shutdown):
+            super().spin_once(0.0)
 
     def _dispatch(self, plan, timers_ready, ready, guards_ready):
         """Call the ready direct callbacks (``ready``: the subscriptions); stop when one changed
@@ -173,26 +186,30 @@ class WaitSetExecutor(SingleThreadedExecutor):
                 handle.call_timer()
                 tmr.callback()
                 if self._stale:
-                    self._pending = list(ready)
+                    self._pending = True
                     return self._retrigger(plan.guards, guards_ready)
-        # one message per ready subscription and round, rounds until they are empty: the wait
-        # does not report a reader ready again while samples remain (one take per wait loses
-        # messages; docs/performance.md)
+        # one message per subscription and round, in creation order, rounds until a round took
+        # nothing: the wait does not report a reader ready again while samples remain (one take
+        # per wait loses messages; docs/performance.md). The first round takes from the
+        # subscriptions the wait reported, every later one from all of them: a message that
+        # arrived during a callback is taken in creation order, as a new wait of the stock
+        # executor would (a node may subscribe to a cause before its effect: the estimator's
+        # setpoint arrives before the wrench sampled after it, and must be taken first)
         while ready:
-            more = []
-            for i, sub in enumerate(ready):
+            took = False
+            for sub in ready:
                 taken = sub.handle.take_message(sub.msg_type, sub.raw)
                 if taken is None:
                     continue
-                more.append(sub)
+                took = True
                 if sub._callback_type is _MESSAGE_ONLY:
                     sub.callback(taken[0])
                 else:
                     sub.callback(*taken)
                 if self._stale:
-                    self._pending = more + ready[i + 1:]
+                    self._pending = True
                     return self._retrigger(plan.guards, guards_ready)
-            ready = more
+            ready = plan.subs if took else None
         for i, gc in enumerate(plan.guards):
             if gc.handle.pointer in guards_ready:
                 gc._executor_triggered = False

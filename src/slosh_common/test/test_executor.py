@@ -134,6 +134,33 @@ def test_messages_queued_behind_a_callback_that_adds_an_entity_still_arrive(grap
     assert got == list(range(20)) and not errors
 
 
+def test_a_message_that_arrives_during_a_callback_is_taken_in_creation_order(graph):
+    """The stock executor's order: what arrived while a callback ran is taken, at the next
+    wait, subscription by subscription in creation order. A node that subscribes to a cause
+    before its effect (the estimator: setpoint, then the wrench sampled after it) relies on it."""
+    probe, peer, peer_exec, thread, context, errors = graph
+    got = []
+    cause_pub = peer.create_publisher(Time, '/executor_probe/cause', 10)
+    effect_pub = peer.create_publisher(Time, '/executor_probe/effect', 10)
+
+    def on_effect(msg):
+        got.append(('effect', msg.sec))
+        if msg.sec == 0:    # the cause of the next effect, then that effect, while this runs
+            cause_pub.publish(Time(sec=1))
+            effect_pub.publish(Time(sec=1))
+            time.sleep(0.3)
+
+    probe.create_subscription(Time, '/executor_probe/cause',
+                              lambda msg: got.append(('cause', msg.sec)), 10)
+    probe.create_subscription(Time, '/executor_probe/effect', on_effect, 10)
+    assert wait_for(lambda: cause_pub.get_subscription_count() == 1
+                    and effect_pub.get_subscription_count() == 1)
+    time.sleep(0.2)   # both subscriptions in the executor's plan
+    effect_pub.publish(Time(sec=0))
+    assert wait_for(lambda: len(got) == 3)
+    assert got == [('effect', 0), ('cause', 1), ('effect', 1)] and not errors
+
+
 def test_lifecycle_and_parameter_services(graph):
     probe, peer, peer_exec, thread, context, errors = graph
     result = call(peer, peer_exec, ChangeState, '/executor_probe/change_state',
