@@ -52,8 +52,9 @@ from hexapod_driver.bridge_core import (STATE_ARMED, STATE_EMERGENCY_STOP, STATE
 from hexapod_driver.bridge_params import PARAMETERS
 from hexapod_driver.command_shaper import SOURCE_EXCITATION, SOURCE_STROKE_LOOP, ShaperParameters
 from slosh_common.diagnostics import Diagnostics
+from slosh_common.node_clock import NodeClock, set_stamp
 from slosh_common.params import declare_all
-from slosh_common.stamps import stamp_ok, to_seconds, to_time
+from slosh_common.stamps import set_time, stamp_ok, to_seconds
 from slosh_common.udp import udp_socket
 
 SUCCESS, FAILURE = TransitionCallbackReturn.SUCCESS, TransitionCallbackReturn.FAILURE
@@ -120,8 +121,15 @@ class CommandBridgeNode(LifecycleNode):
 
         # plain (not lifecycle-managed) publishers: state, setpoints and diagnostics are wanted
         # in every state
+        self.clock = NodeClock(self)
         self.setpoint_pub = qos.publisher(self, topics.HEXAPOD_SETPOINT)
         self.feedback_pub = qos.publisher(self, topics.HEXAPOD_FEEDBACK)
+        # one message per stream, filled and published per setpoint (under the lock) and per
+        # feedback (I/O thread only); publish serialises it at once
+        self.setpoint_msg = HexapodSetpoint()
+        self.setpoint_msg.header.frame_id = self.frame_id
+        self.feedback_msg = HexapodFeedback()
+        self.feedback_msg.header.frame_id = self.frame_id
         self.state_pub = qos.publisher(self, topics.HEXAPOD_STATE)
         self.diagnostics = Diagnostics(self, 'command_bridge: hexapod setpoints',
                                        f'udp://{self.rig_address}:{self.rig_port}')
@@ -145,7 +153,7 @@ class CommandBridgeNode(LifecycleNode):
         self._publish_state()
 
     def _now(self):
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self.clock.now()
 
     # ---- lifecycle ------------------------------------------------------------------------
     def on_configure(self, state):
@@ -299,12 +307,11 @@ class CommandBridgeNode(LifecycleNode):
     def _send(self, setpoints):
         # the graph gets the setpoint (estimator: applied acceleration) before the rig does:
         # the rig's next samples, and the wrench made from them, come after it
+        msg = self.setpoint_msg
         for sp in setpoints:
-            msg = HexapodSetpoint()
-            msg.header.stamp = to_time(sp.stamp)
-            msg.header.frame_id = self.frame_id
+            set_time(msg.header.stamp, sp.stamp)
             msg.sequence = sp.sequence
-            msg.source_sample_time = to_time(sp.source_sample_time)
+            set_time(msg.source_sample_time, sp.source_sample_time)
             msg.position = sp.position
             msg.velocity = sp.velocity
             msg.acceleration = sp.acceleration
@@ -353,7 +360,7 @@ class CommandBridgeNode(LifecycleNode):
         core = self.core
         with self._lock:
             msg = HexapodState()
-            msg.header.stamp = self.get_clock().now().to_msg()
+            set_stamp(msg.header.stamp, self.clock.now_ns())
             msg.header.frame_id = self.frame_id
             msg.state = core.state if change is None else change.new
             msg.state_name = STATE_NAMES[msg.state]
@@ -445,9 +452,8 @@ class CommandBridgeNode(LifecycleNode):
             return
         self._fb_published_at = now
         self.fb_published += 1
-        msg = HexapodFeedback()
-        msg.header.stamp = to_time(fb.time)
-        msg.header.frame_id = self.frame_id
+        msg = self.feedback_msg
+        set_time(msg.header.stamp, fb.time)
         msg.sequence = fb.sequence
         msg.setpoint_sequence = fb.setpoint_sequence
         msg.position, msg.velocity, msg.acceleration = fb.position, fb.velocity, fb.acceleration

@@ -66,6 +66,12 @@ class ForceSensorNode(LifecycleNode):
                                          max_force, peer=(peer_address, peer_port))
         self.wrench_pub = qos.publisher(self, topics.WRENCH)
         self.cells_pub = qos.publisher(self, topics.LOAD_CELLS)
+        # one message per publisher, filled and published per block in the receive thread
+        # (publish serialises it at once)
+        self.wrench_msg = WrenchStamped()
+        self.wrench_msg.header.frame_id = self.frame_id
+        self.cells_msg = LoadCellSample()
+        self.cells_msg.header.frame_id = self.frame_id
         qos.service(self, topics.TARE, self._on_tare)
         self.diagnostics = Diagnostics(self, 'force_sensor: load cells',
                                        f'udp://{bind_address}:{bind_port} from {peer_address}')
@@ -162,22 +168,20 @@ class ForceSensorNode(LifecycleNode):
 
     def _publish(self, block):
         stamp = to_time(block.time)
-        msg = WrenchStamped()
+        msg = self.wrench_msg
         msg.header.stamp = stamp
-        msg.header.frame_id = self.frame_id
-        w = block.wrench
-        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = (float(w[0]), float(w[1]),
-                                                                      float(w[2]))
-        msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z = (float(w[3]), float(w[4]),
-                                                                         float(w[5]))
+        fx, fy, fz, mx, my, mz = block.wrench.tolist()
+        force, torque = msg.wrench.force, msg.wrench.torque
+        force.x, force.y, force.z = fx, fy, fz
+        torque.x, torque.y, torque.z = mx, my, mz
         self.wrench_pub.publish(msg)
         if self.publish_cells:
-            cells = LoadCellSample()
+            cells = self.cells_msg
             cells.header.stamp = stamp
-            cells.header.frame_id = self.frame_id
             cells.sequence = int(block.sequence)
-            cells.force = [float(f) for f in block.forces]
-            cells.raw_force = [float(f) for f in block.raw_forces]
+            # the block's own float64 arrays (new per block), taken as they are
+            cells.force = block.forces
+            cells.raw_force = block.raw_forces
             self.cells_pub.publish(cells)
 
     # ---- tare -----------------------------------------------------------------------------

@@ -11,13 +11,24 @@ def stamp_ok(seconds):
     return math.isfinite(seconds) and 0.0 <= seconds < MAX_STAMP
 
 
-def to_time(seconds):
-    """float seconds -> builtin_interfaces/Time (caller checked stamp_ok)."""
+def _split(seconds):
     sec = math.floor(seconds)
     nanosec = int(round((seconds - sec) * 1e9))
     if nanosec >= 1_000_000_000:
         sec, nanosec = sec + 1, nanosec - 1_000_000_000
-    return Time(sec=int(sec), nanosec=nanosec)
+    return int(sec), nanosec
+
+
+def to_time(seconds):
+    """float seconds -> builtin_interfaces/Time (caller checked stamp_ok)."""
+    sec, nanosec = _split(seconds)
+    return Time(sec=sec, nanosec=nanosec)
+
+
+def set_time(stamp, seconds):
+    """Set a builtin_interfaces/Time in place to float ``seconds``, as ``to_time`` makes it
+    (caller checked stamp_ok): no new message in a hot path."""
+    stamp.sec, stamp.nanosec = _split(seconds)
 
 
 def to_seconds(stamp):

@@ -12,6 +12,7 @@ any more makes the controller fade out). /controller/status on every change and 
 import math
 import time
 
+from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from slosh_msgs.msg import AccelerationCommand, ControllerStatus
 from slosh_msgs.srv import Engage
@@ -19,6 +20,7 @@ from slosh_msgs.srv import Engage
 from slosh_common import qos, topics
 from slosh_common.node_main import run_node
 from slosh_common.diagnostics import Diagnostics
+from slosh_common.node_clock import NodeClock, set_stamp
 from slosh_common.params import declare_all
 from slosh_common.stamps import to_seconds
 from slosh_controller.controller_core import ARMED, ENGAGED, PARAMETERS, ControllerCore
@@ -38,8 +40,13 @@ class ControllerNode(Node):
         self.dt = self.core.dt
         self.monitor = LoopMonitor(self.dt, p['deadline_s'] or None)
         self.last_state = None
+        self.clock = NodeClock(self)
 
         self.cmd_pub = qos.publisher(self, topics.ACCELERATION_COMMAND)
+        # one command message, filled and published per estimate (publish serialises it at once)
+        self.cmd = AccelerationCommand()
+        self.cmd.header.frame_id = topics.HEXAPOD_FRAME
+        self.cmd.source = AccelerationCommand.SOURCE_CONTROLLER
         self.status_pub = qos.publisher(self, topics.CONTROLLER_STATUS)
         self.diagnostics = Diagnostics(self, 'slosh_controller: controller', self.case_name)
         qos.subscription(self, topics.SLOSH_ESTIMATE, self._on_estimate)
@@ -60,7 +67,7 @@ class ControllerNode(Node):
 
     # --- helpers -------------------------------------------------------------------------------
     def _now(self):
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self.clock.now()
 
     def _flush_log(self):
         # one call site per severity: rclpy refuses a call site that changes its severity
@@ -86,10 +93,8 @@ class ControllerNode(Node):
         self.monitor.record(stamp, self._now(), time.monotonic() - t_start)
 
     def _publish_command(self, out, stamp):
-        cmd = AccelerationCommand()
+        cmd = self.cmd
         cmd.header.stamp = stamp
-        cmd.header.frame_id = topics.HEXAPOD_FRAME
-        cmd.source = AccelerationCommand.SOURCE_CONTROLLER
         cmd.acceleration = float(out) if math.isfinite(out) else 0.0
         self.cmd_pub.publish(cmd)
         if self._state() != self.last_state:
@@ -103,7 +108,8 @@ class ControllerNode(Node):
         out, newest = result
         # no new sample behind this command: it carries the newest estimate's stamp (the rig's
         # latency meter does not count a repeated stamp)
-        stamp = self.get_clock().now().to_msg()
+        stamp = Time()
+        set_stamp(stamp, self.clock.now_ns())
         if newest is not None:
             stamp.sec = int(newest)
             stamp.nanosec = int(round((newest - int(newest)) * 1e9)) % 1000000000
@@ -166,7 +172,7 @@ class ControllerNode(Node):
     def _publish_status(self):
         core = self.core
         msg = ControllerStatus()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        set_stamp(msg.header.stamp, self.clock.now_ns())
         msg.state = self._state()
         if core.cf is not None:
             msg.controller_name = core.cf.name

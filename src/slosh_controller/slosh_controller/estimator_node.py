@@ -22,6 +22,7 @@ from slosh_msgs.msg import SloshEstimate
 from slosh_common import qos, topics
 from slosh_common.node_main import run_node
 from slosh_common.diagnostics import Diagnostics
+from slosh_common.node_clock import NodeClock
 from slosh_common.params import declare_all
 from slosh_common.stamps import to_seconds
 from slosh_controller.estimator import PARAMETERS, RUNTIME, InputChecks, SloshEstimator
@@ -58,7 +59,11 @@ class EstimatorNode(Node):
         self.last_reason = ''
         self.last_valid = False
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.clock = NodeClock(self)
         self.pub = qos.publisher(self, topics.SLOSH_ESTIMATE)
+        # one message, filled and published per wrench (publish serialises it at once)
+        self.out = SloshEstimate()
+        self.out.header.frame_id = topics.HEXAPOD_FRAME
         # the setpoint subscription first: when a setpoint and the wrench after it are both
         # waiting, the executor takes the setpoint first
         qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
@@ -73,7 +78,7 @@ class EstimatorNode(Node):
             f'{self.checks.max_age:g} s, frozen after {self.checks.frozen_samples} samples')
 
     def _now(self):
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self.clock.now()
 
     def _on_set_parameters(self, params):
         """The run-time parameters take effect at once (their ranges were checked already)."""
@@ -114,9 +119,8 @@ class EstimatorNode(Node):
         if not est.valid:
             c['invalid'] += 1
             self.last_reason = '; '.join(reasons) or 'invalid input'
-        out = SloshEstimate()
+        out = self.out
         out.header.stamp = msg.header.stamp
-        out.header.frame_id = topics.HEXAPOD_FRAME
         out.measured_force = est.measured_force
         out.rigid_force = est.rigid_force
         out.slosh_force = est.slosh_force

@@ -13,12 +13,14 @@ can be switched at run time.
 import math
 import time
 
+from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from slosh_msgs.msg import AccelerationCommand
 
 from slosh_common import qos, topics
 from slosh_common.node_main import run_node
 from slosh_common.diagnostics import Diagnostics
+from slosh_common.node_clock import NodeClock, set_stamp
 from slosh_common.params import declare_all
 from slosh_common.stamps import to_seconds
 from slosh_controller.loop_monitor import LoopMonitor
@@ -48,7 +50,14 @@ class StrokeLoopNode(Node):
         self.setpoint_rx = None
         self.last_command = 0.0
         self.counts = dict(setpoints=0, commands=0, bad_setpoints=0, wrong_frame=0, saturated=0)
+        self.clock = NodeClock(self)
+        # ``enabled``, the one run-time parameter, is kept here: set by the parameter service
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.pub = qos.publisher(self, topics.ACCELERATION_COMMAND)
+        # one command message, filled and published per command (publish serialises it at once)
+        self.cmd = AccelerationCommand()
+        self.cmd.header.frame_id = topics.HEXAPOD_FRAME
+        self.cmd.source = AccelerationCommand.SOURCE_STROKE_LOOP
         qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
         if self.publish_on == 'timer':
             self.create_timer(1.0 / self.rate, self._on_timer)
@@ -58,7 +67,13 @@ class StrokeLoopNode(Node):
                                f'zeta={self.loop.zeta:g}, limit={limit:g} m/s^2')
 
     def _now(self):
-        return self.get_clock().now().nanoseconds * 1e-9
+        return self.clock.now()
+
+    def _on_parameters_set(self, params):
+        """After the parameter service set parameters (checked, accepted): keep ``enabled``."""
+        for p in params:
+            if p.name == 'enabled':
+                self.enabled = p.value
 
     def _on_setpoint(self, msg):
         t_start = time.monotonic()
@@ -83,14 +98,15 @@ class StrokeLoopNode(Node):
             self._publish()
 
     def _publish(self, stamp=None):
-        enabled = self.get_parameter('enabled').value
+        enabled = self.enabled
         a = self.loop.command(self.position, self.velocity) if enabled else 0.0
         if enabled and self.loop.saturated:
             self.counts['saturated'] += 1
-        cmd = AccelerationCommand()
-        cmd.header.stamp = stamp if stamp is not None else self.get_clock().now().to_msg()
-        cmd.header.frame_id = topics.HEXAPOD_FRAME
-        cmd.source = AccelerationCommand.SOURCE_STROKE_LOOP
+        if stamp is None:                  # timer: the time of computation
+            stamp = Time()
+            set_stamp(stamp, self.clock.now_ns())
+        cmd = self.cmd
+        cmd.header.stamp = stamp
         cmd.acceleration = float(a)
         self.pub.publish(cmd)
         self.last_command = a
@@ -102,7 +118,7 @@ class StrokeLoopNode(Node):
         timing = self.monitor.snapshot(now)
         if age > self.setpoint_timeout:
             level, message = Diagnostics.WARN, 'no setpoints'
-        elif not self.get_parameter('enabled').value:
+        elif not self.enabled:
             level, message = Diagnostics.WARN, 'disabled'
         else:
             level, message = Diagnostics.OK, 'centring'
