@@ -488,8 +488,11 @@ def _traffic(census_data, name):
 def _shared_rate():
     import yaml
     from benchlib.graph import config_path
+    from slosh_common.params import CONTROL_RATE
     data = yaml.safe_load(config_path('slosh_bringup', 'bench.yaml').read_text())
-    return float(data['/**']['ros__parameters']['control_rate_hz'])
+    # the shared file holds only deviations from the nodes' defaults
+    shared = (data.get('/**') or {}).get('ros__parameters') or {}
+    return float(shared.get(CONTROL_RATE.name, CONTROL_RATE.default))
 
 
 def _pct(x):
