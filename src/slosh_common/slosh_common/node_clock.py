@@ -30,3 +30,10 @@ class NodeClock:
 def set_stamp(stamp, ns):
     """Set a builtin_interfaces/Time in place to ``ns`` (>= 0), as ``Time.to_msg()`` would."""
     stamp.sec, stamp.nanosec = divmod(ns, NS_PER_S)
+
+
+def time_msg(ns):
+    """A new builtin_interfaces/Time of ``ns`` (>= 0), as ``Time.to_msg()`` makes it."""
+    from builtin_interfaces.msg import Time
+    sec, nanosec = divmod(ns, NS_PER_S)
+    return Time(sec=sec, nanosec=nanosec)

@@ -8,8 +8,9 @@ def run_node(factory, args=None, start=None, close=None):
 
     The executor is rclpy's SingleThreadedExecutor. SLOSH_EXECUTOR=waitset selects
     slosh_common.executor.WaitSetExecutor (a third of the cost per message, docs/performance.md),
-    which is not the default: in simulated time it made the runs invalid (setpoints handled
-    after the wrench they precede, the controller faded out), which the stock executor does not.
+    which is not the default: in simulated time it makes a run invalid now and then (a setpoint
+    reaching the estimator after the wrench it precedes: the transport does not order two
+    senders' messages, and the stock executor's own slowness hides that).
     SLOSH_EXECUTOR=events: rclpy's EventsExecutor, for measuring only."""
     import gc
     import os

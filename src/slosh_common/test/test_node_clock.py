@@ -12,7 +12,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.time import Time  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
-from slosh_common.node_clock import NodeClock, set_stamp  # noqa: E402
+from slosh_common.node_clock import NodeClock, set_stamp, time_msg  # noqa: E402
 
 DEADLINE_S = 30.0   # only a hang fails
 
@@ -67,4 +67,4 @@ def test_sim_time_is_the_clock_topic(context):
 def test_set_stamp_matches_time_to_msg(ns):
     stamp = TimeMsg(sec=7, nanosec=7)
     set_stamp(stamp, ns)
-    assert stamp == Time(nanoseconds=ns).to_msg()
+    assert stamp == Time(nanoseconds=ns).to_msg() == time_msg(ns)

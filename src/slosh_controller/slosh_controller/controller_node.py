@@ -12,7 +12,6 @@ any more makes the controller fade out). /controller/status on every change and 
 import math
 import time
 
-from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from slosh_msgs.msg import AccelerationCommand, ControllerStatus
 from slosh_msgs.srv import Engage
@@ -20,7 +19,7 @@ from slosh_msgs.srv import Engage
 from slosh_common import qos, topics
 from slosh_common.node_main import run_node
 from slosh_common.diagnostics import Diagnostics
-from slosh_common.node_clock import NodeClock, set_stamp
+from slosh_common.node_clock import NodeClock, set_stamp, time_msg
 from slosh_common.params import declare_all
 from slosh_common.stamps import to_seconds
 from slosh_controller.controller_core import ARMED, ENGAGED, PARAMETERS, ControllerCore
@@ -108,8 +107,7 @@ class ControllerNode(Node):
         out, newest = result
         # no new sample behind this command: it carries the newest estimate's stamp (the rig's
         # latency meter does not count a repeated stamp)
-        stamp = Time()
-        set_stamp(stamp, self.clock.now_ns())
+        stamp = time_msg(self.clock.now_ns())
         if newest is not None:
             stamp.sec = int(newest)
             stamp.nanosec = int(round((newest - int(newest)) * 1e9)) % 1000000000

@@ -13,14 +13,13 @@ can be switched at run time.
 import math
 import time
 
-from builtin_interfaces.msg import Time
 from rclpy.node import Node
 from slosh_msgs.msg import AccelerationCommand
 
 from slosh_common import qos, topics
 from slosh_common.node_main import run_node
 from slosh_common.diagnostics import Diagnostics
-from slosh_common.node_clock import NodeClock, set_stamp
+from slosh_common.node_clock import NodeClock, time_msg
 from slosh_common.params import declare_all
 from slosh_common.stamps import to_seconds
 from slosh_controller.loop_monitor import LoopMonitor
@@ -103,8 +102,7 @@ class StrokeLoopNode(Node):
         if enabled and self.loop.saturated:
             self.counts['saturated'] += 1
         if stamp is None:                  # timer: the time of computation
-            stamp = Time()
-            set_stamp(stamp, self.clock.now_ns())
+            stamp = time_msg(self.clock.now_ns())
         cmd = self.cmd
         cmd.header.stamp = stamp
         cmd.acceleration = float(a)

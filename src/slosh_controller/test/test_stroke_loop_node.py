@@ -5,12 +5,12 @@ import time
 import pytest
 
 rclpy = pytest.importorskip('rclpy')
-from builtin_interfaces.msg import Time  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from slosh_msgs.msg import AccelerationCommand, HexapodSetpoint  # noqa: E402
 
 from slosh_common import qos, topics  # noqa: E402
+from slosh_common.stamps import to_time  # noqa: E402
 
 DEADLINE_S = 30.0   # only a hang fails
 OMEGA, ZETA = 2.0, 1.0
@@ -56,14 +56,14 @@ def test_command_law_and_enabled_at_run_time(graph):
     node, pub, got, executor = graph
     x, v = 0.01, 0.02
     # 1.0 s and 1.02 s are periods 200 and 204 at 200 Hz: on the every-4th grid
-    cmd = exchange(executor, pub, got, Time(sec=1), x, v)
+    cmd = exchange(executor, pub, got, to_time(1.0), x, v)
     assert cmd.acceleration == pytest.approx(-(OMEGA ** 2 * x + 2 * ZETA * OMEGA * v), rel=1e-12)
     assert cmd.header.frame_id == topics.HEXAPOD_FRAME
     result = node.set_parameters([Parameter('enabled', Parameter.Type.BOOL, False)])
     assert result[0].successful
-    cmd = exchange(executor, pub, got, Time(sec=1, nanosec=20_000_000), x, v)
+    cmd = exchange(executor, pub, got, to_time(1.02), x, v)
     assert cmd.acceleration == 0.0
     node.set_parameters([Parameter('enabled', Parameter.Type.BOOL, True)])
-    cmd = exchange(executor, pub, got, Time(sec=1, nanosec=40_000_000), -x, v)
+    cmd = exchange(executor, pub, got, to_time(1.04), -x, v)
     assert cmd.acceleration == pytest.approx(-(OMEGA ** 2 * -x + 2 * ZETA * OMEGA * v),
                                              rel=1e-12)
