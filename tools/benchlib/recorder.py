@@ -67,6 +67,7 @@ class Recorder(Node):
         self.counts[name] = 0
 
         add, counts, clock = self.writer.add_message, self.counts, time.time_ns
+        report = self._report_progress if name == topics.WRENCH.name else None
 
         def on_message(data):
             # raw=True: the serialized bytes as they arrived, never deserialised
@@ -74,16 +75,10 @@ class Recorder(Node):
             sequence = counts[name]
             add(channel, now, data, now, sequence)
             counts[name] = sequence + 1
-
-        if name == topics.WRENCH.name:
-            record = on_message
-
-            def on_message(data):      # noqa: F811 - the wrench's: record, then report
-                record(data)
-                self._report_progress(data)
+            if report is not None:      # the wrench: how far the recording has come
+                report(data)
 
         self.subs[name] = self.create_subscription(cls, name, on_message, profile, raw=True)
-
 
     def _report_progress(self, data):
         """The wrench's header stamp (CDR: 4-byte encapsulation whose second byte says the byte

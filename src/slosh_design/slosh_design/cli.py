@@ -150,12 +150,10 @@ def cmd_mu(args):
     cmd = f'design mu --case {args.case}' + ''.join(f' --weight {w}' for w in args.weight or ()) + \
         (f' --max-iter {args.max_iter}' if args.max_iter != 6 else '') + \
         (f' --higher-mode-zeta {args.higher_mode_zeta}' if args.higher_mode_zeta else '') + \
-        (f' --washout {args.washout}' if args.washout else '') + \
-        (f' --washout-order {args.washout_order}' if args.washout_order != 1 else '') + \
+        _washout_args(args) + \
         (f' --lead {args.lead} --lead-ratio {args.lead_ratio}' if args.lead else '') + \
         ''.join(f' --notch {n}' for n in args.notch or ()) + \
-        (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '') + \
-        (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else '')
+        _file_section_args(args)
     _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd},
                       schedule=_schedule(case, args.schedule_amplitude),
                       engage=_engage(args.engage_ramp))
@@ -166,6 +164,35 @@ def cmd_mu(args):
             print(f'figure {p}')
     print(f'RESULT mu_peak={d.mu_peak:.4f} order={d.order} seconds={seconds:.1f}')
     return 0
+
+
+def _add_washout_options(q, where):
+    q.add_argument('--washout', type=float, default=0.0, metavar='R',
+                   help=f'fixed washout s/(s + R omega0) {where} (zero DC gain; 0: none)')
+    q.add_argument('--washout-order', type=int, choices=(1, 2), default=1,
+                   help='order of the washout (2: no position offset from a switch-on)')
+
+
+def _add_file_section_options(q):
+    q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
+                   help='amplitude schedule: the linear law acts on at most the slosh force of '
+                   'A m of slosh (0: none; linear_controller)')
+    q.add_argument('--engage-ramp', type=float, default=0.0, metavar='S',
+                   help="the file's start: state tracking while disengaged, gain ramp of S s "
+                   "(0: the node's default, cold start)")
+
+
+def _washout_args(args):
+    """The washout options as the recorded design command spells them."""
+    return ((f' --washout {args.washout}' if args.washout else '')
+            + (f' --washout-order {args.washout_order}' if args.washout_order != 1 else ''))
+
+
+def _file_section_args(args):
+    """The schedule / engage options as the recorded design command spells them."""
+    return ((f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude
+             else '')
+            + (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else ''))
 
 
 def cmd_fixed(args):
@@ -199,10 +226,8 @@ def cmd_fixed(args):
         (f' --zeta-cl {args.zeta_cl}' if args.zeta_cl is not None else '') + \
         (' --no-higher-modes' if args.no_higher_modes else '') + \
         f' --starts {args.starts} --seed {args.seed} --initial-set {args.initial_set}' + \
-        (f' --washout {args.washout}' if args.washout else '') + \
-        (f' --washout-order {args.washout_order}' if args.washout_order != 1 else '') + \
-        (f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude else '') + \
-        (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else '')
+        _washout_args(args) + \
+        _file_section_args(args)
     _write_controller(name, 'fixed', case, res.K_shaped, design, out,
                       provenance={'command': command},
                       schedule=_schedule(case, args.schedule_amplitude),
@@ -563,21 +588,13 @@ def build_parser():
                    help='override a weight parameter of weights.py (repeatable)')
     q.add_argument('--higher-mode-zeta', type=float, default=None, metavar='Z',
                    help='put the slosh modes n >= 2 into the design model with damping ratio Z')
-    q.add_argument('--washout', type=float, default=0.0, metavar='R',
-                   help='fixed washout s/(s + R omega0) in series (zero DC gain; 0: none)')
-    q.add_argument('--washout-order', type=int, choices=(1, 2), default=1,
-                   help='order of the washout (2: no position offset from a switch-on)')
+    _add_washout_options(q, 'in series')
     q.add_argument('--lead', type=float, default=0.0, metavar='R',
                    help='fixed lead section centred at R omega0 in series (0: none)')
     q.add_argument('--lead-ratio', type=float, default=4.0, help='its pole/zero ratio')
     q.add_argument('--notch', action='append', metavar='R:ZZ:ZP',
                    help='fixed notch at R omega0 (zero / pole damping) in series (repeatable)')
-    q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
-                   help='amplitude schedule: the linear law acts on at most the slosh force of '
-                   'A m of slosh (0: none; linear_controller)')
-    q.add_argument('--engage-ramp', type=float, default=0.0, metavar='S',
-                   help="the file's start: state tracking while disengaged, gain ramp of S s "
-                   "(0: the node's default, cold start)")
+    _add_file_section_options(q)
     q.set_defaults(func=cmd_mu)
     q = sub.add_parser('fixed', help='fixed-structure robust tuning')
     q.add_argument('--case', default='600L')
@@ -592,17 +609,8 @@ def build_parser():
                    help='drop the constraint that the slosh modes n >= 2 keep decaying')
     q.add_argument('--initial-set', choices=('corners', 'nominal'), default='corners',
                    help='model set of the first round (default: nominal and box corners)')
-    q.add_argument('--washout', type=float, default=0.0, metavar='R',
-                   help='fixed washout s/(s + R omega0) in series with the structure (zero DC '
-                   'gain; 0: none)')
-    q.add_argument('--washout-order', type=int, choices=(1, 2), default=1,
-                   help='order of the washout (2: no position offset from a switch-on)')
-    q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
-                   help='amplitude schedule: the linear law acts on at most the slosh force of '
-                   'A m of slosh (0: none; linear_controller)')
-    q.add_argument('--engage-ramp', type=float, default=0.0, metavar='S',
-                   help="the file's start: state tracking while disengaged, gain ramp of S s "
-                   "(0: the node's default, cold start)")
+    _add_washout_options(q, 'in series with the structure')
+    _add_file_section_options(q)
     q.set_defaults(func=cmd_fixed)
     q = sub.add_parser('identify', help='identify m_r, k, m_s, c from a pulse record')
     q.add_argument('run', help='run directory (with an MCAP file), .mcap or .csv')
