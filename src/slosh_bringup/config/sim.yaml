@@ -9,6 +9,7 @@ command_bridge:
 slosh_estimator:
   ros__parameters:
     setpoint_timeout_s: 0.25    # s without a setpoint -> estimate invalid
+    answer_order: true          # lockstep: a wrench waits for the setpoint that precedes it
 slosh_controller:
   ros__parameters:
     estimate_timeout_s: 0.25    # s, watchdog on the estimate stream while active

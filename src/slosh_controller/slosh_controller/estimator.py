@@ -174,6 +174,10 @@ PARAMETERS = table(
               '(empty = any)', read_only=True),
     ParamSpec('setpoint_frame_id', topics.HEXAPOD_FRAME, 'expected frame_id of the setpoint '
               '(empty = any)', read_only=True),
+    ParamSpec('answer_order', False, 'hold a wrench that arrives before the setpoint answering '
+              'the wrench before it, until that setpoint or the next wrench (lockstep simulation '
+              'only: on the rig a setpoint that comes later did not act on the samples)',
+              read_only=True),
     ParamSpec('deadline_s', 0.0, 's after its sample time by which an estimate must be out '
               '(later: a deadline miss, counted; 0 = one period)', 0.0, 1.0, read_only=True),
     ParamSpec('diagnostics_period', 1.0, 's between /diagnostics messages', 0.05, 60.0,
@@ -297,6 +301,67 @@ class InputChecks:
         self.counts['implausible'] += 1
         return (f'|slosh force| {abs(slosh_force):.0f} N above {self.slosh_limit:.0f} N '
                 '(actuation model and rig disagree?)')
+
+
+class AnswerOrder:
+    """Puts a wrench after the setpoint that causally precedes it, when the graph runs in lockstep.
+
+    In simulated time the rig samples the block ending at ``w`` only after the setpoint answering
+    the wrench before it (``source_sample_time`` = that wrench's stamp) reached the rig, and the
+    bridge publishes that setpoint before it sends it: the setpoint exists before wrench ``w``
+    does. Over UDP two senders' messages still reach the estimator in either order, so a wrench
+    may arrive first. ``wrench`` then holds it, and ``setpoint`` releases it when the answer
+    comes. Only while the chain answers (the answer to the wrench before the previous one was
+    seen) is a wrench held: a graph that is starting, or a rig that runs on without answers,
+    loses no time. A wrench whose answer never comes is released by the next wrench (in arrival
+    order, so nothing is lost and nothing waits on a clock). Stamps in s, one clock; ``item`` is
+    whatever the caller processes (the message).
+    """
+
+    def __init__(self, dt):
+        if not (_finite(dt) and dt > 0):
+            raise EstimatorError(f'dt must be positive and finite, got {dt!r}')
+        self.tolerance = 0.5 * float(dt)
+        self.answered = -math.inf        # newest source_sample_time seen
+        self.previous = None             # stamp of the newest wrench let through or held
+        self.before_previous = None      # stamp of the wrench before that
+        self.held = None                 # (item, the stamp whose answer it waits for)
+        self.counts = dict(held=0, released_by_setpoint=0, released_by_wrench=0)
+
+    def _answered(self, stamp):
+        return stamp is None or self.answered >= stamp - self.tolerance
+
+    def setpoint(self, source_sample_time):
+        """A setpoint answering the wrench stamped ``source_sample_time`` arrived (process it
+        first); returns the held wrench it releases, or None."""
+        if _finite(source_sample_time):
+            self.answered = max(self.answered, float(source_sample_time))
+        if self.held is not None and self._answered(self.held[1]):
+            item, self.held = self.held[0], None
+            self.counts['released_by_setpoint'] += 1
+            return item
+        return None
+
+    def wrench(self, item, stamp):
+        """A wrench stamped ``stamp`` arrived; returns the wrenches to process now, in order
+        (a released older one first, then this one unless it is held)."""
+        out = []
+        if self.held is not None:
+            out.append(self.held[0])
+            self.held = None
+            self.counts['released_by_wrench'] += 1
+        if not _finite(stamp) or (self.previous is not None and stamp <= self.previous):
+            out.append(item)                # a duplicate or older one: the checks drop it
+            return out
+        wait_for = self.previous
+        locked = self.before_previous is not None and self._answered(self.before_previous)
+        self.before_previous, self.previous = self.previous, stamp
+        if locked and not self._answered(wait_for):
+            self.held = (item, wait_for)
+            self.counts['held'] += 1
+        else:
+            out.append(item)
+        return out
 
 
 def _zoh(a, b, c, h):

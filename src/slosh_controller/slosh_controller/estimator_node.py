@@ -25,7 +25,8 @@ from slosh_common.diagnostics import Diagnostics
 from slosh_common.node_clock import NodeClock
 from slosh_common.params import declare_all
 from slosh_common.stamps import to_seconds
-from slosh_controller.estimator import PARAMETERS, RUNTIME, InputChecks, SloshEstimator
+from slosh_controller.estimator import (PARAMETERS, RUNTIME, AnswerOrder, InputChecks,
+                                        SloshEstimator)
 from slosh_controller.loop_monitor import LoopMonitor
 from slosh_model.plant_case import load_case
 
@@ -54,6 +55,7 @@ class EstimatorNode(Node):
             frozen_samples=p['frozen_samples'], setpoint_timeout=p['setpoint_timeout_s'],
             slosh_limit=slosh_limit, wrench_frame=p['wrench_frame_id'],
             setpoint_frame=p['setpoint_frame_id'])
+        self.order = AnswerOrder(self.dt) if p['answer_order'] else None
         self.monitor = LoopMonitor(self.dt, p['deadline_s'] or None)
         self.counts = dict(published=0, invalid=0)
         self.last_reason = ''
@@ -94,8 +96,19 @@ class EstimatorNode(Node):
     def _on_setpoint(self, msg):
         self.checks.setpoint(msg.acceleration, msg.header.frame_id, self._now(),
                              to_seconds(msg.header.stamp))
+        if self.order is not None:
+            released = self.order.setpoint(to_seconds(msg.source_sample_time))
+            if released is not None:
+                self._estimate(released)
 
     def _on_wrench(self, msg):
+        if self.order is None:
+            self._estimate(msg)
+            return
+        for wrench in self.order.wrench(msg, to_seconds(msg.header.stamp)):
+            self._estimate(wrench)
+
+    def _estimate(self, msg):
         t_start = time.monotonic()
         c = self.counts
         stamp = to_seconds(msg.header.stamp)
@@ -132,6 +145,8 @@ class EstimatorNode(Node):
 
     def _publish_diagnostics(self):
         c = dict(self.checks.counts, **self.counts)
+        if self.order is not None:
+            c.update({f'answer_order_{k}': v for k, v in self.order.counts.items()})
         checks = self.checks
         now = self._now()
         setpoint_age = (now - checks.setpoint_rx) if checks.setpoint_rx is not None else math.inf

@@ -232,3 +232,77 @@ def test_estimator_table_runtime_parameters():
     from slosh_controller.estimator import PARAMETERS, RUNTIME
     assert sorted(RUNTIME) == ['force_limit', 'frozen_samples', 'max_age_s', 'setpoint_timeout_s']
     assert {p.name for p in PARAMETERS} >= {'control_rate_hz', 'case', 'm_r', 'delay_s'}
+
+
+# --- AnswerOrder: the causal order of setpoints and wrenches in lockstep ---------------------
+DT = 0.005
+
+
+def lockstep_arrivals(n, swapped):
+    """The lockstep's causal chain: wrench k (stamp k dt), then the setpoint answering it
+    (source_sample_time k dt), then wrench k + 1. For the indices in ``swapped`` the transport
+    delivers wrench k + 1 before the answer to k."""
+    events = [('w', 0)]
+    for k in range(n - 1):
+        if k in swapped:
+            events += [('w', k + 1), ('s', k)]
+        else:
+            events += [('s', k), ('w', k + 1)]
+    return events
+
+
+def replay(order, events):
+    """What the estimator processes, in order: ('s', k) as it arrives (setpoints are never held),
+    ('w', k) as AnswerOrder lets it through."""
+    done = []
+    for kind, k in events:
+        if kind == 's':
+            done.append(('s', k))
+            released = order.setpoint(k * DT)
+            if released is not None:
+                done.append(('w', released))
+        else:
+            done += [('w', item) for item in order.wrench(k, k * DT)]
+    return done
+
+
+def test_answer_order_restores_the_causal_order_when_the_transport_swaps_it():
+    from slosh_controller.estimator import AnswerOrder
+    causal = lockstep_arrivals(40, swapped=set())
+    order = AnswerOrder(DT)
+    assert replay(order, lockstep_arrivals(40, swapped={3, 4, 17, 38})) == causal
+    assert order.counts == dict(held=4, released_by_setpoint=4, released_by_wrench=0)
+
+
+def test_answer_order_holds_nothing_while_the_chain_does_not_answer():
+    """A starting graph (no setpoints yet, or setpoints answering an old wrench): every wrench
+    goes through as it arrives."""
+    from slosh_controller.estimator import AnswerOrder
+    order = AnswerOrder(DT)
+    events = [('w', k) for k in range(10)] + [('s', 2)] + [('w', k) for k in range(10, 14)]
+    assert replay(order, events) == events
+    assert order.counts['held'] == 0
+
+
+def test_answer_order_releases_a_wrench_whose_answer_never_comes_at_the_next_wrench():
+    """The chain answers up to wrench 4, then stops (the rig ran on without it): wrench 6 is
+    held for the answer to 5, and wrench 7 releases it before itself; nothing is lost and the
+    arrival order of the wrenches is kept."""
+    from slosh_controller.estimator import AnswerOrder
+    order = AnswerOrder(DT)
+    events = lockstep_arrivals(6, swapped=set()) + [('w', 6), ('w', 7), ('w', 8)]
+    done = replay(order, events)
+    assert [e for e in done if e[0] == 'w'] == [('w', k) for k in range(9)]
+    assert order.counts['released_by_wrench'] == 1
+    assert order.held is None          # 8 is not held: the chain no longer answers
+
+
+def test_answer_order_passes_duplicates_and_bad_stamps_through():
+    from slosh_controller.estimator import AnswerOrder
+    order = AnswerOrder(DT)
+    assert order.wrench('a', 1.0) == ['a']
+    assert order.wrench('dup', 1.0) == ['dup']
+    assert order.wrench('nan', math.nan) == ['nan']
+    assert order.setpoint(math.nan) is None
+    with pytest.raises(EstimatorError, match='dt'):
+        AnswerOrder(0.0)
