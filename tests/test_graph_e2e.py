@@ -1,7 +1,8 @@
-"""End to end: the whole graph as separate processes with the rig simulator, the standard
-scenario, evaluated from its recording. The damping must be the controller's (the slosh barely
-decays while the liquid moves freely), and no setpoint may leave the bridge's limits, as seen
-both in the recording and by the rig simulator, which checks every setpoint it receives.
+"""End to end: the whole graph as separate processes (once more composed) with the rig
+simulator, the standard scenario, evaluated from its recording. The damping must be the
+controller's (the slosh barely decays while the liquid moves freely), and no setpoint may leave
+the bridge's limits, as seen both in the recording and by the rig simulator, which checks every
+setpoint it receives.
 
 In simulated time (the rig in lockstep with the graph) the run is the same on any host, so the
 performance checks hold without exceptions; the run must also be valid (no lockstep time-out,
@@ -18,10 +19,10 @@ pytestmark = pytest.mark.e2e
 PERIOD_S = 1.41           # Dodge, 600 l
 
 
-def _run(tmp_path_factory, clock):
+def _run(tmp_path_factory, clock, composed=False):
     run_dir = tmp_path_factory.mktemp(f'e2e_standard_{clock}')
     mcap = run_experiment(run_dir, case='600L', scenario='standard', seed=3, quiet=True,
-                          clock=clock)
+                          clock=clock, composed=composed)
     s = evaluate.series(evaluate.read_run(mcap))
     m = evaluate.metrics(s, bridge_limits())
     m['valid'], m['reasons'] = evaluate.validity(m, s, rig_summary(run_dir))
@@ -50,9 +51,12 @@ def test_simulated_time_run_is_valid(sim_run):
     assert sim_run['valid'], sim_run['reasons']
 
 
-def test_the_same_run_again_gives_the_same_figures_and_the_same_truth(sim_run, tmp_path_factory):
-    """Simulated time: a run is a function of its inputs, not of the host's scheduling."""
-    again = _run(tmp_path_factory, 'sim')
+def test_the_same_run_composed_gives_the_same_figures_and_the_same_truth(sim_run,
+                                                                         tmp_path_factory):
+    """Simulated time: a run is a function of its inputs, not of the host's scheduling - nor of
+    how the nodes are put into processes: again with the runtime nodes in one node container
+    (graph.yaml's process group, one executor), bit for bit the same."""
+    again = _run(tmp_path_factory, 'sim', composed=True)
     assert again['valid'], again['reasons']
     ma, ta = compare.figures(sim_run['run_dir'])
     mb, tb = compare.figures(again['run_dir'])

@@ -42,7 +42,8 @@ def cmd_demo(args):
         extra = {'rig_sim': {'truth_plant': args.plant}}
     mcap_path = run_experiment(run_dir, case=args.case, scenario=args.scenario,
                                controller=args.controller, seed=args.seed, fluid=args.fluid,
-                               rate=args.rate, clock=args.clock, extra_overrides=extra)
+                               rate=args.rate, clock=args.clock, extra_overrides=extra,
+                               composed=args.compose)
     s = evaluate.series(evaluate.read_run(mcap_path))
     m = evaluate.metrics(s, bridge_limits())
     rig = rig_summary(run_dir)
@@ -131,7 +132,8 @@ def cmd_up(args):
     domain = benv.pick_domain_id()
     group = ProcessGroup(domain, UP_STATE.parent / 'logs')
     specs = node_specs(use_sim=True, experiment=False, overrides=merge_overrides(graph_overrides(
-        args.case, args.controller, args.seed, args.fluid, args.rate), wire_overrides()))
+        args.case, args.controller, args.seed, args.fluid, args.rate), wire_overrides()),
+        composed=args.compose)
     group.start_nodes(specs)
     UP_STATE.write_text(json.dumps({'domain_id': domain, 'pids': group.pids()}, indent=2))
     print(f'graph up in ROS_DOMAIN_ID={domain}: {", ".join(group.pids())}')
@@ -260,6 +262,11 @@ def main(argv=None):
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest='command', required=True)
 
+    def compose_option(q):
+        q.add_argument('--compose', action='store_true',
+                       help="run each of graph.yaml's process_groups as one process (one "
+                            'executor; less CPU, no process isolation)')
+
     def graph_options(q):
         q.add_argument('--case', default='600L', help='plant case (default 600L)')
         q.add_argument('--controller', default=None,
@@ -269,6 +276,7 @@ def main(argv=None):
         q.add_argument('--seed', type=int, default=1, help='seed of the simulated noise')
         q.add_argument('--rate', type=float, default=None,
                        help='control rate in Hz (default: bench.yaml)')
+        compose_option(q)
 
     q = sub.add_parser('demo', help='the standard scenario through the whole graph')
     graph_options(q)
@@ -317,6 +325,7 @@ def main(argv=None):
     q = sub.add_parser('latency', help='loop latency against a bare relay chain')
     q.add_argument('--seconds', type=float, default=30.0, help='s per rate (default 30)')
     q.add_argument('--rates', default='200,500', help='control rates in Hz (default 200,500)')
+    compose_option(q)
     q.set_defaults(func=cmd_latency)
 
     q = sub.add_parser('cpu', help='CPU of each node against a bare relay twin with its traffic')
@@ -328,6 +337,7 @@ def main(argv=None):
     q.add_argument('--controller', default=None, help='controller file (default: the case\'s)')
     q.add_argument('--executor', choices=('waitset', 'stock', 'events'), default=None,
                    help='executor of the graph\'s nodes (SLOSH_EXECUTOR; default: node_main\'s)')
+    compose_option(q)
     q.add_argument('--executors', action='store_true',
                    help='instead: one relay hop through run_node with each executor')
     q.add_argument('--record', action='store_true',

@@ -23,6 +23,6 @@ setup(
                  'bench nodes'),
     license='Apache-2.0',
     entry_points={
-        'console_scripts': [],
+        'console_scripts': ['node_container = slosh_common.container:main'],
     },
 )

@@ -416,7 +416,8 @@ def main(args):
         print_executors(compare_executors(rate, args.seconds), rate, args.seconds)
         return 0
     from benchlib import env as benv
-    from benchlib.graph import ProcessGroup, merge_overrides, node_specs, wire_overrides
+    from benchlib.graph import (ProcessGroup, merge_overrides, node_names, node_specs,
+                                wire_overrides)
     from benchlib.runs import graph_overrides
     rate = float(args.rate) if args.rate else None
     (benv.ROOT / 'runs').mkdir(exist_ok=True)
@@ -424,8 +425,10 @@ def main(args):
                                  dir=str(benv.ROOT / 'runs')))
     overrides = merge_overrides(graph_overrides(args.case, args.controller, rate=rate),
                                 wire_overrides())
-    specs = node_specs(use_sim=True, experiment=False, overrides=overrides)
-    names = [s.name for s in specs]
+    specs = node_specs(use_sim=True, experiment=False, overrides=overrides,
+                       composed=args.compose)
+    names = node_names(specs)                     # nodes: census, twins
+    groups = {s.name: node_names([s]) for s in specs}   # process -> its nodes
     extra = {'SLOSH_EXECUTOR': args.executor} if args.executor else None
     with ProcessGroup(benv.pick_domain_id(), work / 'graph', extra) as group:
         group.start_nodes(specs)
@@ -433,7 +436,7 @@ def main(args):
         time.sleep(WARMUP_S)
         graph = _run_census(group, work / 'graph_census.json', names)
         time.sleep(1.0)
-        pids = {n: group.procs[n].pid for n in names}
+        pids = {n: group.procs[n].pid for n in groups}
         graph_threads, twin_threads = {}, {}
         graph_cpu, graph_steal = measure(pids, args.seconds, graph_threads)
         recording = (record(group, pids, args.seconds, work,
@@ -457,9 +460,15 @@ def main(args):
         dead = group.dead()
         if dead:
             raise RuntimeError(f'twin(s) exited during the run: {dead}; logs in {work}')
-    msgs = {n: _traffic(graph, n) for n in names}
-    msgs_twin = {n: _traffic(twins, TWIN_PREFIX + n) for n in names}
+    # per process of the graph: a container against the sum of its nodes' twins
+    msgs = {p: sum(_traffic(graph, n) for n in members) for p, members in groups.items()}
+    msgs_twin = {p: sum(_traffic(twins, TWIN_PREFIX + n) for n in members)
+                 for p, members in groups.items()}
+    twin_cpu = {p: sum(twin_cpu[n] for n in members) for p, members in groups.items()}
+    twin_threads = {p: {k: sum(twin_threads.get(n, {}).get(k, 0.0) for n in members)
+                        for k in ('main', 'dds', 'other')} for p, members in groups.items()}
     report = dict(rate_hz=rate, graph_threads=graph_threads, relay_threads=twin_threads,
+                  groups=groups,
                   graph_msgs=msgs, relay_msgs=msgs_twin, seconds=args.seconds,
                   executor=args.executor or 'default', graph_cpu=graph_cpu, relay_cpu=twin_cpu,
                   graph_steal=graph_steal, relay_steal=twin_steal,
@@ -499,6 +508,11 @@ def _pct(x):
     return 'n/a' if x is None else f'{100 * x:.0f} %'
 
 
+def _runtime(process, r):
+    """Whether a process of the report hosts runtime nodes only (a container: all of them)."""
+    return all(n in RUNTIME_NODES for n in r.get('groups', {}).get(process, [process]))
+
+
 def print_report(r):
     print(f'CPU at {r["rate_hz"]:.0f} Hz over {r["seconds"]:.0f} s, armed, not engaged, node '
           f'executor {r.get("executor", "default")} '
@@ -509,12 +523,14 @@ def print_report(r):
     total_g = total_r = 0.0
     for n, g in r['graph_cpu'].items():
         b = r['relay_cpu'][n]
-        tag = '   (simulator, not in the total)' if n not in RUNTIME_NODES else ''
+        tag = '   (simulator, not in the total)' if not _runtime(n, r) else ''
+        if len(r.get('groups', {}).get(n, [n])) > 1:
+            tag = f'   (one process: {", ".join(r["groups"][n])}; against their twins)'
         mg, mb = r['graph_msgs'][n], r['relay_msgs'][n]
         per = lambda cpu, m: 1e4 * cpu / m if m > 0 else float('nan')   # noqa: E731
         print(f'{n:<18}{g:>9.1f}{b:>15.1f}{g / b if b > 0 else float("inf"):>8.2f}'
               f'{mg:>9.0f}{mb:>14.0f}{per(g, mg):>8.0f}{per(b, mb):>14.0f}{tag}')
-        if n in RUNTIME_NODES:
+        if _runtime(n, r):
             total_g += g
             total_r += b
     print(f'{"runtime nodes":<18}{total_g:>9.1f}{total_r:>15.1f}{total_g / total_r:>8.2f}')
@@ -538,7 +554,7 @@ def print_report(r):
     rec = r.get('recording') or {}
     msgs = sum(r['graph_topic_rates'].values())
     for variant, v in rec.items():
-        others = sum(x for n, x in v['cpu'].items() if n in RUNTIME_NODES)
+        others = sum(x for n, x in v['cpu'].items() if n != 'recorder' and _runtime(n, r))
         th, c = v.get('threads', {}), v['cpu']['recorder']
         print(f'recorder ({variant}: {" ".join(RECORDER_VARIANTS.get(variant, []))}), every topic '
               f'to MCAP: {c:.1f} % of one core ({1e4 * c / msgs:.0f} us/msg at {msgs:.0f} msgs/s; '

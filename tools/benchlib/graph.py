@@ -50,12 +50,64 @@ class NodeSpec:
         for p in self.param_files:
             cmd += ['--params-file', str(p)]
         if self.overrides:
-            if override_dir is None:
-                raise ValueError('overrides need a directory for their params file')
-            path = Path(override_dir) / f'{self.name}.overrides.yaml'
-            path.write_text(yaml.safe_dump({self.name: {'ros__parameters': self.overrides}}))
-            cmd += ['--params-file', str(path)]
+            cmd += ['--params-file', str(self.overrides_file(override_dir))]
         return cmd
+
+    def overrides_file(self, override_dir):
+        """Writes the overrides as a params file keyed by the node's name; returns its path."""
+        if override_dir is None:
+            raise ValueError('overrides need a directory for their params file')
+        path = Path(override_dir) / f'{self.name}.overrides.yaml'
+        path.write_text(yaml.safe_dump({self.name: {'ros__parameters': self.overrides}}))
+        return path
+
+
+@dataclass
+class ContainerSpec:
+    """A process group of graph.yaml (``process_groups``) run as one slosh_common node_container:
+    its member nodes in one process and one executor."""
+    name: str
+    members: list                 # NodeSpec
+
+    def command(self, override_dir=None):
+        """The container's command line. The members' files keep each node's order: the shared
+        file, the nodes' own files (keyed by node name), the simulation or rig file, overrides."""
+        remapped = [m.name for m in self.members if m.remaps]
+        if remapped:
+            raise ValueError(f'process group {self.name}: {", ".join(remapped)} remap topics, '
+                             'which a container would apply to all its nodes; run them alone')
+        exe = INSTALL / 'slosh_common' / 'lib' / 'slosh_common' / 'node_container'
+        cmd = [str(exe)] + [f'{m.package}/{m.executable}:{m.name}' for m in self.members]
+        files = []
+        for stage in range(3):      # shared | own | simulation or rig, as NodeSpec loads them
+            for m in self.members:
+                path = m.param_files[min(stage, len(m.param_files) - 1)]
+                if path not in files:
+                    files.append(path)
+        cmd.append('--ros-args')
+        for path in files:
+            cmd += ['--params-file', str(path)]
+        for m in self.members:
+            if m.overrides:
+                cmd += ['--params-file', str(m.overrides_file(override_dir))]
+        return cmd
+
+
+def compose(specs, groups):
+    """``specs`` with the members of each process group replaced by one ContainerSpec (at the
+    place of its first member); ``groups``: {group name: [node names]}."""
+    member_of = {n: g for g, names in (groups or {}).items() for n in names}
+    out, containers = [], {}
+    for spec in specs:
+        group = member_of.get(spec.name)
+        if group is None:
+            out.append(spec)
+        elif group in containers:
+            containers[group].members.append(spec)
+        else:
+            containers[group] = ContainerSpec(group, [spec])
+            out.append(containers[group])
+    return out
 
 
 def free_udp_ports(count):
@@ -91,9 +143,11 @@ def merge_overrides(*dicts):
     return out
 
 
-def node_specs(use_sim=True, experiment=True, overrides=None, only=None, remaps=None):
+def node_specs(use_sim=True, experiment=True, overrides=None, only=None, remaps=None,
+               composed=False):
     """The graph's nodes with their parameter files; overrides: {node name or '*': {param: value}},
-    remaps: {node name: {topic: new topic}}."""
+    remaps: {node name: {topic: new topic}}. ``composed``: the nodes of each of graph.yaml's
+    ``process_groups`` as one ContainerSpec (one process) instead of one process each."""
     remaps = remaps or {}
     graph = load_graph()
     overrides = overrides or {}
@@ -113,7 +167,12 @@ def node_specs(use_sim=True, experiment=True, overrides=None, only=None, remaps=
         params.update(overrides.get(spec['name'], {}))
         specs.append(NodeSpec(spec['name'], spec['package'], spec['executable'], files, params,
                               dict(remaps.get(spec['name'], {}))))
-    return specs
+    return compose(specs, graph.get('process_groups')) if composed else specs
+
+
+def node_names(specs):
+    """The node names of process specs (a container's members in its place)."""
+    return [m.name for s in specs for m in getattr(s, 'members', [s])]
 
 
 class ProcessGroup:

@@ -30,11 +30,21 @@ def _load_latencies(path):
     return data[int(len(data) * 0.1):]
 
 
-def graph_latency(rate, seconds, work):
+def _answer_rate(path):
+    """Answered samples per second in the rig's log ((time, latency) pairs): the setpoints that
+    came back with a new sample time, after the warm-up; None for a log without times."""
+    data = json.loads(Path(path).read_text())
+    if not data or not isinstance(data[0], (list, tuple)):
+        return None
+    t = [row[0] for row in data if row[0] - data[0][0] >= WARMUP_S]
+    return (len(t) - 1) / (t[-1] - t[0]) if len(t) > 1 and t[-1] > t[0] else None
+
+
+def graph_latency(rate, seconds, work, composed=False):
     log = work / f'graph_{int(rate)}.json'
     overrides = merge_overrides({'*': {'control_rate_hz': float(rate)},
                                  'rig_sim': {'latency_log': str(log)}}, wire_overrides())
-    specs = node_specs(use_sim=True, experiment=False, overrides=overrides)
+    specs = node_specs(use_sim=True, experiment=False, overrides=overrides, composed=composed)
     with ProcessGroup(benv.pick_domain_id(), work / f'logs_{int(rate)}') as group:
         group.start_nodes(specs)
         # the drivers are managed nodes (autostart false): no setpoint reaches the rig until armed
@@ -54,7 +64,7 @@ def graph_latency(rate, seconds, work):
     if not latencies:
         raise RuntimeError(f'rig_sim logged no loop latency at {rate:.0f} Hz (no setpoint came '
                            f'back); see {work}')
-    return _stats(latencies)
+    return dict(_stats(latencies), rate_hz=_answer_rate(log))
 
 
 def relay_latency(rate, seconds, work):
@@ -78,15 +88,20 @@ def main(args):
                                  if (benv.ROOT / 'runs').exists() else None))
     rows = []
     for rate in rates:
-        g = graph_latency(rate, args.seconds, work)
+        g = graph_latency(rate, args.seconds, work, args.compose)
         b = relay_latency(rate, args.seconds, work)
         rows.append((rate, g, b))
+        kept = (f', {g["rate_hz"]:.1f} setpoints/s answered' if g.get('rate_hz') else '')
         print(f'{rate:>6.0f} Hz  graph  p50 {g["p50_ms"]:6.2f}  p99 {g["p99_ms"]:6.2f}  '
-              f'max {g["max_ms"]:6.2f} ms  (n={g["n"]})', flush=True)
+              f'max {g["max_ms"]:6.2f} ms  (n={g["n"]}{kept}; '
+              f'{"composed" if args.compose else "a process per node"})', flush=True)
         print(f'{"":>9} relay  p50 {b["p50_ms"]:6.2f}  p99 {b["p99_ms"]:6.2f}  '
               f'max {b["max_ms"]:6.2f} ms  (n={b["n"]}, {LOOP_HOPS} hops)', flush=True)
     worst_g = max(r[1]['p99_ms'] for r in rows)
     worst_b = max(r[2]['p99_ms'] for r in rows)
+    per_rate = ' '.join(
+        f'ratio_{r:.0f}={g["p99_ms"] / b["p99_ms"]:.2f} answered_{r:.0f}_hz='
+        + (f'{g["rate_hz"]:.1f}' if g.get('rate_hz') else 'unknown') for r, g, b in rows)
     print(f'RESULT latency_p99_ms={worst_g:.2f} baseline_p99_ms={worst_b:.2f} '
-          f'ratio={worst_g / worst_b:.2f}')
+          f'ratio={worst_g / worst_b:.2f} {per_rate}')
     return 0

@@ -12,12 +12,12 @@ import time
 
 from mcap.writer import CompressionType, Writer
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 
-from slosh_common.executor import WaitSetExecutor
+from slosh_common.node_main import make_executor
 from slosh_common.msgdefs import definition
 from slosh_common import qos, topics
 
@@ -105,9 +105,7 @@ def main(argv=None):
         writer = Writer(f, compression=CompressionType.ZSTD)
         writer.start(profile='ros2', library='slosh-bench recorder')
         node = Recorder(writer)
-        # rclpy's executor, as the nodes; SLOSH_EXECUTOR=waitset: the cheaper one
-        executor = (WaitSetExecutor() if os.environ.get('SLOSH_EXECUTOR') == 'waitset'
-                    else SingleThreadedExecutor())
+        executor = make_executor()     # the nodes' (SLOSH_EXECUTOR=stock: rclpy's)
         executor.add_node(node)
         if os.environ.get('SLOSH_GC_FREEZE', '1') != '0':
             gc.collect()

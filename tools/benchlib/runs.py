@@ -99,8 +99,9 @@ def rig_summary(run_dir):
 
 
 def run_experiment(run_dir, case='600L', scenario='standard', controller=None, seed=1, fluid=None,
-                   rate=None, quiet=False, extra_overrides=None, clock='sim'):
-    """Run the scenario (``clock`` 'sim': simulated time, lockstep; 'wall': real time); returns
+                   rate=None, quiet=False, extra_overrides=None, clock='sim', composed=False):
+    """Run the scenario (``clock`` 'sim': simulated time, lockstep; 'wall': real time;
+    ``composed``: graph.yaml's process groups as one process each); returns
     the path of the MCAP recording. Raises RuntimeError naming what went wrong (a node that
     died, a sequencer that failed, a time-out)."""
     from slosh_model.scenario import load_scenario
@@ -118,7 +119,7 @@ def run_experiment(run_dir, case='600L', scenario='standard', controller=None, s
                                                 run_dir.name), wire_overrides(),
                                 sim_time_overrides(run_dir) if clock == 'sim' else None,
                                 extra_overrides)
-    specs = node_specs(use_sim=True, experiment=True, overrides=overrides)
+    specs = node_specs(use_sim=True, experiment=True, overrides=overrides, composed=composed)
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     logs = run_dir / 'logs'
     with CpuSteal() as steal, ProcessGroup(domain, logs, cfd_environment(

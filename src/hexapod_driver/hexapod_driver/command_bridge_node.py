@@ -44,7 +44,7 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from slosh_msgs.msg import HexapodFeedback, HexapodSetpoint, HexapodState
 
 from slosh_common import qos, topics
-from slosh_common.node_main import run_node
+from slosh_common.node_main import Hosted, run_nodes
 from hexapod_driver import wire
 from hexapod_driver.bridge_core import (STATE_ARMED, STATE_EMERGENCY_STOP, STATE_HOLDING,
                                         STATE_NAMES, STATE_WAITING_FOR_RIG, BridgeCore,
@@ -65,8 +65,8 @@ _LIFECYCLE_LABELS = {LifecycleStateMsg.PRIMARY_STATE_UNCONFIGURED: 'unconfigured
 
 
 class CommandBridgeNode(LifecycleNode):
-    def __init__(self):
-        super().__init__('command_bridge')
+    def __init__(self, **node_options):
+        super().__init__('command_bridge', **node_options)
         p = declare_all(self, PARAMETERS)
         self.control_rate = p['control_rate_hz']
         self.autostart = p['autostart']
@@ -568,10 +568,12 @@ class CommandBridgeNode(LifecycleNode):
         self._close_sockets()
 
 
+HOSTED = Hosted(CommandBridgeNode, start=lambda n: n.start_autostart() if n.autostart else None,
+                close=lambda n: n.close())
+
+
 def main(args=None):
-    run_node(CommandBridgeNode, args,
-                      start=lambda n: n.start_autostart() if n.autostart else None,
-                      close=lambda n: n.close())
+    run_nodes([HOSTED], args)
 
 
 if __name__ == '__main__':

@@ -22,11 +22,12 @@ import threading
 import time
 
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.task import Future
 from geometry_msgs.msg import WrenchStamped
 from slosh_msgs.msg import LoadCellSample
 
 from slosh_common import qos, topics
-from slosh_common.node_main import run_node
+from slosh_common.node_main import Hosted, run_nodes
 from hexapod_driver.load_cell_pipeline import (PARAMETERS, LoadCellPipeline, block_size_for,
                                                tare_wrench_text)
 from hexapod_driver.load_cells import LoadCellGeometry
@@ -41,8 +42,8 @@ TARE_STREAM_WAIT_S = 10.0   # s of process time a tare waits for a load-cell str
 
 
 class ForceSensorNode(LifecycleNode):
-    def __init__(self):
-        super().__init__('force_sensor')
+    def __init__(self, **node_options):
+        super().__init__('force_sensor', **node_options)
         p = declare_all(self, PARAMETERS)
         self.control_rate = p['control_rate_hz']
         self.autostart = p['autostart']
@@ -185,7 +186,10 @@ class ForceSensorNode(LifecycleNode):
             self.cells_pub.publish(cells)
 
     # ---- tare -----------------------------------------------------------------------------
-    def _on_tare(self, request, response):
+    async def _on_tare(self, request, response):
+        """Averages the next samples (the receive thread feeds them). A coroutine: it waits for
+        them in a thread of its own, so the executor - in a node container every node's - runs
+        on meanwhile instead of standing for the tare's half second."""
         n = int(self.get_parameter('tare_samples').value)
         if self.sock is None:
             response.success = False
@@ -193,7 +197,11 @@ class ForceSensorNode(LifecycleNode):
             self.get_logger().warning(response.message)
             return response
         done = self.pipeline.request_tare(n)
-        if self._wait_for_tare(done, 3.0 * n / self.sample_rate + 1.0):
+        finished = Future()
+        threading.Thread(target=lambda: finished.set_result(
+            self._wait_for_tare(done, 3.0 * n / self.sample_rate + 1.0)), name='tare-wait',
+            daemon=True).start()
+        if await finished:
             response.success = True
             response.message = f'tare over {n} samples: ' + tare_wrench_text(self.geometry,
                                                                               self.pipeline.offsets)
@@ -274,10 +282,12 @@ class ForceSensorNode(LifecycleNode):
         self.sock = self._thread = None
 
 
+HOSTED = Hosted(ForceSensorNode, start=lambda n: n.start_autostart() if n.autostart else None,
+                close=lambda n: n.close())
+
+
 def main(args=None):
-    run_node(ForceSensorNode, args,
-                      start=lambda n: n.start_autostart() if n.autostart else None,
-                      close=lambda n: n.close())
+    run_nodes([HOSTED], args)
 
 
 if __name__ == '__main__':

@@ -25,3 +25,11 @@ nodes:
   - {name: slosh_controller, package: slosh_controller, executable: slosh_controller}
   - {name: stroke_loop, package: slosh_controller, executable: stroke_loop}
   - {name: sequencer, package: slosh_controller, executable: sequencer, experiment: true}
+# Process groups (composition, ROS 2's component-container idea): with `--compose` (./bench up,
+# demo, cpu, latency) or the launch argument compose:=true, the nodes of a group run in one
+# process (slosh_common's node_container) with one executor: less CPU and latency, no process
+# isolation (a crash takes the group down). Without it every node is its own process (the
+# default; the fault campaign kills single nodes, so it always runs them apart). The sequencer
+# runs its own loop and cannot be hosted; the rig simulator stands for hardware and stays apart.
+process_groups:
+  runtime: [force_sensor, command_bridge, slosh_estimator, slosh_controller, stroke_loop]

@@ -1,36 +1,62 @@
-"""The process main of every bench node: init, spin one executor, clean up."""
+"""The process main of every bench node: init, spin one executor, clean up; one node per
+process (``run_node``, what each node's console script runs) or several (``run_nodes``, the
+node container)."""
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+
+@dataclass(frozen=True)
+class Hosted:
+    """How a process hosts a node: ``factory(**node_options)`` builds it (the options go to
+    rclpy's Node: ``cli_args`` and the like), ``start(node)`` runs once the node is in the
+    executor (lifecycle autostart), ``close(node)`` before it is destroyed (sockets, threads)."""
+    factory: Callable
+    start: Optional[Callable] = None
+    close: Optional[Callable] = None
 
 
 def run_node(factory, args=None, start=None, close=None):
-    """A node process's main: init, build the node, spin until Ctrl-C or shutdown, clean up.
-    ``start(node)`` runs once the node is in the executor (lifecycle autostart), ``close(node)``
-    before the node is destroyed (sockets, threads); both optional.
+    """A node process's main: init, build the node, spin until Ctrl-C or shutdown, clean up."""
+    run_nodes([Hosted(factory, start, close)], args)
 
-    The executor is rclpy's SingleThreadedExecutor. SLOSH_EXECUTOR=waitset selects
-    slosh_common.executor.WaitSetExecutor (a third of the cost per message, docs/performance.md),
-    which is not the default: in simulated time it makes a run invalid now and then (a setpoint
-    reaching the estimator after the wrench it precedes: the transport does not order two
-    senders' messages, and the stock executor's own slowness hides that).
-    SLOSH_EXECUTOR=events: rclpy's EventsExecutor, for measuring only."""
+
+def make_executor():
+    """The executor: slosh_common.executor.WaitSetExecutor (half the graph's CPU of rclpy's
+    SingleThreadedExecutor, docs/performance.md). SLOSH_EXECUTOR=stock selects rclpy's
+    SingleThreadedExecutor, SLOSH_EXECUTOR=events rclpy's EventsExecutor (for measuring only)."""
+    import os
+    kind = os.environ.get('SLOSH_EXECUTOR', 'waitset')
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    if kind == 'stock':
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+    from slosh_common.executor import WaitSetExecutor
+    return WaitSetExecutor()
+
+
+def run_nodes(hosted, args=None, node_options=None):
+    """Init, build every node of ``hosted`` (``node_options[i]``: keyword arguments of the i-th
+    factory), spin them in one executor until Ctrl-C or shutdown, close and destroy them in
+    reverse order. A node that fails to build stops the process after the ones built are closed."""
     import gc
     import os
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-    from slosh_common.executor import WaitSetExecutor
-    kind = os.environ.get('SLOSH_EXECUTOR', 'stock')
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor as make_executor
-    else:
-        make_executor = WaitSetExecutor if kind == 'waitset' else SingleThreadedExecutor
+    from rclpy.executors import ExternalShutdownException
     rclpy.init(args=args)
-    node = None
+    node_options = node_options or [{}] * len(hosted)
+    built = []
     executor = None
     try:
-        node = factory()
         executor = make_executor()
-        executor.add_node(node)
-        if start is not None:
-            start(node)
+        for h, options in zip(hosted, node_options):
+            node = h.factory(**options)
+            built.append((h, node))
+            executor.add_node(node)
+        for h, node in built:
+            if h.start is not None:
+                h.start(node)
         # what start-up built (rclpy, numpy, scipy, python-control: ~10^5 objects) lives as long
         # as the process: out of the collector's sight, a full collection no longer walks it
         # (SLOSH_GC_FREEZE=0: not, for measuring against it)
@@ -41,10 +67,9 @@ def run_node(factory, args=None, start=None, close=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if node is not None:
-            if close is not None:
-                close(node)
-            if executor is not None:
-                executor.remove_node(node)
+        for h, node in reversed(built):
+            if h.close is not None:
+                h.close(node)
+            executor.remove_node(node)
             node.destroy_node()
         rclpy.try_shutdown()

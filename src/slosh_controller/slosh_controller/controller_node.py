@@ -17,7 +17,7 @@ from slosh_msgs.msg import AccelerationCommand, ControllerStatus
 from slosh_msgs.srv import Engage
 
 from slosh_common import qos, topics
-from slosh_common.node_main import run_node
+from slosh_common.node_main import Hosted, run_nodes
 from slosh_common.diagnostics import Diagnostics
 from slosh_common.node_clock import NodeClock, set_stamp, time_msg
 from slosh_common.params import declare_all
@@ -31,8 +31,8 @@ LEVELS = {'ok': Diagnostics.OK, 'warn': Diagnostics.WARN, 'error': Diagnostics.E
 
 
 class ControllerNode(Node):
-    def __init__(self):
-        super().__init__('slosh_controller')
+    def __init__(self, **node_options):
+        super().__init__('slosh_controller', **node_options)
         p = declare_all(self, PARAMETERS)
         self.core = ControllerCore(p)
         self.case_name = self.core.case_name
@@ -189,8 +189,11 @@ class ControllerNode(Node):
         self.diagnostics.publish(LEVELS[level], message, values)
 
 
+HOSTED = Hosted(ControllerNode)
+
+
 def main(args=None):
-    run_node(ControllerNode, args)
+    run_nodes([HOSTED], args)
 
 
 if __name__ == '__main__':

@@ -20,7 +20,7 @@ from rcl_interfaces.msg import SetParametersResult
 from slosh_msgs.msg import SloshEstimate
 
 from slosh_common import qos, topics
-from slosh_common.node_main import run_node
+from slosh_common.node_main import Hosted, run_nodes
 from slosh_common.diagnostics import Diagnostics
 from slosh_common.node_clock import NodeClock
 from slosh_common.params import declare_all
@@ -37,8 +37,8 @@ assert sorted(CHECK_ATTRIBUTES) == sorted(RUNTIME)
 
 
 class EstimatorNode(Node):
-    def __init__(self):
-        super().__init__('slosh_estimator')
+    def __init__(self, **node_options):
+        super().__init__('slosh_estimator', **node_options)
         p = declare_all(self, PARAMETERS)
         self.rate = p['control_rate_hz']
         self.dt = 1.0 / self.rate
@@ -179,8 +179,11 @@ class EstimatorNode(Node):
             last_invalid_reason=self.last_reason, **c))
 
 
+HOSTED = Hosted(EstimatorNode)
+
+
 def main(args=None):
-    run_node(EstimatorNode, args)
+    run_nodes([HOSTED], args)
 
 
 if __name__ == '__main__':

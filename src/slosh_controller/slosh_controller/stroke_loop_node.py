@@ -17,7 +17,7 @@ from rclpy.node import Node
 from slosh_msgs.msg import AccelerationCommand
 
 from slosh_common import qos, topics
-from slosh_common.node_main import run_node
+from slosh_common.node_main import Hosted, run_nodes
 from slosh_common.diagnostics import Diagnostics
 from slosh_common.node_clock import NodeClock, time_msg
 from slosh_common.params import declare_all
@@ -28,8 +28,8 @@ from slosh_controller.stroke_loop import PARAMETERS, StrokeLoop
 
 
 class StrokeLoopNode(Node):
-    def __init__(self):
-        super().__init__('stroke_loop')
+    def __init__(self, **node_options):
+        super().__init__('stroke_loop', **node_options)
         p = declare_all(self, PARAMETERS)
         self.rate = p['control_rate_hz']
         omega, ratio, zeta, limit = p['omega'], p['omega_ratio'], p['zeta'], p['output_limit']
@@ -129,8 +129,11 @@ class StrokeLoopNode(Node):
             **self.counts))
 
 
+HOSTED = Hosted(StrokeLoopNode)
+
+
 def main(args=None):
-    run_node(StrokeLoopNode, args)
+    run_nodes([HOSTED], args)
 
 
 if __name__ == '__main__':

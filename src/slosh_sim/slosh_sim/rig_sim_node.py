@@ -20,7 +20,7 @@ from rosgraph_msgs.msg import Clock
 from slosh_msgs.msg import AccelerationCommand, SimTruth
 
 from slosh_common import qos, topics
-from slosh_common.node_main import run_node
+from slosh_common.node_main import Hosted, run_nodes
 from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, declare_all, table
 from hexapod_driver.bridge_params import LIMITS as BRIDGE_LIMITS, SOURCE_LAG_PERIODS
 from slosh_model.plant_case import load_case
@@ -126,8 +126,8 @@ _PACED_SOURCES = {AccelerationCommand.SOURCE_STROKE_LOOP: 'stroke_loop',
 
 
 class RigSim(Node):
-    def __init__(self):
-        super().__init__('rig_sim')
+    def __init__(self, **node_options):
+        super().__init__('rig_sim', **node_options)
         p = declare_all(self, PARAMETERS)
         self.params = p
         case = load_case(p['case'])
@@ -243,6 +243,8 @@ class RigSim(Node):
         """Simulated time, the loop thread blocked: /clock again every 0.1 s (wall) of a wait,
         so that a node that lost the newest one (best effort) is not left behind for good."""
         if self._clock_msg is not None and waited - self._clock_republished >= 0.1:
+            if not self.context.ok():
+                return                  # shutting down (Ctrl-C ends the context first)
             self.clock_pub.publish(self._clock_msg)
             self._clock_republished = waited
         elif waited < self._clock_republished:
@@ -347,8 +349,11 @@ class RigSim(Node):
             f'cpu {self.cpu_percent:.1f} % (loop thread {self.loop_cpu_percent:.1f} %)', flush=True)
 
 
+HOSTED = Hosted(RigSim, close=lambda n: n.shutdown())
+
+
 def main(args=None):
-    run_node(RigSim, args, close=lambda n: n.shutdown())
+    run_nodes([HOSTED], args)
 
 
 if __name__ == '__main__':
