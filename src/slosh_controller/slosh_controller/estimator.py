@@ -174,10 +174,10 @@ PARAMETERS = table(
               '(empty = any)', read_only=True),
     ParamSpec('setpoint_frame_id', topics.HEXAPOD_FRAME, 'expected frame_id of the setpoint '
               '(empty = any)', read_only=True),
-    ParamSpec('answer_order', False, 'hold a wrench that arrives before the setpoint answering '
-              'the wrench before it, until that setpoint or the next wrench (lockstep simulation '
-              'only: on the rig a setpoint that comes later did not act on the samples)',
-              read_only=True),
+    ParamSpec('answer_order', False, 'with use_sim_time (lockstep simulation): hold a wrench '
+              'that arrives before the setpoint answering the wrench before it, until that '
+              'setpoint or the next wrench (off on the rig: a setpoint that comes later did not '
+              'act on the samples)', read_only=True),
     ParamSpec('deadline_s', 0.0, 's after its sample time by which an estimate must be out '
               '(later: a deadline miss, counted; 0 = one period)', 0.0, 1.0, read_only=True),
     ParamSpec('diagnostics_period', 1.0, 's between /diagnostics messages', 0.05, 60.0,

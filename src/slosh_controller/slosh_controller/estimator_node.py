@@ -55,7 +55,9 @@ class EstimatorNode(Node):
             frozen_samples=p['frozen_samples'], setpoint_timeout=p['setpoint_timeout_s'],
             slosh_limit=slosh_limit, wrench_frame=p['wrench_frame_id'],
             setpoint_frame=p['setpoint_frame_id'])
-        self.order = AnswerOrder(self.dt) if p['answer_order'] else None
+        # lockstep only: in real time the rig does not wait, and holding would add latency
+        lockstep = self.get_parameter('use_sim_time').value
+        self.order = AnswerOrder(self.dt) if p['answer_order'] and lockstep else None
         self.monitor = LoopMonitor(self.dt, p['deadline_s'] or None)
         self.counts = dict(published=0, invalid=0)
         self.last_reason = ''
