@@ -382,6 +382,33 @@ def record(group, pids, seconds, work, profile_seconds=0):
     return out
 
 
+def record_in_container(specs, seconds, work, extra_env=None):
+    """The composed graph again, now with the recorder hosted in its container (as rosbag2's
+    recorder can be composed: the messages never leave the process): each process's CPU over
+    ``seconds``. The recorder's cost is the container's CPU above the run without it."""
+    from benchlib.graph import ContainerSpec, ExtraNode, ProcessGroup
+    from benchlib import env as benv
+    mcap = work / 'recording_in_container.mcap'
+    container = [s for s in specs if isinstance(s, ContainerSpec)][0]
+    container.extras.append(ExtraNode('benchlib.recorder', 'bench_recorder',
+                                      {'output': str(mcap)}))
+    with ProcessGroup(benv.pick_domain_id(), work / 'graph_recording', extra_env) as group:
+        group.start_nodes(specs)
+        _arm(group, work)
+        time.sleep(WARMUP_S)
+        threads = {}
+        cpu, steal = measure({s.name: group.procs[s.name].pid for s in specs}, seconds, threads)
+        dead = group.dead()
+        if dead:
+            raise RuntimeError(f'node(s) exited during the recording run: {dead}; logs in {work}')
+        group.stop(container.name, timeout=15.0)
+    log = (group.log_dir / f'{container.name}.log').read_text(errors='replace')
+    summary = [line for line in log.splitlines() if line.startswith('recorded ')]
+    return dict(cpu=cpu, steal=steal, threads=threads.get(container.name, {}),
+                container=container.name, bytes=mcap.stat().st_size if mcap.exists() else 0,
+                summary=summary[-1] if summary else '')
+
+
 def profile(pids, seconds, out_dir, rate_hz=50):
     """py-spy (native frames, all threads) on every pid at once; {name: collapsed-stack file}."""
     spy = Path(sys.executable).with_name('py-spy')
@@ -445,6 +472,10 @@ def main(args):
         dead = group.dead()
         if dead:
             raise RuntimeError(f'node(s) exited during the run: {dead}; logs in {work}')
+    if args.record and args.compose:
+        recording['in_container'] = record_in_container(
+            node_specs(use_sim=True, experiment=False, overrides=overrides, composed=True),
+            args.seconds, work, extra)
     rate = rate or _shared_rate()
     specs_twin = twin_specs(graph)
     spec_file = work / 'twins.json'
@@ -554,6 +585,15 @@ def print_report(r):
     rec = r.get('recording') or {}
     msgs = sum(r['graph_topic_rates'].values())
     for variant, v in rec.items():
+        if variant == 'in_container':
+            with_rec, without = v['cpu'][v['container']], r['graph_cpu'][v['container']]
+            print(f'recorder hosted in {v["container"]} (a second run of the composed graph): '
+                  f'{v["container"]} {with_rec:.1f} % against {without:.1f} % without it, the '
+                  f'recorder {with_rec - without:.1f} % of one core '
+                  f'({1e4 * (with_rec - without) / msgs:.0f} us/msg at {msgs:.0f} msgs/s; steal '
+                  f'{_pct(v["steal"])}); {v["bytes"] / 1e6:.1f} MB')
+            print(f'RESULT recorder_cpu_pct={with_rec - without:.1f} hosted=true')
+            continue
         others = sum(x for n, x in v['cpu'].items() if n != 'recorder' and _runtime(n, r))
         th, c = v.get('threads', {}), v['cpu']['recorder']
         print(f'recorder ({variant}: {" ".join(RECORDER_VARIANTS.get(variant, []))}), every topic '
@@ -561,6 +601,8 @@ def print_report(r):
               f'main {th.get("main", 0):.1f}, Fast DDS {th.get("dds", 0):.1f}; steal '
               f'{_pct(v["steal"])}); runtime nodes meanwhile {others:.1f} %; '
               f'{v["bytes"] / 1e6:.1f} MB')
+        if variant == 'default':
+            print(f'RESULT recorder_cpu_pct={c:.1f} hosted=false')
     print(f'RESULT graph_cpu_pct={total_g:.1f} relay_cpu_pct={total_r:.1f} '
           f'ratio={total_g / total_r:.2f} rate_hz={r["rate_hz"]:.0f}')
 

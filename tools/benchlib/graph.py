@@ -54,20 +54,34 @@ class NodeSpec:
         return cmd
 
     def overrides_file(self, override_dir):
-        """Writes the overrides as a params file keyed by the node's name; returns its path."""
-        if override_dir is None:
-            raise ValueError('overrides need a directory for their params file')
-        path = Path(override_dir) / f'{self.name}.overrides.yaml'
-        path.write_text(yaml.safe_dump({self.name: {'ros__parameters': self.overrides}}))
-        return path
+        return params_file(override_dir, self.name, self.overrides)
+
+
+def params_file(directory, name, params):
+    """Writes ``params`` as a params file keyed by node ``name`` in ``directory``; its path."""
+    if directory is None:
+        raise ValueError('overrides need a directory for their params file')
+    path = Path(directory) / f'{name}.overrides.yaml'
+    path.write_text(yaml.safe_dump({name: {'ros__parameters': params}}))
+    return path
+
+
+@dataclass
+class ExtraNode:
+    """A node the bench adds to a container (not one of graph.yaml's), e.g. its recorder:
+    ``entry`` as node_container takes it (a module path), its name and parameters."""
+    entry: str
+    name: str
+    params: dict = field(default_factory=dict)
 
 
 @dataclass
 class ContainerSpec:
     """A process group of graph.yaml (``process_groups``) run as one slosh_common node_container:
-    its member nodes in one process and one executor."""
+    its member nodes in one process and one executor (and the bench's ``extras`` after them)."""
     name: str
     members: list                 # NodeSpec
+    extras: list = field(default_factory=list)    # ExtraNode
 
     def command(self, override_dir=None):
         """The container's command line. The members' files keep each node's order: the shared
@@ -78,6 +92,7 @@ class ContainerSpec:
                              'which a container would apply to all its nodes; run them alone')
         exe = INSTALL / 'slosh_common' / 'lib' / 'slosh_common' / 'node_container'
         cmd = [str(exe)] + [f'{m.package}/{m.executable}:{m.name}' for m in self.members]
+        cmd += [f'{x.entry}:{x.name}' for x in self.extras]
         files = []
         for stage in range(3):      # shared | own | simulation or rig, as NodeSpec loads them
             for m in self.members:
@@ -87,9 +102,10 @@ class ContainerSpec:
         cmd.append('--ros-args')
         for path in files:
             cmd += ['--params-file', str(path)]
-        for m in self.members:
-            if m.overrides:
-                cmd += ['--params-file', str(m.overrides_file(override_dir))]
+        for name, params in ([(m.name, m.overrides) for m in self.members]
+                             + [(x.name, x.params) for x in self.extras]):
+            if params:
+                cmd += ['--params-file', str(params_file(override_dir, name, params))]
         return cmd
 
 

@@ -2,22 +2,23 @@
 (profile ros2, schema encoding ros2msg, message encoding cdr: the serialized bytes as received).
 
     python -m benchlib.recorder OUT.mcap      (stops on SIGINT/SIGTERM and closes the file)
+
+or hosted in a node container beside the nodes it records (``HOSTED``, parameter ``output``: the
+file), as rosbag2's recorder can be composed: the messages then never leave the process.
 """
 import copy
-import gc
-import os
 import struct
 import sys
 import time
 
 from mcap.writer import CompressionType, Writer
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
 from rosgraph_msgs.msg import Clock
 
-from slosh_common.node_main import make_executor
+from rcl_interfaces.msg import ParameterDescriptor
+
+from slosh_common.node_main import Hosted, run_nodes
 from slosh_common.msgdefs import definition
 from slosh_common import qos, topics
 
@@ -33,9 +34,18 @@ RECORD_DEPTH = 1000
 
 
 class Recorder(Node):
-    def __init__(self, writer):
-        super().__init__('bench_recorder')
-        self.writer = writer
+    """Opens the ``output`` file (parameter) and records every topic of slosh_common.topics,
+    and any other topic the graph shows (checked once a second), to it; ``close`` finishes it."""
+
+    def __init__(self, **node_options):
+        super().__init__('bench_recorder', **node_options)
+        out = self.declare_parameter('output', '', ParameterDescriptor(
+            description='MCAP file to write (required)', read_only=True)).value
+        if not out:
+            raise ValueError('bench_recorder: parameter output (the MCAP file) is not set')
+        self.file = open(out, 'wb')
+        self.writer = writer = Writer(self.file, compression=CompressionType.ZSTD)
+        writer.start(profile='ros2', library='slosh-bench recorder')
         self.channels, self.schemas, self.subs, self.counts = {}, {}, {}, {}
         # simulated time: the newest wrench stamp written, so the rig can wait for the recorder
         self.progress = qos.publisher(self, topics.RECORDER_PROGRESS)
@@ -93,34 +103,23 @@ class Recorder(Node):
         self.progress_msg.clock.sec, self.progress_msg.clock.nanosec = sec, nanosec
         self.progress.publish(self.progress_msg)
 
+    def close(self):
+        """Finishes the file (its summary and index) and says what was recorded."""
+        self.writer.finish()
+        self.file.close()
+        print('recorded', {k: v for k, v in self.counts.items() if v}, flush=True)
+
 
 _STAMP_LE, _STAMP_BE = struct.Struct('<iI'), struct.Struct('>iI')
+HOSTED = Hosted(Recorder, close=lambda node: node.close())
 
 
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else argv
-    out = argv[0]
-    rclpy.init()   # rclpy's own SIGINT/SIGTERM handlers end spin(); the file is closed after
-    with open(out, 'wb') as f:
-        writer = Writer(f, compression=CompressionType.ZSTD)
-        writer.start(profile='ros2', library='slosh-bench recorder')
-        node = Recorder(writer)
-        executor = make_executor()     # the nodes' (SLOSH_EXECUTOR=stock: rclpy's)
-        executor.add_node(node)
-        if os.environ.get('SLOSH_GC_FREEZE', '1') != '0':
-            gc.collect()
-            gc.freeze()   # start-up's objects out of the collector's sight (node_main.run_node)
-        try:
-            executor.spin()
-        except (KeyboardInterrupt, ExternalShutdownException):
-            pass
-        finally:
-            writer.finish()
-        counts = dict(node.counts)
-        executor.remove_node(node)
-        node.destroy_node()
-    rclpy.try_shutdown()
-    print('recorded', {k: v for k, v in counts.items() if v}, flush=True)
+    if len(argv) != 1:
+        raise SystemExit('usage: python -m benchlib.recorder OUT.mcap')
+    # rclpy's own SIGINT/SIGTERM handlers end the spin; the file is finished after it
+    run_nodes([HOSTED], ['recorder', '--ros-args', '-p', f'output:={argv[0]}'])
 
 
 if __name__ == '__main__':

@@ -7,7 +7,8 @@ import time
 import yaml
 
 from benchlib import env as benv
-from benchlib.graph import ProcessGroup, config_path, merge_overrides, node_specs, wire_overrides
+from benchlib.graph import (ContainerSpec, ExtraNode, ProcessGroup, config_path, merge_overrides,
+                            node_specs, wire_overrides)
 from benchlib.host import CpuSteal
 
 
@@ -124,7 +125,12 @@ def run_experiment(run_dir, case='600L', scenario='standard', controller=None, s
     logs = run_dir / 'logs'
     with CpuSteal() as steal, ProcessGroup(domain, logs, cfd_environment(
             fluid, sc, run_dir, clock)) as group:
-        group.start('recorder', [sys.executable, '-m', 'benchlib.recorder', str(mcap_path)])
+        containers = [s for s in specs if isinstance(s, ContainerSpec)]
+        if containers:     # composed: the recorder beside the nodes, as rosbag2's can be
+            containers[0].extras.append(ExtraNode('benchlib.recorder', 'bench_recorder',
+                                                  {'output': str(mcap_path)}))
+        else:
+            group.start('recorder', [sys.executable, '-m', 'benchlib.recorder', str(mcap_path)])
         rest = [s for s in specs if s.name != 'sequencer']
         group.start_nodes(rest)
         say(f'graph up (ROS_DOMAIN_ID={domain}): {", ".join(s.name for s in rest)}; logs in {logs}')
@@ -147,7 +153,8 @@ def run_experiment(run_dir, case='600L', scenario='standard', controller=None, s
         for name in [s.name for s in rest]:
             # the CFD solver ends after its exchange and the rig draws the free surface
             group.stop(name, timeout=60.0 if fluid == 'openfoam' and name == 'rig_sim' else 5.0)
-        group.stop('recorder', timeout=10.0)
+        if 'recorder' in group.procs:
+            group.stop('recorder', timeout=10.0)
         if code != 0:
             raise RuntimeError(f'the sequencer failed (exit {code}); see {logs / "sequencer.log"}')
     (run_dir / 'host.json').write_text(json.dumps({'cpu_steal_fraction': steal.fraction}) + '\n')
