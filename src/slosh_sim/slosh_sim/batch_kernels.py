@@ -1,0 +1,584 @@
+"""Compiled kernels of the vectorised batch simulation (``batch_vector``), one call per step of
+all runs: the per-run arithmetic of the scalar cores, written as loops over the runs and
+compiled with numba, so a step costs one call instead of dozens of small numpy operations.
+
+Every kernel does the scalar core's operations in the scalar core's order (the command shaper
+of ``hexapod_driver.command_shaper``, the multimodal fluid of ``fluid_multimodal``, the drive of
+``slosh_sim.drive``), so the runs equal ``batch.simulate`` up to round-off. Compiled code is
+cached beside this file; the first use after an install compiles (seconds).
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from hexapod_driver.command_shaper import (LIMIT_ACCELERATION, LIMIT_JERK, LIMIT_STROKE,
+                                           LIMIT_VELOCITY, _REST_VELOCITY)
+
+__all__ = ['shaper_step', 'violations', 'multimodal_init', 'multimodal_block', 'linear_block',
+           'pendulum_block', 'drive_block', 'rig_block', 'lu_factor', 'lu_solve']
+
+_JIT = dict(cache=True, nogil=True, error_model='numpy')
+
+
+# --- command shaper (MODE_RUN) ----------------------------------------------------------------
+
+@njit(**_JIT)
+def _step_violation(x, v, a, x1, v1, stroke, vmax):
+    if abs(v1) > vmax:
+        return LIMIT_VELOCITY
+    if abs(x1) > stroke:
+        return LIMIT_STROKE
+    if a != 0.0 and ((v > 0.0 and 0.0 > v1) or (v < 0.0 and 0.0 < v1)):
+        if abs(x - v * v / (2.0 * a)) > stroke:
+            return LIMIT_STROKE
+    return 0
+
+
+@njit(**_JIT)
+def _brake(v, a_prev, dt, d, a_lim):
+    r = -v / dt
+    q = abs(r) / d
+    if q > 0.0:
+        n = math.ceil((math.sqrt(8.0 * q + 1.0) - 1.0) / 2.0) - 1
+        if n < 0:
+            n = 0
+        a_star = math.copysign((abs(r) + d * n * (n + 1) / 2.0) / (n + 1), r)
+    else:
+        a_star = 0.0
+    low = max(-a_lim, a_prev - d)
+    high = min(a_lim, a_prev + d)
+    if low > high:
+        low = high = max(-a_lim, min(a_lim, a_prev))
+    return min(max(a_star, low), high)
+
+
+@njit(**_JIT)
+def _violation(x, v, a, stroke, vmax, dt, d, a_lim, max_steps):
+    x1, v1 = x + v * dt + 0.5 * a * dt * dt, v + a * dt
+    bad = _step_violation(x, v, a, x1, v1, stroke, vmax)
+    if bad:
+        return bad
+    x, v = x1, v1
+    for _ in range(max_steps):
+        if abs(v) <= _REST_VELOCITY and abs(a) <= d:
+            return 0 if abs(x) + abs(v) * dt <= stroke else LIMIT_STROKE
+        r = -v / dt
+        q = abs(r) / d
+        n = math.ceil((math.sqrt(8.0 * q + 1.0) - 1.0) / 2.0) - 1
+        if n < 0:
+            n = 0
+        a_star = math.copysign((abs(r) + d * n * (n + 1) / 2.0) / (n + 1), r)
+        low = a - d if a - d > -a_lim else -a_lim
+        high = a + d if a + d < a_lim else a_lim
+        if low <= a_star <= high:
+            m = abs(a_star)
+            travel = (n + 1) * v * dt + math.copysign(
+                dt * dt * (m * (n + 1) ** 2 / 2.0 - d * n * (n + 1) * (2 * n + 1) / 12.0),
+                a_star)
+            return 0 if abs(x + travel) <= stroke else LIMIT_STROKE
+        a = low if a_star < low else high
+        x1, v1 = x + v * dt + 0.5 * a * dt * dt, v + a * dt
+        bad = _step_violation(x, v, a, x1, v1, stroke, vmax)
+        if bad:
+            return bad
+        x, v = x1, v1
+    return LIMIT_STROKE
+
+
+@njit(**_JIT)
+def shaper_step(x, v, a, requested, par, max_steps, live, counts):
+    """``CommandShaper.step`` in MODE_RUN for every run: arrays ``x, v, a`` (the shaper state,
+    updated in place) and ``requested``; ``par`` = (dt, stroke, velocity, acceleration,
+    max_delta, margin); ``counts`` (runs x 4): the limit counters (acceleration, jerk, velocity,
+    stroke), incremented in place for the ``live`` runs. Returns 1 if a state left the
+    envelope (never expected)."""
+    dt, p_stroke, vmax, a_lim, d, margin = par[0], par[1], par[2], par[3], par[4], par[5]
+    stroke = p_stroke - margin
+    stroke_relaxed = p_stroke - 0.5 * margin
+    escaped = 0
+    for i in range(x.shape[0]):
+        xi, vi, ai = x[i], v[i], a[i]
+        limits = 0
+        target = requested[i]
+        if abs(target) > a_lim:
+            target = math.copysign(a_lim, target)
+            limits |= LIMIT_ACCELERATION
+        low = max(-a_lim, ai - d)
+        high = min(a_lim, ai + d)
+        if low > high:
+            low = high = max(-a_lim, min(a_lim, ai))
+        if target < low or target > high:
+            target = min(max(target, low), high)
+            limits |= LIMIT_JERK
+        bad = _violation(xi, vi, target, stroke, vmax, dt, d, a_lim, max_steps)
+        if bad:
+            limits |= bad
+            safe = _brake(vi, ai, dt, d, a_lim)
+            if _violation(xi, vi, safe, stroke_relaxed, vmax, dt, d, a_lim, max_steps):
+                applied = safe
+            else:
+                lo, hi = safe, target
+                for _ in range(30):
+                    mid = 0.5 * (lo + hi)
+                    if _violation(xi, vi, mid, stroke, vmax, dt, d, a_lim, max_steps):
+                        hi = mid
+                    else:
+                        lo = mid
+                    if abs(hi - lo) <= 1e-4 * d:
+                        break
+                applied = lo
+        else:
+            applied = target
+        x1 = xi + vi * dt + 0.5 * applied * dt * dt
+        v1 = vi + applied * dt
+        if not (abs(x1) <= p_stroke and abs(v1) <= vmax):
+            escaped = 1
+        x[i], v[i], a[i] = x1, v1, applied
+        if not live[i]:
+            continue
+        if limits & LIMIT_ACCELERATION:
+            counts[i, 0] += 1
+        if limits & LIMIT_JERK:
+            counts[i, 1] += 1
+        if limits & LIMIT_VELOCITY:
+            counts[i, 2] += 1
+        if limits & LIMIT_STROKE:
+            counts[i, 3] += 1
+    return escaped
+
+
+# --- small dense LU (partial pivoting, LAPACK getrf's row interchanges) -----------------------
+
+@njit(**_JIT)
+def lu_factor(a, piv):
+    """In place: ``a`` (n x n) becomes L (unit lower, below the diagonal) and U; ``piv[k]`` the
+    row swapped with k at step k. A LAPACK call per run and step costs more than the 7 x 7
+    elimination itself."""
+    n = a.shape[0]
+    for k in range(n):
+        p = k
+        big = abs(a[k, k])
+        for i in range(k + 1, n):
+            if abs(a[i, k]) > big:
+                big = abs(a[i, k])
+                p = i
+        piv[k] = p
+        if p != k:
+            for j in range(n):
+                t = a[k, j]
+                a[k, j] = a[p, j]
+                a[p, j] = t
+        inv = 1.0 / a[k, k]
+        for i in range(k + 1, n):
+            a[i, k] *= inv
+            f = a[i, k]
+            for j in range(k + 1, n):
+                a[i, j] -= f * a[k, j]
+
+
+@njit(**_JIT)
+def lu_solve(lu, piv, b, trans):
+    """Solve A x = b (trans 0) or A^T x = b (trans 1) with the factors of :func:`lu_factor`;
+    ``b`` is overwritten with x."""
+    n = lu.shape[0]
+    if trans == 0:
+        for k in range(n):
+            p = piv[k]
+            if p != k:
+                t = b[k]
+                b[k] = b[p]
+                b[p] = t
+        for i in range(n):
+            s = b[i]
+            for j in range(i):
+                s -= lu[i, j] * b[j]
+            b[i] = s
+        for i in range(n - 1, -1, -1):
+            s = b[i]
+            for j in range(i + 1, n):
+                s -= lu[i, j] * b[j]
+            b[i] = s / lu[i, i]
+    else:
+        for i in range(n):
+            s = b[i]
+            for j in range(i):
+                s -= lu[j, i] * b[j]
+            b[i] = s / lu[i, i]
+        for i in range(n - 1, -1, -1):
+            s = b[i]
+            for j in range(i + 1, n):
+                s -= lu[j, i] * b[j]
+            b[i] = s
+        for k in range(n - 1, -1, -1):
+            p = piv[k]
+            if p != k:
+                t = b[k]
+                b[k] = b[p]
+                b[p] = t
+
+
+# --- multimodal fluid (AB2) -------------------------------------------------------------------
+
+@njit(**_JIT)
+def _mm_core(y, MT, Qcat, mlam, gN, damp, nm, ar, d, z, y1, lin, t, jm, piv, b, c):
+    """``fluid_multimodal._core`` of one run at state ``y``: ``ar`` = A R, ``d`` (2 x 2nm) =
+    [y' at a = 0; dy'/da]. The rest are scratch arrays."""
+    nn = nm * nm
+    for i in range(nm):
+        z[i] = y[i]
+        for j in range(nm):
+            z[nm + i * nm + j] = y[i] * y[j]
+            y1[i * nm + j] = y[nm + i] * y[nm + j]
+    z[nm + nn] = 1.0
+    lin[:] = 0.0
+    for k in range(z.shape[0]):
+        zk = z[k]
+        for r in range(lin.shape[0]):
+            lin[r] += zk * MT[k, r]
+    t[:] = 0.0
+    for k in range(nn):
+        yk = y1[k]
+        for r in range(t.shape[0]):
+            t[r] += yk * Qcat[k, r]
+    for i in range(nm):
+        s = 0.0
+        for j in range(nm):
+            jm[i, j] = lin[i * nm + j]
+            s += lin[nn + i * nm + j] * y[nm + j]
+        ar[i] = s
+        q = t[i]
+        for j in range(nm):
+            q += y[j] * t[nm + j * nm + i]
+        b[i] = q - gN[i] * y[i]
+        c[i] = mlam[i]
+    lu_factor(jm, piv)
+    for i in range(nm):
+        d[0, i] = ar[i]
+    lu_solve(jm, piv, d[0, :nm], 0)
+    lu_solve(jm, piv, b, 1)
+    lu_solve(jm, piv, c, 1)
+    for i in range(nm):
+        d[0, nm + i] = b[i] - damp[i] * y[nm + i]
+        d[1, i] = 0.0
+        d[1, nm + i] = c[i]
+
+
+@njit(**_JIT)
+def _mm_momenta(y, d, LN, G01, m_liquid, depth, nm, mom):
+    """Momenta (p_x, p_z, H_y, m x_C, m z_C) of one run into ``mom`` (5)."""
+    px = 0.0
+    pz = 0.0
+    mx = 0.0
+    mz = 0.0
+    for i in range(nm):
+        bd = d[0, i]
+        be = y[i]
+        px += bd * LN[0, i]
+        pz += (be * bd) * LN[1, i]
+        mx += be * LN[0, i]
+        mz += (be * be) * LN[1, i]
+    g0 = 0.0
+    for i in range(nm):
+        g0 += y[nm + i] * G01[i, 0]
+    h = 0.0
+    for j in range(nm):
+        gj = 0.0
+        for i in range(nm):
+            gj += y[nm + i] * G01[i, 1 + j]
+        h += gj * y[j]
+    mom[0] = px
+    mom[1] = pz
+    mom[2] = g0 + h
+    mom[3] = mx
+    mom[4] = 0.5 * m_liquid * depth + 0.5 * mz
+
+
+@njit(**_JIT)
+def multimodal_init(y, MT, Qcat, mlam, gN, damp, LN, G01, m_liquid, depth, nm, ar, d, mom):
+    """The derivative cache and momenta of every run at its state."""
+    sc = _mm_scratch(MT, Qcat, nm)
+    for p in range(y.shape[0]):
+        _mm_core(y[p], MT, Qcat, mlam, gN[p], damp[p], nm, ar[p], d[p], *sc)
+        _mm_momenta(y[p], d[p], LN, G01, m_liquid, depth, nm, mom[p])
+
+
+@njit(**_JIT)
+def _mm_scratch(MT, Qcat, nm):
+    return (np.empty(MT.shape[0]), np.empty(nm * nm), np.empty(MT.shape[1]),
+            np.empty(Qcat.shape[1]), np.empty((nm, nm)), np.empty(nm, dtype=np.int64),
+            np.empty(nm), np.empty(nm))
+
+
+@njit(**_JIT)
+def multimodal_block(acc, live, dt, y, d, d_prev, started, MT, Qcat, mlam, gN, damp, LN, G01,
+                     m_liquid, depth, g, k_ref, nm, ar, mom, out):
+    """Steps of ``fluid_multimodal`` (variable-step AB2 at a fixed step dt, the explicit
+    midpoint as its starter) for the live runs, in place (state ``y``, derivative caches ``d``,
+    ``d_prev``, momenta ``mom`` (runs x 5)); ``acc`` (steps x runs) the held accelerations.
+    ``started``: AB2 has its previous derivative (runs). ``out`` (5 x steps x runs): Fx, Fz, My
+    (step means from the momenta), the energy amplitude and the first mode's. Returns the
+    index of a run whose state became non-finite, else -1."""
+    m2 = 2 * nm
+    sc = _mm_scratch(MT, Qcat, nm)
+    ym = np.empty(m2)
+    dm = np.empty((2, m2))
+    arm = np.empty(nm)
+    mom_prev = np.empty(5)
+    inv = 1.0 / dt
+    for p in range(y.shape[0]):
+        if not live[p]:
+            continue
+        yp, dp, dq = y[p], d[p], d_prev[p]
+        for k in range(acc.shape[0]):
+            a = acc[k, p]
+            if started[p]:
+                # h0 = dt: c = 1/2, w = 3 dt / 2
+                c = 0.5 * dt / dt
+                w = dt * (1.0 + c)
+                for i in range(m2):
+                    yp[i] = (yp[i] + (w * dp[0, i] + (a * w) * dp[1, i])
+                             - ((dt * c) * dq[0, i] + (a * (dt * c)) * dq[1, i]))
+                dq[:] = dp
+            else:
+                dq[:] = dp
+                for i in range(m2):
+                    ym[i] = yp[i] + (0.5 * dt) * (dp[0, i] + a * dp[1, i])
+                _mm_core(ym, MT, Qcat, mlam, gN[p], damp[p], nm, arm, dm, *sc)
+                for i in range(m2):
+                    yp[i] = yp[i] + dt * (dm[0, i] + a * dm[1, i])
+                started[p] = True
+            for i in range(m2):
+                if not math.isfinite(yp[i]):
+                    return p
+            _mm_core(yp, MT, Qcat, mlam, gN[p], damp[p], nm, ar[p], dp, *sc)
+            mom_prev[:] = mom[p]
+            _mm_momenta(yp, dp, LN, G01, m_liquid, depth, nm, mom[p])
+            mo = mom[p]
+            out[0, k, p] = -m_liquid * a - (mo[0] - mom_prev[0]) * inv
+            out[1, k, p] = -m_liquid * g - (mo[1] - mom_prev[1]) * inv
+            out[2, k, p] = (0.5 * (g * (mom_prev[3] + mo[3]) - a * (mom_prev[4] + mo[4]))
+                            - (mo[2] - mom_prev[2]) * inv)
+            e = 0.0
+            pot = 0.0
+            for i in range(nm):
+                e += yp[nm + i] * ar[p, i]
+                pot += gN[p, i] * (yp[i] * yp[i])
+            out[3, k, p] = math.sqrt(max((e + pot) / k_ref[p], 0.0))
+            out[4, k, p] = math.sqrt(max((yp[nm] * ar[p, 0] + gN[p, 0] * yp[0] ** 2) / k_ref[p],
+                                         0.0))
+    return -1
+
+
+# --- linear modes (exact ZOH) and pendulum (RK4) ----------------------------------------------
+
+@njit(**_JIT)
+def linear_block(acc, live, phi, par, m_rigid, h_rigid, m_liquid, g, k1, dd, vv, out):
+    """Steps of ``fluid.LinearModes`` (per mode the exact ZOH ``phi`` = a00 a01 b0 a10 a11 b1,
+    ``par`` = mass k c height; runs x modes x .) for the live runs, state ``dd``, ``vv`` (runs x
+    modes) in place. ``out`` as :func:`multimodal_block`."""
+    nmod = dd.shape[1]
+    for p in range(dd.shape[0]):
+        if not live[p]:
+            continue
+        for k in range(acc.shape[0]):
+            a = acc[k, p]
+            for i in range(nmod):
+                f = phi[p, i]
+                d, v = dd[p, i], vv[p, i]
+                dd[p, i] = f[0] * d + f[1] * v + f[2] * a
+                vv[p, i] = f[3] * d + f[4] * v + f[5] * a
+            fx = -m_rigid[p] * a
+            my = -m_rigid[p] * h_rigid[p] * a
+            e = 0.0
+            for i in range(nmod):
+                mass, kk, c, height = par[p, i, 0], par[p, i, 1], par[p, i, 2], par[p, i, 3]
+                spring = kk * dd[p, i] + c * vv[p, i]
+                fx = fx + spring
+                my = my + (height * spring + g[p] * mass * dd[p, i])
+                e = e + (0.5 * mass * vv[p, i] ** 2 + 0.5 * kk * dd[p, i] ** 2)
+            out[0, k, p] = fx
+            out[1, k, p] = -m_liquid[p] * g[p]
+            out[2, k, p] = my
+            out[3, k, p] = math.sqrt(2.0 * e / k1[p])
+            mass, kk = par[p, 0, 0], par[p, 0, 1]
+            out[4, k, p] = math.sqrt((mass * vv[p, 0] ** 2 + kk * dd[p, 0] ** 2) / k1[p])
+
+
+@njit(**_JIT)
+def _tdd(th, om, acc, gv, length, damping):
+    return -(gv * math.sin(th) + acc * math.cos(th)) / length - damping * om
+
+
+@njit(**_JIT)
+def pendulum_block(acc, live, h, par, theta, omega, out):
+    """RK4 steps of ``fluid.Pendulum`` for the live runs, state ``theta``, ``omega`` in place;
+    ``par`` (runs x 8) = g, m, length, height, damping, m_rigid, h_rigid, k1. ``out`` as
+    :func:`multimodal_block`."""
+    for p in range(theta.shape[0]):
+        if not live[p]:
+            continue
+        gv, mass, ln, height, damping = par[p, 0], par[p, 1], par[p, 2], par[p, 3], par[p, 4]
+        m_rigid, h_rigid, k1 = par[p, 5], par[p, 6], par[p, 7]
+        for k in range(acc.shape[0]):
+            a = acc[k, p]
+            th, om = theta[p], omega[p]
+            k1t, k1w = om, _tdd(th, om, a, gv, ln, damping)
+            k2t = om + 0.5 * h * k1w
+            k2w = _tdd(th + 0.5 * h * k1t, om + 0.5 * h * k1w, a, gv, ln, damping)
+            k3t = om + 0.5 * h * k2w
+            k3w = _tdd(th + 0.5 * h * k2t, om + 0.5 * h * k2w, a, gv, ln, damping)
+            k4t = om + h * k3w
+            k4w = _tdd(th + h * k3t, om + h * k3w, a, gv, ln, damping)
+            th = th + h / 6.0 * (k1t + 2 * k2t + 2 * k3t + k4t)
+            om = om + h / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w)
+            theta[p], omega[p] = th, om
+            s, c = math.sin(th), math.cos(th)
+            al = _tdd(th, om, a, gv, ln, damping)
+            x = ln * s
+            z = height + ln * (1.0 - c)
+            ax = a + ln * (al * c - om * om * s)
+            az = ln * (al * s + om * om * c)
+            fx_s = -mass * ax
+            fz_s = -mass * (gv + az)
+            out[0, k, p] = -m_rigid * a + fx_s
+            out[1, k, p] = -m_rigid * gv + fz_s
+            out[2, k, p] = -m_rigid * h_rigid * a + (z * fx_s - x * fz_s)
+            e = 0.5 * mass * (ln * om) ** 2 + mass * gv * ln * (1.0 - c)
+            out[3, k, p] = math.sqrt(2.0 * e / k1)
+            out[4, k, p] = out[3, k, p]
+
+
+@njit(**_JIT)
+def violations(x, v, a, stroke, vmax, dt, d, a_lim, max_steps, out):
+    """``CommandShaper.violation`` of every state (x, v, a) into ``out``."""
+    for i in range(x.shape[0]):
+        out[i] = _violation(x[i], v[i], a[i], stroke, vmax, dt, d, a_lim, max_steps)
+
+
+# --- drive and rig ----------------------------------------------------------------------------
+
+@njit(**_JIT)
+def drive_block(step0, dt, live, phi, w, lim, delay, sp_time, spx, spv, spa, count, active, t0,
+                sp, ref, state, xs, acs):
+    """Steps ``step0 .. step0 + steps - 1`` of ``slosh_sim.drive.HexapodDrive`` for the live
+    runs (``xs``, ``acs``: steps x runs, the position and acceleration after each step).
+    Setpoints: ring ``sp_time`` (arrival, common), ``spx/spv/spa`` (ring x runs), ``count``
+    received; per run ``active`` index, its start ``t0`` and values ``sp`` (runs x 3), the
+    reference filter ``ref`` and the state ``state`` (runs x 3: x, v, a), all in place.
+    ``phi`` = p00 p03 p04 p05 p11 p14 p15 p22 p25 (the filter's transition), ``lim`` = stroke,
+    velocity, acceleration."""
+    ring = sp_time.shape[0]
+    stroke, vlim, alim = lim[0], lim[1], lim[2]
+    for i in range(state.shape[0]):
+        if not live[i]:
+            continue
+        x, v = state[i, 0], state[i, 1]
+        for k in range(xs.shape[0]):
+            t = (step0 + k) * dt
+            nxt = active[i] + 1
+            if nxt < count:
+                j = nxt % ring
+                eff = sp_time[j] + delay[i]
+                if eff <= t + 1e-9:
+                    active[i] = nxt
+                    t0[i] = eff
+                    sp[i, 0], sp[i, 1], sp[i, 2] = spx[j, i], spv[j, i], spa[j, i]
+            s = t - t0[i] if t > t0[i] else 0.0
+            xa, va, aa = sp[i, 0], sp[i, 1], sp[i, 2]
+            x_in = xa + va * s + 0.5 * aa * s * s
+            v_in = va + aa * s
+            a_in = aa
+            x_f, v_f, a_f = ref[i, 0], ref[i, 1], ref[i, 2]
+            r0 = phi[0] * x_f + phi[1] * x_in + phi[2] * v_in + phi[3] * a_in
+            r1 = phi[4] * v_f + phi[5] * v_in + phi[6] * a_in
+            r2 = phi[7] * a_f + phi[8] * a_in
+            ref[i, 0], ref[i, 1], ref[i, 2] = r0, r1, r2
+            a_ff = (r1 - v_f) / dt
+            error = x_f - x
+            v_corr = min(0.5 * w * abs(error), math.sqrt(alim * abs(error)))
+            a = a_ff + 2.0 * w * (v_f + math.copysign(v_corr, error) - v)
+            # the drive's limits (HexapodDrive._move)
+            if abs(a) > alim:
+                a = math.copysign(alim, a)
+            v_new = v + a * dt
+            if abs(v_new) > vlim:
+                av = (math.copysign(vlim, v_new) - v) / dt
+                a = max(-alim, min(alim, av))
+                v_new = v + a * dt
+            direction = math.copysign(1.0, v_new)
+            remaining = stroke - direction * (x + v * dt + 0.5 * a * dt * dt)
+            if (v_new != 0.0 and v_new * v_new / (2.0 * alim) >= remaining
+                    and direction * a > -alim):
+                a = -direction * alim
+                v_new = v + a * dt
+            x_new = x + v * dt + 0.5 * a * dt * dt
+            if abs(x_new) > stroke:
+                x_new = math.copysign(stroke, x_new)
+                a = (0.0 - v) / dt
+                v_new = 0.0
+            x, v = x_new, v_new
+            xs[k, i] = x
+            acs[k, i] = a
+        state[i, 0], state[i, 1], state[i, 2] = x, v, acs[xs.shape[0] - 1, i]
+
+
+@njit(**_JIT)
+def rig_block(step0, live, xs, acs, fl, m_struct, g, h_struct, h_bottom, cx3, off_x, noise,
+              first_mode, engaged, threshold, max_steps, tare_n, st, ist, done, cell_sum,
+              amp_last, hm_last, timed_out):
+    """The rig side of steps ``step0 + 1 .. step0 + steps`` for the live runs: loads at the cells
+    (the Fx channel of the calibrated wrench: ``cx3`` = its gains on Fx, Fz, My, ``off_x`` the
+    offsets, ``noise`` (steps x runs, or 0 x runs) its noise), their block sum ``cell_sum``, the
+    force tare, and the run's figures: ``st`` (runs x 8 float: max stroke, peak acceleration,
+    amplitude above 10 %, the amplitude after it, final amplitude, final higher-mode amplitude,
+    tare sum, tare value), ``ist`` (runs x 2 int: last step above 10 %, final step). ``fl``
+    (5 x steps x runs): the fluid's loads and amplitudes (:func:`linear_block`). A run that
+    times out before the last step is done; ``timed_out`` flags those at the last step."""
+    steps = xs.shape[0]
+    noisy = noise.shape[0] > 0
+    for i in range(live.shape[0]):
+        if not live[i]:
+            continue
+        acc_sum = 0.0
+        for k in range(steps):
+            step = step0 + k + 1
+            acc = acs[k, i]
+            fx_l, fz_l, my_l = fl[0, k, i], fl[1, k, i], fl[2, k, i]
+            fx = m_struct[i] * acc - fx_l
+            fz = m_struct[i] * g[i] - fz_l
+            my = m_struct[i] * h_struct * acc - (my_l + h_bottom * fx_l)
+            cx = cx3[0] * fx + cx3[1] * fz + cx3[2] * my + off_x[i]
+            if noisy:
+                cx = cx + noise[k, i]
+            if first_mode:
+                amp_all, amp = fl[3, k, i], fl[4, k, i]
+                hm = math.sqrt(max(amp_all * amp_all - amp * amp, 0.0))
+            else:
+                amp = fl[3, k, i]
+                hm = math.nan
+            st[i, 0] = max(st[i, 0], abs(xs[k, i]))
+            st[i, 1] = max(st[i, 1], abs(acc))
+            if engaged[i]:
+                if amp >= threshold[i]:
+                    ist[i, 0] = step
+                    st[i, 2] = amp
+                elif ist[i, 0] == step - 1:
+                    st[i, 3] = amp
+            st[i, 4] = amp
+            if first_mode:
+                st[i, 5] = hm
+            ist[i, 1] = step
+            if step <= tare_n:
+                st[i, 6] = st[i, 6] + cx
+                if step == tare_n:
+                    st[i, 7] = st[i, 6] / tare_n
+            acc_sum = cx if k == 0 else acc_sum + cx
+            amp_last[i] = amp
+            hm_last[i] = hm
+            if step >= max_steps[i]:
+                if k < steps - 1:
+                    done[i] = True
+                    break
+                timed_out[i] = True
+        cell_sum[i] = acc_sum
