@@ -16,7 +16,8 @@ from hexapod_driver.command_shaper import (LIMIT_ACCELERATION, LIMIT_JERK, LIMIT
                                            LIMIT_VELOCITY, _REST_VELOCITY)
 
 __all__ = ['shaper_step', 'violations', 'multimodal_init', 'multimodal_block', 'linear_block',
-           'pendulum_block', 'drive_block', 'rig_block', 'lu_factor', 'lu_solve']
+           'pendulum_block', 'drive_block', 'rig_block', 'control_period', 'lu_factor',
+           'lu_solve']
 
 _JIT = dict(cache=True, nogil=True, error_model='numpy')
 
@@ -221,47 +222,71 @@ def lu_solve(lu, piv, b, trans):
 # --- multimodal fluid (AB2) -------------------------------------------------------------------
 
 @njit(**_JIT)
-def _mm_core(y, MT, Qcat, mlam, gN, damp, nm, ar, d, z, y1, lin, t, jm, piv, b, c):
-    """``fluid_multimodal._core`` of one run at state ``y``: ``ar`` = A R, ``d`` (2 x 2nm) =
-    [y' at a = 0; dy'/da]. The rest are scratch arrays."""
+def _sparse_rows(ri, ci, val, x, out):
+    """out[r, :] = sum over entries (r, c, v) of v x[c, :], entries ordered by r then c; the
+    inner loop runs over the runs (contiguous)."""
+    out[:] = 0.0
+    nl = x.shape[1]
+    for e in range(ri.shape[0]):
+        r, c, v = ri[e], ci[e], val[e]
+        for q in range(nl):
+            out[r, q] += v * x[c, q]
+
+
+@njit(**_JIT)
+def _mm_core(y, idx, co, mlam, gN, damp, nm, ar, d):
+    """``fluid_multimodal._core`` of the runs ``idx`` at their states ``y[idx]``: ``ar`` = A R,
+    ``d`` (runs x 2 x 2nm) = [y' at a = 0; dy'/da]. ``co``: the coefficient products
+    (``multimodal_coefficients``) as sparse entries over the products of distinct pairs."""
+    mri, mci, mv, qri, qci, qv, nlin, nt = co
+    nl = idx.shape[0]
+    npair = nm * (nm + 1) // 2
+    z = np.empty((nm + npair + 1, nl))
+    y1 = np.empty((npair, nl))
+    for q in range(nl):
+        yp = y[idx[q]]
+        e = 0
+        for i in range(nm):
+            z[i, q] = yp[i]
+            for j in range(i, nm):
+                z[nm + e, q] = yp[i] * yp[j]
+                y1[e, q] = yp[nm + i] * yp[nm + j]
+                e += 1
+        z[nm + npair, q] = 1.0
+    lin = np.empty((nlin, nl))
+    t = np.empty((nt, nl))
+    _sparse_rows(mri, mci, mv, z, lin)
+    _sparse_rows(qri, qci, qv, y1, t)
     nn = nm * nm
-    for i in range(nm):
-        z[i] = y[i]
-        for j in range(nm):
-            z[nm + i * nm + j] = y[i] * y[j]
-            y1[i * nm + j] = y[nm + i] * y[nm + j]
-    z[nm + nn] = 1.0
-    lin[:] = 0.0
-    for k in range(z.shape[0]):
-        zk = z[k]
-        for r in range(lin.shape[0]):
-            lin[r] += zk * MT[k, r]
-    t[:] = 0.0
-    for k in range(nn):
-        yk = y1[k]
-        for r in range(t.shape[0]):
-            t[r] += yk * Qcat[k, r]
-    for i in range(nm):
-        s = 0.0
-        for j in range(nm):
-            jm[i, j] = lin[i * nm + j]
-            s += lin[nn + i * nm + j] * y[nm + j]
-        ar[i] = s
-        q = t[i]
-        for j in range(nm):
-            q += y[j] * t[nm + j * nm + i]
-        b[i] = q - gN[i] * y[i]
-        c[i] = mlam[i]
-    lu_factor(jm, piv)
-    for i in range(nm):
-        d[0, i] = ar[i]
-    lu_solve(jm, piv, d[0, :nm], 0)
-    lu_solve(jm, piv, b, 1)
-    lu_solve(jm, piv, c, 1)
-    for i in range(nm):
-        d[0, nm + i] = b[i] - damp[i] * y[nm + i]
-        d[1, i] = 0.0
-        d[1, nm + i] = c[i]
+    jm = np.empty((nm, nm))
+    piv = np.empty(nm, dtype=np.int64)
+    b = np.empty(nm)
+    c = np.empty(nm)
+    for q in range(nl):
+        p = idx[q]
+        yp = y[p]
+        for i in range(nm):
+            s = 0.0
+            for j in range(nm):
+                jm[i, j] = lin[i * nm + j, q]
+                s += lin[nn + i * nm + j, q] * yp[nm + j]
+            ar[p, i] = s
+            qq = t[i, q]
+            for j in range(nm):
+                qq += yp[j] * t[nm + j * nm + i, q]
+            b[i] = qq - gN[p, i] * yp[i]
+            c[i] = mlam[i]
+        lu_factor(jm, piv)
+        dp = d[p]
+        for i in range(nm):
+            dp[0, i] = ar[p, i]
+        lu_solve(jm, piv, dp[0, :nm], 0)
+        lu_solve(jm, piv, b, 1)
+        lu_solve(jm, piv, c, 1)
+        for i in range(nm):
+            dp[0, nm + i] = b[i] - damp[p, i] * yp[nm + i]
+            dp[1, i] = 0.0
+            dp[1, nm + i] = c[i]
 
 
 @njit(**_JIT)
@@ -295,23 +320,16 @@ def _mm_momenta(y, d, LN, G01, m_liquid, depth, nm, mom):
 
 
 @njit(**_JIT)
-def multimodal_init(y, MT, Qcat, mlam, gN, damp, LN, G01, m_liquid, depth, nm, ar, d, mom):
+def multimodal_init(y, co, mlam, gN, damp, LN, G01, m_liquid, depth, nm, ar, d, mom):
     """The derivative cache and momenta of every run at its state."""
-    sc = _mm_scratch(MT, Qcat, nm)
+    idx = np.arange(y.shape[0])
+    _mm_core(y, idx, co, mlam, gN, damp, nm, ar, d)
     for p in range(y.shape[0]):
-        _mm_core(y[p], MT, Qcat, mlam, gN[p], damp[p], nm, ar[p], d[p], *sc)
         _mm_momenta(y[p], d[p], LN, G01, m_liquid, depth, nm, mom[p])
 
 
 @njit(**_JIT)
-def _mm_scratch(MT, Qcat, nm):
-    return (np.empty(MT.shape[0]), np.empty(nm * nm), np.empty(MT.shape[1]),
-            np.empty(Qcat.shape[1]), np.empty((nm, nm)), np.empty(nm, dtype=np.int64),
-            np.empty(nm), np.empty(nm))
-
-
-@njit(**_JIT)
-def multimodal_block(acc, live, dt, y, d, d_prev, started, MT, Qcat, mlam, gN, damp, LN, G01,
+def multimodal_block(acc, live, dt, y, d, d_prev, started, co, mlam, gN, damp, LN, G01,
                      m_liquid, depth, g, k_ref, nm, ar, mom, out):
     """Steps of ``fluid_multimodal`` (variable-step AB2 at a fixed step dt, the explicit
     midpoint as its starter) for the live runs, in place (state ``y``, derivative caches ``d``,
@@ -320,18 +338,23 @@ def multimodal_block(acc, live, dt, y, d, d_prev, started, MT, Qcat, mlam, gN, d
     (step means from the momenta), the energy amplitude and the first mode's. Returns the
     index of a run whose state became non-finite, else -1."""
     m2 = 2 * nm
-    sc = _mm_scratch(MT, Qcat, nm)
-    ym = np.empty(m2)
-    dm = np.empty((2, m2))
-    arm = np.empty(nm)
+    idx = np.flatnonzero(live)
+    first = np.flatnonzero(live & ~started)
+    ym = np.empty_like(y)
+    dm = np.empty_like(d)
+    arm = np.empty_like(ar)
     mom_prev = np.empty(5)
     inv = 1.0 / dt
-    for p in range(y.shape[0]):
-        if not live[p]:
-            continue
-        yp, dp, dq = y[p], d[p], d_prev[p]
-        for k in range(acc.shape[0]):
+    for k in range(acc.shape[0]):
+        if k == 0 and first.shape[0] > 0:   # the starter step: midpoint (one more evaluation)
+            for p in first:
+                a = acc[k, p]
+                for i in range(m2):
+                    ym[p, i] = y[p, i] + (0.5 * dt) * (d[p, 0, i] + a * d[p, 1, i])
+            _mm_core(ym, first, co, mlam, gN, damp, nm, arm, dm)
+        for p in idx:
             a = acc[k, p]
+            yp, dp, dq = y[p], d[p], d_prev[p]
             if started[p]:
                 # h0 = dt: c = 1/2, w = 3 dt / 2
                 c = 0.5 * dt / dt
@@ -339,22 +362,21 @@ def multimodal_block(acc, live, dt, y, d, d_prev, started, MT, Qcat, mlam, gN, d
                 for i in range(m2):
                     yp[i] = (yp[i] + (w * dp[0, i] + (a * w) * dp[1, i])
                              - ((dt * c) * dq[0, i] + (a * (dt * c)) * dq[1, i]))
-                dq[:] = dp
             else:
-                dq[:] = dp
                 for i in range(m2):
-                    ym[i] = yp[i] + (0.5 * dt) * (dp[0, i] + a * dp[1, i])
-                _mm_core(ym, MT, Qcat, mlam, gN[p], damp[p], nm, arm, dm, *sc)
-                for i in range(m2):
-                    yp[i] = yp[i] + dt * (dm[0, i] + a * dm[1, i])
+                    yp[i] = yp[i] + dt * (dm[p, 0, i] + a * dm[p, 1, i])
                 started[p] = True
+            dq[:] = dp
             for i in range(m2):
                 if not math.isfinite(yp[i]):
                     return p
-            _mm_core(yp, MT, Qcat, mlam, gN[p], damp[p], nm, ar[p], dp, *sc)
+        _mm_core(y, idx, co, mlam, gN, damp, nm, ar, d)
+        for p in idx:
+            yp = y[p]
             mom_prev[:] = mom[p]
-            _mm_momenta(yp, dp, LN, G01, m_liquid, depth, nm, mom[p])
+            _mm_momenta(yp, d[p], LN, G01, m_liquid, depth, nm, mom[p])
             mo = mom[p]
+            a = acc[k, p]
             out[0, k, p] = -m_liquid * a - (mo[0] - mom_prev[0]) * inv
             out[1, k, p] = -m_liquid * g - (mo[1] - mom_prev[1]) * inv
             out[2, k, p] = (0.5 * (g * (mom_prev[3] + mo[3]) - a * (mom_prev[4] + mo[4]))
@@ -582,3 +604,150 @@ def rig_block(step0, live, xs, acs, fl, m_struct, g, h_struct, h_bottom, cx3, of
                     break
                 timed_out[i] = True
         cell_sum[i] = acc_sum
+
+
+# --- one control period: estimator, engage logic, controller, bridge ---------------------------
+
+@njit(**_JIT)
+def control_period(fp, ip, live, force_x, amp, hm, stroke_cmd, exc_scale, arm_time,
+                   est_ad, est_bd, est_lag, est_c, hist, x_est,
+                   logic_c, fbuf, flags, ftimes, sched_buf,
+                   ctl_a, ctl_b, ctl_c, c_pinv, xk, ramp_phase,
+                   shaper_x, shaper_v, shaper_a, shaper_par, max_brake_steps, counts,
+                   st, ist, violations, stroke_out):
+    """One control period of every run after its block of rig steps, in the graph's order:
+    the estimator (its ZOH pieces over the applied-acceleration history ``hist``, runs x
+    history, newest last), the engage logic (arm, then immediately or at the next force
+    maximum: ``logic_c`` = value, slope and curvature weights over the window ``fbuf``), the
+    controller (amplitude schedule, cold start or tracking with its ramp, output limit), the
+    bridge (controller + stroke loop + excitation through the command shaper) and the stroke
+    loop's next command (``stroke_out``, when due). ``fp`` / ``ip``: the period's scalars (see
+    ``batch_vector.simulate_many``); ``flags`` (runs x 5: armed, logic armed, rising, engaged,
+    fired now), ``ftimes`` (runs x 6: armed time, previous sign, engage time, amplitude at
+    engage, its higher-mode part, end time). Returns 1 if a shaper state left the envelope."""
+    t, m_r, dt_logic, timeout, min_force, rise_thr = fp[0], fp[1], fp[2], fp[3], fp[4], fp[5]
+    sched_f, dd, dt_ctl, ramp_s, out_limit, exc = fp[6], fp[7], fp[8], fp[9], fp[10], fp[11]
+    sw, sz, slim, centre, control_s = fp[12], fp[13], fp[14], fp[15], fp[16]
+    lim_x, lim_v, lim_a = fp[17], fp[18], fp[19]
+    immediate, window_full, sched_i, track, stroke_due, step = ip[0], ip[1], ip[2], ip[3], \
+        ip[4], ip[5]
+    n = live.shape[0]
+    nk = xk.shape[1]
+    ne = x_est.shape[1]
+    hl = hist.shape[1]
+    win = fbuf.shape[1]
+    sw_len = sched_buf.shape[1]
+    xe_new = np.empty(ne)
+    xk_new = np.empty(nk)
+    requested = np.empty(n)
+    for i in range(n):
+        # --- estimator ---
+        for j in range(hl - 1):
+            hist[i, j] = hist[i, j + 1]
+        hist[i, hl - 1] = shaper_a[i]
+        for pc in range(est_ad.shape[0]):
+            u = hist[i, hl - 1 - est_lag[pc]]
+            for r in range(ne):
+                s = 0.0
+                for c in range(ne):
+                    s += est_ad[pc, r, c] * x_est[i, c]
+                xe_new[r] = s + est_bd[pc, r] * u
+            for r in range(ne):
+                x_est[i, r] = xe_new[r]
+        a_model = 0.0
+        for r in range(ne):
+            a_model += est_c[r] * x_est[i, r]
+        slosh = m_r * a_model - force_x[i]
+        # --- engage logic ---
+        if not flags[i, 0] and t >= arm_time[i] and live[i]:
+            flags[i, 0] = True
+            flags[i, 1] = True
+            ftimes[i, 0] = 0.0
+            flags[i, 2] = False
+        for j in range(win - 1):
+            fbuf[i, j] = fbuf[i, j + 1]
+        fbuf[i, win - 1] = slosh
+        fire = False
+        if flags[i, 1] and live[i]:
+            if immediate:
+                fire = True
+            else:
+                ftimes[i, 0] = ftimes[i, 0] + dt_logic
+                tout = timeout > 0 and ftimes[i, 0] >= timeout - 1e-12
+                fire = tout
+                if window_full and not tout:
+                    value = 0.0
+                    slope = 0.0
+                    curv = 0.0
+                    for j in range(win):
+                        value += fbuf[i, j] * logic_c[0, j]
+                        slope += fbuf[i, j] * logic_c[1, j]
+                        curv += fbuf[i, j] * logic_c[2, j]
+                    sign = math.copysign(1.0, value) if value != 0 else 0.0
+                    if sign != ftimes[i, 1]:
+                        flags[i, 2] = False
+                    ftimes[i, 1] = sign
+                    rate = sign * slope
+                    cvv = sign * curv
+                    big = abs(value) >= min_force
+                    to_vertex = rate / -cvv if cvv < 0 else math.inf
+                    hit = flags[i, 2] and big and (rate <= 0.0 or to_vertex <= 0.5 * dt_logic)
+                    fire = fire or hit
+                    if not hit and rate > rise_thr and big:
+                        flags[i, 2] = True
+            if fire:
+                flags[i, 1] = False
+        flags[i, 4] = fire
+        if fire:
+            flags[i, 3] = True
+            ftimes[i, 2] = t
+            ftimes[i, 3] = amp[i]
+            ftimes[i, 4] = hm[i]
+            ist[i, 0] = step
+            st[i, 2] = amp[i]
+            ftimes[i, 5] = t + control_s
+        engaged = flags[i, 3]
+        # --- controller (cold start: x = pinv(C) (0 - D u) with the first input) ---
+        if math.isfinite(sched_f):
+            sched_buf[i, sched_i] = abs(slosh)
+            peak = sched_buf[i, 0]
+            for j in range(1, sw_len):
+                peak = max(peak, sched_buf[i, j])
+            slosh = slosh * (min(1.0, sched_f / peak) if peak > 0 else 1.0)
+        if nk > 0 and not track and fire:
+            for r in range(nk):
+                xk[i, r] = c_pinv[r] * (0.0 - dd * slosh)
+        y = 0.0
+        for r in range(nk):
+            y += xk[i, r] * ctl_c[r]
+        y = y + dd * slosh if nk > 0 else dd * slosh
+        if track:
+            ramp_phase[i] = min(1.0, ramp_phase[i] + dt_ctl / ramp_s) if engaged else 0.0
+            y = y * (0.5 - 0.5 * math.cos(math.pi * ramp_phase[i]))
+        out = y if engaged else 0.0
+        if abs(out) > out_limit:
+            out = math.copysign(out_limit, out)
+        if nk > 0 and (engaged or track):
+            for r in range(nk):
+                s = 0.0
+                for c in range(nk):
+                    s += xk[i, c] * ctl_a[r, c]
+                xk_new[r] = s + slosh * ctl_b[r]
+            for r in range(nk):
+                xk[i, r] = xk_new[r]
+        # --- bridge: the sum of the sources ---
+        req = 0.0 + out + stroke_cmd[i]
+        if not math.isnan(exc):
+            req = req + exc_scale[i] * exc
+        requested[i] = req
+    escaped = shaper_step(shaper_x, shaper_v, shaper_a, requested, shaper_par, max_brake_steps,
+                          live, counts)
+    for i in range(n):
+        xo, vo, ao = shaper_x[i], shaper_v[i], shaper_a[i]
+        if stroke_due:
+            cmd = -(sw * sw * (xo - centre) + 2.0 * sz * sw * vo)
+            stroke_out[i] = max(-slim, min(slim, cmd))
+        if live[i] and (abs(xo) > lim_x * (1 + 1e-9) or abs(vo) > lim_v * (1 + 1e-9)
+                        or abs(ao) > lim_a * (1 + 1e-9)):
+            violations[i] += 1
+    return escaped

@@ -41,8 +41,9 @@ from slosh_controller.linear_controller import LinearController
 from slosh_controller.stroke_loop import StrokeLoop
 from slosh_model.metrics import interpolated_crossing
 from slosh_sim.batch import _STAMP_TOLERANCE, LoopConfig, RunResult
-from slosh_sim.batch_kernels import (drive_block, linear_block, multimodal_block, multimodal_init,
-                                   pendulum_block, rig_block, shaper_step, violations)
+from slosh_sim.batch_kernels import (control_period, drive_block, linear_block, multimodal_block,
+                                   multimodal_init, pendulum_block, rig_block, shaper_step,
+                                   violations)
 from slosh_sim.drive import HexapodDrive
 from slosh_sim.fluid import LinearModes, Pendulum, make_fluid_model
 from slosh_sim.rig import RigConfig
@@ -187,11 +188,7 @@ class _MultimodalVec:
             y0[a] = ref.y.copy()
         self.y = np.array([y0[float(a)] for a in amp])
         nm = ref._nm
-        qn = ref._Qn                    # rows: y1 (nm^2), then y1 (x) beta (index a nm + j)
-        q2 = qn[nm * nm:].reshape(nm * nm, nm, nm)       # [a, j, k]
-        # [y1, y1 (x) beta] @ Qn as y1 @ [Q1 | Q2] and a contraction with beta
-        qcat = np.ascontiguousarray(np.hstack((qn[:nm * nm], q2.reshape(nm * nm, nm * nm))))
-        self.coef = (np.ascontiguousarray(ref._M.T), qcat,
+        self.coef = (multimodal_coefficients(ref._M, ref._Qn, nm),
                      np.ascontiguousarray(ref._mlam, dtype=float), gN, damp)
         self.consts = (np.ascontiguousarray(ref._LN), np.ascontiguousarray(ref._G01),
                        float(ref.m_liquid), float(ref.depth))
@@ -213,6 +210,37 @@ class _MultimodalVec:
         if bad >= 0:
             raise ValueError('multimodal state became non-finite (amplitude far outside the '
                              'model range)')
+
+
+def multimodal_coefficients(M, Qn, nm, tol=1e-12):
+    """The multimodal model's coefficient products as sparse entries over the runs' products
+    of distinct pairs (beta_i beta_j and R_i R_j, i <= j, are symmetric; the two columns of a
+    pair add up): J, A = M [beta, beta (x) beta, 1] and the dynamic term
+    [R (x) R, R (x) R (x) beta] Qn = y1 [Q1 | Q2] contracted with beta. Entries below ``tol``
+    of the largest are the quadrature's round-off of coefficients that vanish by symmetry
+    (1e-17 against 1e-5 for the smallest real one) and are left out. Returns the tuple
+    ``batch_kernels.multimodal_block`` takes."""
+    def fold(mat, first):          # columns [first block | pair block (nm x nm) | rest]
+        cols = [mat[:, :first]]
+        for i in range(nm):
+            for j in range(i, nm):
+                c = mat[:, first + i * nm + j].copy()
+                if j != i:
+                    c += mat[:, first + j * nm + i]
+                cols.append(c[:, None])
+        cols.append(mat[:, first + nm * nm:])
+        return np.hstack(cols)
+
+    def entries(mat):
+        mat = np.where(np.abs(mat) > tol * np.abs(mat).max(), mat, 0.0)
+        r, c = np.nonzero(mat)                      # row-major: by r, then c
+        return r.astype(np.int64), c.astype(np.int64), mat[r, c].astype(float)
+
+    mf = fold(np.asarray(M, dtype=float), nm)       # rows: J (nm^2), A (nm^2)
+    q2 = Qn[nm * nm:].reshape(nm * nm, nm, nm)      # [a, j, k]
+    qcat = np.hstack((Qn[:nm * nm], q2.reshape(nm * nm, nm * nm)))     # (pair a, out)
+    qf = fold(np.ascontiguousarray(qcat.T), 0)      # (out, pair)
+    return (*entries(mf), *entries(qf), mf.shape[0], qf.shape[0])
 
 
 class _PerPlant:
@@ -449,17 +477,18 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     # design side: the real cores give the coefficients
     est = SloshEstimator.from_case(case, dt_ctl)
     model = est.model
-    pieces = model._pieces
     n_est = model._c.shape[1]
-    x_est = np.zeros((n_est, n))
-    hist_len = model._history.maxlen
-    hist = np.zeros((hist_len, n))                     # oldest .. newest applied accelerations
-    c_est = model._c[0]
+    est_ad = np.array([np.asarray(ad, dtype=float) for ad, _, _ in model._pieces])
+    est_bd = np.array([np.asarray(bd, dtype=float).reshape(n_est) for _, bd, _ in model._pieces])
+    est_lag = np.array([lag for _, _, lag in model._pieces], dtype=np.int64)
+    est_c = np.ascontiguousarray(model._c[0], dtype=float)
+    x_est = np.zeros((n, n_est))
+    hist = np.zeros((n, model._history.maxlen))       # oldest .. newest applied accelerations
     logic_ref = EngageLogic(dt_ctl, window_s=loop.engage_window_s, min_force=loop.engage_min_force,
                             rise_threshold=loop.engage_rise_threshold,
                             timeout_s=loop.engage_timeout_s)
     win = logic_ref.window
-    cv, cs, cc = logic_ref._c_value, logic_ref._c_slope, logic_ref._c_curv
+    logic_c = np.array([logic_ref._c_value, logic_ref._c_slope, logic_ref._c_curv], dtype=float)
     fbuf = np.zeros((n, win))
     fcount = 0
     start = controller.engage or {}
@@ -469,18 +498,18 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
                                                    fade_s=loop.fade_s,
                                                    engage_ramp_s=start.get('ramp_s', 0.0),
                                                    state_init=start.get('state_init', 'zero'))
-    track = ctl_ref.state_init == 'track'     # state runs while disengaged, raised-cosine ramp
     ramp_phase = np.zeros(n)
     sched_f = ctl_ref.schedule_force          # amplitude schedule (inf: none)
     sched_buf = np.zeros((n, ctl_ref.schedule_window))
     sched_i = 0
     _check_controller(ctl_ref)
-    A, B, C, D = ctl_ref.a, ctl_ref.b, ctl_ref.c, float(ctl_ref.d[0, 0])
-    c_pinv = ctl_ref._c_pinv[:, 0]
     nk = ctl_ref.order
+    ctl_abc = (np.ascontiguousarray(ctl_ref.a, dtype=float).reshape(nk, nk),
+               np.ascontiguousarray(ctl_ref.b[:, 0], dtype=float),
+               np.ascontiguousarray(ctl_ref.c[0], dtype=float),
+               np.ascontiguousarray(ctl_ref._c_pinv[:, 0], dtype=float))
     xk = np.zeros((n, nk))
     stroke = StrokeLoop.for_case(case, loop.stroke_ratio, loop.stroke_zeta, loop.stroke_limit)
-    sw, sz, slim = stroke.omega, stroke.zeta, stroke.output_limit
     lim = loop.setpoint_limits
     shaper = _ShaperVec(ShaperParameters.from_rate(
         loop.control_rate_hz, stroke=lim.stroke, velocity=lim.velocity,
@@ -488,30 +517,35 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     exc = schedule.excitation
     exc_scale = _per_run(schedule.excitation_scale, n, 1.0, 'excitation scale')
     tare_n = int(schedule.tare_samples)
+    # the control period's scalars (batch_kernels.control_period): fp[0] the time, fp[11] the
+    # excitation command (nan: none)
+    fp = np.array([0.0, est.m_r, logic_ref.dt, loop.engage_timeout_s, loop.engage_min_force,
+                   loop.engage_rise_threshold, sched_f, float(ctl_ref.d[0, 0]), dt_ctl,
+                   ctl_ref.engage_ramp_s, loop.output_limit, math.nan, stroke.omega, stroke.zeta,
+                   stroke.output_limit, stroke.centre, loop.control_s, lim.stroke, lim.velocity,
+                   lim.acceleration], dtype=float)
+    ip = np.array([schedule.engage_mode == MODE_IMMEDIATE, 0, 0,
+                   ctl_ref.state_init == 'track',       # state runs while disengaged, ramp
+                   0, 0], dtype=np.int64)
 
     # run state
-    applied_a = np.zeros(n)
     stroke_cmd = np.zeros(n)
+    stroke_next = np.zeros(n)
     source_lag = loop.source_lag_periods * dt_ctl   # stroke loop, excitation: the graph's rule
     stroke_queue = deque()                       # (step time from which it acts, commands)
-    armed = np.zeros(n, dtype=bool)
-    logic_armed = np.zeros(n, dtype=bool)
-    armed_time = np.zeros(n)
-    rising = np.zeros(n, dtype=bool)
-    sign_prev = np.zeros(n)
-    engaged = np.zeros(n, dtype=bool)
-    engage_time = np.full(n, math.nan)
-    amp_engage = np.full(n, math.nan)
+    flags = np.zeros((n, 5), dtype=bool)       # armed, logic armed, rising, engaged, fired now
+    engaged = flags[:, 3]
+    ftimes = np.zeros((n, 6))                  # armed time, previous sign of the force, engage
+    ftimes[:, 2:5] = math.nan                  # time, amplitude and higher-mode amplitude at
+    ftimes[:, 5] = math.inf                    # engage, end time
     threshold = np.full(n, math.nan)       # 10 % of the amplitude at engage
-    t_end = np.full(n, math.inf)
     done = np.zeros(n, dtype=bool)
     st = np.zeros((n, 8))                  # per run, rig_block's figures:
     st[:, 5] = math.nan                    # max stroke, peak acceleration, amplitude at the
     st[:, 4] = math.nan                    # last sample >= 10 % after engage and after it,
     ist = np.zeros((n, 2), dtype=np.int64)     # final amplitude, final higher-mode amplitude
     ist[:, 0] = -1                         # (metric 'first_mode'), tare sum and value; the
-    hm_engage = np.full(n, math.nan)       # rig step of that sample, the final step
-    violations = np.zeros(n, dtype=int)
+    violations = np.zeros(n, dtype=np.int64)   # rig step of that sample, the final step
     max_steps = np.round((arm_time + loop.engage_timeout_s + loop.control_s + 1.0) / dt).astype(
         np.int64)
     rec = ([], [], []) if record else None
@@ -544,98 +578,36 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         force_x = cell_sum / block
         if tare_n:
             force_x = force_x - st[:, 7]
-        # --- estimator ---
-        hist = np.vstack((hist[1:], applied_a))
-        for ad, bd, lag in pieces:
-            x_est = ad @ x_est + bd * hist[-1 - lag]
-        a_model = c_est @ x_est
-        slosh = est.m_r * a_model - force_x
-        # --- engage logic ---
-        newly = ~armed & (t >= arm_time) & live
-        if newly.any():
-            armed |= newly
-            logic_armed |= newly
-            armed_time[newly] = 0.0
-            rising[newly] = False
-        fbuf = np.concatenate((fbuf[:, 1:], slosh[:, None]), axis=1)
+        # --- estimator, engage logic, controller, bridge (batch_kernels.control_period) ---
         fcount += 1
-        fire = np.zeros(n, dtype=bool)
-        if logic_armed.any():
-            if schedule.engage_mode == MODE_IMMEDIATE:
-                fire = logic_armed.copy()
-            else:
-                armed_time = np.where(logic_armed, armed_time + logic_ref.dt, armed_time)
-                tout = logic_armed & (loop.engage_timeout_s > 0) & \
-                    (armed_time >= loop.engage_timeout_s - 1e-12)
-                fire |= tout
-                if fcount >= win:
-                    value = fbuf @ cv
-                    slope = fbuf @ cs
-                    curv = fbuf @ cc
-                    chk = logic_armed & ~tout
-                    sign = np.where(value != 0, np.copysign(1.0, value), 0.0)
-                    changed = chk & (sign != sign_prev)
-                    sign_prev = np.where(chk, sign, sign_prev)
-                    rising &= ~changed
-                    rate = sign * slope
-                    cv_ = sign * curv
-                    big = np.abs(value) >= loop.engage_min_force
-                    with np.errstate(divide='ignore', invalid='ignore'):
-                        to_vertex = np.where(cv_ < 0, rate / -cv_, math.inf)
-                    hit = chk & rising & big & ((rate <= 0.0) | (to_vertex <= 0.5 * logic_ref.dt))
-                    fire |= hit
-                    rising |= chk & ~hit & (rate > loop.engage_rise_threshold) & big
-            logic_armed &= ~fire
-        if fire.any():
-            engaged |= fire
-            engage_time[fire] = t
-            amp_engage[fire] = amp[fire]
-            threshold = 0.1 * amp_engage
-            if metric == 'first_mode':
-                hm_engage[fire] = hm_now[fire]
-            ist[fire, 0] = step
-            st[fire, 2] = amp[fire]
-            t_end[fire] = t + loop.control_s
-        # --- controller (cold start: x = pinv(C) (0 - D u) with the first input) ---
-        if math.isfinite(sched_f):            # the input's amplitude schedule (linear_controller)
-            sched_buf[:, sched_i] = np.abs(slosh)
-            sched_i = (sched_i + 1) % sched_buf.shape[1]
-            peak = sched_buf.max(axis=1)
-            with np.errstate(divide='ignore'):
-                slosh = slosh * np.where(peak > 0, np.minimum(1.0, sched_f / peak), 1.0)
-        if nk and not track:
-            xk[fire] = c_pinv[None, :] * (0.0 - D * slosh[fire])[:, None]
-        y = xk @ C[0] + D * slosh if nk else D * slosh
-        if track:
-            ramp_phase = np.where(engaged, np.minimum(1.0, ramp_phase + dt_ctl /
-                                                      ctl_ref.engage_ramp_s), 0.0)
-            y = y * (0.5 - 0.5 * np.cos(np.pi * ramp_phase))
-        out = np.where(engaged, y, 0.0)
-        out = np.where(np.abs(out) > loop.output_limit, np.copysign(loop.output_limit, out), out)
-        if nk:
-            xk = np.where((engaged | track)[:, None], xk @ A.T + slosh[:, None] * B[:, 0], xk)
-        # --- bridge ---
         while stroke_queue and stroke_queue[0][0] <= t + _STAMP_TOLERANCE:
             stroke_cmd = stroke_queue.popleft()[1]
-        requested = 0.0 + out + stroke_cmd
+        fp[0] = t
+        fp[11] = math.nan
         if exc is not None:
             cmd = exc(t - source_lag + _STAMP_TOLERANCE)
             if cmd is not None and t - cmd[1] <= 0.5:
-                requested = requested + exc_scale * cmd[0]
-        xo, vo, ao = shaper.step(requested, live)
-        applied_a = ao
-        if round(t / dt_ctl) % loop.stroke_every == 0:
-            cmd_s = -(sw * sw * (xo - stroke.centre) + 2.0 * sz * sw * vo)
-            stroke_queue.append((t + source_lag, np.maximum(-slim, np.minimum(slim, cmd_s))))
-        viol = ((np.abs(xo) > lim.stroke * (1 + 1e-9)) | (np.abs(vo) > lim.velocity * (1 + 1e-9))
-                | (np.abs(ao) > lim.acceleration * (1 + 1e-9)))
-        violations += viol & live
-        drive.command((step + latency_steps) * dt, xo, vo, ao, live)
+                fp[11] = cmd[0]
+        stroke_due = round(t / dt_ctl) % loop.stroke_every == 0
+        ip[1:3] = fcount >= win, sched_i
+        ip[4:6] = stroke_due, step
+        if control_period(fp, ip, live, force_x, amp, hm_now, stroke_cmd, exc_scale, arm_time,
+                          est_ad, est_bd, est_lag, est_c, hist, x_est, logic_c, fbuf, flags,
+                          ftimes, sched_buf, *ctl_abc, xk, ramp_phase, shaper.x, shaper.v,
+                          shaper.a, shaper.par, shaper.max_brake_steps, shaper.counts, st, ist,
+                          violations, stroke_next):
+            raise RuntimeError('vector shaper: a state left the envelope (the scalar shaper '
+                               'would hard-clamp it; never expected)')
+        sched_i = (sched_i + 1) % sched_buf.shape[1]
+        np.multiply(0.1, ftimes[:, 3], out=threshold)
+        if stroke_due:
+            stroke_queue.append((t + source_lag, stroke_next.copy()))
+        drive.command((step + latency_steps) * dt, shaper.x, shaper.v, shaper.a, live)
         if record:
             rec[0].append(t)
             rec[1].append(amp.copy())
             rec[2].append(drive.x.copy())
-        done |= timed_out | (live & (t >= t_end))
+        done |= timed_out | (live & (t >= ftimes[:, 5]))
     wall = _time.perf_counter() - wall0
     cpu = _time.process_time() - cpu0
     results = []
@@ -646,18 +618,18 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         r.final_amplitude = float(st[i, 4])
         r.limit_violations = int(violations[i])
         if metric == 'first_mode':
-            r.higher_mode_amplitude_at_engage = float(hm_engage[i])
+            r.higher_mode_amplitude_at_engage = float(ftimes[i, 4])
             r.higher_mode_amplitude_final = float(st[i, 5])
         r.shaper_limit_counts = {str(b): int(c[i]) for b, c in shaper.limit_counts.items()}
         if engaged[i]:
-            r.engage_time = float(engage_time[i])
-            r.amplitude_at_engage = float(amp_engage[i])
+            r.engage_time = float(ftimes[i, 2])
+            r.amplitude_at_engage = float(ftimes[i, 3])
             if ist[i, 0] == ist[i, 1]:
                 r.cycles_to_10pct = math.inf
             else:
                 crossing = interpolated_crossing(ist[i, 0] * dt, st[i, 2],
                                                  (ist[i, 0] + 1) * dt, st[i, 3],
-                                                 0.1 * amp_engage[i])
+                                                 0.1 * ftimes[i, 3])
                 r.cycles_to_10pct = max(float(crossing) - r.engage_time, 0.0) / p.period
         if record:
             r.trace_t = np.asarray(rec[0])
