@@ -329,17 +329,19 @@ def multimodal_init(y, co, mlam, gN, damp, LN, G01, m_liquid, depth, nm, ar, d, 
 
 
 @njit(**_JIT)
-def multimodal_block(acc, live, dt, y, d, d_prev, started, co, mlam, gN, damp, LN, G01,
+def multimodal_block(acc, live, runs, dt, y, d, d_prev, started, co, mlam, gN, damp, LN, G01,
                      m_liquid, depth, g, k_ref, nm, ar, mom, out):
     """Steps of ``fluid_multimodal`` (variable-step AB2 at a fixed step dt, the explicit
     midpoint as its starter) for the live runs, in place (state ``y``, derivative caches ``d``,
     ``d_prev``, momenta ``mom`` (runs x 5)); ``acc`` (steps x runs) the held accelerations.
     ``started``: AB2 has its previous derivative (runs). ``out`` (5 x steps x runs): Fx, Fz, My
-    (step means from the momenta), the energy amplitude and the first mode's. Returns the
-    index of a run whose state became non-finite, else -1."""
+    (step means from the momenta), the energy amplitude and the first mode's; ``runs``: the
+    group's runs among all (the columns of ``acc``, ``live``, ``out``). Returns the index of a
+    run whose state became non-finite, else -1."""
     m2 = 2 * nm
-    idx = np.flatnonzero(live)
-    first = np.flatnonzero(live & ~started)
+    mine = live[runs]
+    idx = np.flatnonzero(mine)
+    first = np.flatnonzero(mine & ~started)
     ym = np.empty_like(y)
     dm = np.empty_like(d)
     arm = np.empty_like(ar)
@@ -348,12 +350,12 @@ def multimodal_block(acc, live, dt, y, d, d_prev, started, co, mlam, gN, damp, L
     for k in range(acc.shape[0]):
         if k == 0 and first.shape[0] > 0:   # the starter step: midpoint (one more evaluation)
             for p in first:
-                a = acc[k, p]
+                a = acc[k, runs[p]]
                 for i in range(m2):
                     ym[p, i] = y[p, i] + (0.5 * dt) * (d[p, 0, i] + a * d[p, 1, i])
             _mm_core(ym, first, co, mlam, gN, damp, nm, arm, dm)
         for p in idx:
-            a = acc[k, p]
+            a = acc[k, runs[p]]
             yp, dp, dq = y[p], d[p], d_prev[p]
             if started[p]:
                 # h0 = dt: c = 1/2, w = 3 dt / 2
@@ -372,22 +374,23 @@ def multimodal_block(acc, live, dt, y, d, d_prev, started, co, mlam, gN, damp, L
                     return p
         _mm_core(y, idx, co, mlam, gN, damp, nm, ar, d)
         for p in idx:
+            rp = runs[p]
             yp = y[p]
             mom_prev[:] = mom[p]
             _mm_momenta(yp, d[p], LN, G01, m_liquid, depth, nm, mom[p])
             mo = mom[p]
-            a = acc[k, p]
-            out[0, k, p] = -m_liquid * a - (mo[0] - mom_prev[0]) * inv
-            out[1, k, p] = -m_liquid * g - (mo[1] - mom_prev[1]) * inv
-            out[2, k, p] = (0.5 * (g * (mom_prev[3] + mo[3]) - a * (mom_prev[4] + mo[4]))
+            a = acc[k, runs[p]]
+            out[0, k, rp] = -m_liquid * a - (mo[0] - mom_prev[0]) * inv
+            out[1, k, rp] = -m_liquid * g - (mo[1] - mom_prev[1]) * inv
+            out[2, k, rp] = (0.5 * (g * (mom_prev[3] + mo[3]) - a * (mom_prev[4] + mo[4]))
                             - (mo[2] - mom_prev[2]) * inv)
             e = 0.0
             pot = 0.0
             for i in range(nm):
                 e += yp[nm + i] * ar[p, i]
                 pot += gN[p, i] * (yp[i] * yp[i])
-            out[3, k, p] = math.sqrt(max((e + pot) / k_ref[p], 0.0))
-            out[4, k, p] = math.sqrt(max((yp[nm] * ar[p, 0] + gN[p, 0] * yp[0] ** 2) / k_ref[p],
+            out[3, k, rp] = math.sqrt(max((e + pot) / k_ref[p], 0.0))
+            out[4, k, rp] = math.sqrt(max((yp[nm] * ar[p, 0] + gN[p, 0] * yp[0] ** 2) / k_ref[p],
                                          0.0))
     return -1
 
@@ -395,16 +398,18 @@ def multimodal_block(acc, live, dt, y, d, d_prev, started, co, mlam, gN, damp, L
 # --- linear modes (exact ZOH) and pendulum (RK4) ----------------------------------------------
 
 @njit(**_JIT)
-def linear_block(acc, live, phi, par, m_rigid, h_rigid, m_liquid, g, k1, dd, vv, out):
+def linear_block(acc, live, runs, phi, par, m_rigid, h_rigid, m_liquid, g, k1, dd, vv, out):
     """Steps of ``fluid.LinearModes`` (per mode the exact ZOH ``phi`` = a00 a01 b0 a10 a11 b1,
     ``par`` = mass k c height; runs x modes x .) for the live runs, state ``dd``, ``vv`` (runs x
-    modes) in place. ``out`` as :func:`multimodal_block`."""
+    modes) in place. ``out`` as :func:`multimodal_block`; ``runs``: the group's runs among all
+    (the columns of ``acc``, ``live``, ``out``)."""
     nmod = dd.shape[1]
     for p in range(dd.shape[0]):
-        if not live[p]:
+        rp = runs[p]
+        if not live[rp]:
             continue
         for k in range(acc.shape[0]):
-            a = acc[k, p]
+            a = acc[k, rp]
             for i in range(nmod):
                 f = phi[p, i]
                 d, v = dd[p, i], vv[p, i]
@@ -419,12 +424,12 @@ def linear_block(acc, live, phi, par, m_rigid, h_rigid, m_liquid, g, k1, dd, vv,
                 fx = fx + spring
                 my = my + (height * spring + g[p] * mass * dd[p, i])
                 e = e + (0.5 * mass * vv[p, i] ** 2 + 0.5 * kk * dd[p, i] ** 2)
-            out[0, k, p] = fx
-            out[1, k, p] = -m_liquid[p] * g[p]
-            out[2, k, p] = my
-            out[3, k, p] = math.sqrt(2.0 * e / k1[p])
+            out[0, k, rp] = fx
+            out[1, k, rp] = -m_liquid[p] * g[p]
+            out[2, k, rp] = my
+            out[3, k, rp] = math.sqrt(2.0 * e / k1[p])
             mass, kk = par[p, 0, 0], par[p, 0, 1]
-            out[4, k, p] = math.sqrt((mass * vv[p, 0] ** 2 + kk * dd[p, 0] ** 2) / k1[p])
+            out[4, k, rp] = math.sqrt((mass * vv[p, 0] ** 2 + kk * dd[p, 0] ** 2) / k1[p])
 
 
 @njit(**_JIT)
@@ -433,17 +438,18 @@ def _tdd(th, om, acc, gv, length, damping):
 
 
 @njit(**_JIT)
-def pendulum_block(acc, live, h, par, theta, omega, out):
+def pendulum_block(acc, live, runs, h, par, theta, omega, out):
     """RK4 steps of ``fluid.Pendulum`` for the live runs, state ``theta``, ``omega`` in place;
-    ``par`` (runs x 8) = g, m, length, height, damping, m_rigid, h_rigid, k1. ``out`` as
-    :func:`multimodal_block`."""
+    ``par`` (runs x 8) = g, m, length, height, damping, m_rigid, h_rigid, k1. ``out``, ``runs``
+    as :func:`linear_block`."""
     for p in range(theta.shape[0]):
-        if not live[p]:
+        rp = runs[p]
+        if not live[rp]:
             continue
         gv, mass, ln, height, damping = par[p, 0], par[p, 1], par[p, 2], par[p, 3], par[p, 4]
         m_rigid, h_rigid, k1 = par[p, 5], par[p, 6], par[p, 7]
         for k in range(acc.shape[0]):
-            a = acc[k, p]
+            a = acc[k, rp]
             th, om = theta[p], omega[p]
             k1t, k1w = om, _tdd(th, om, a, gv, ln, damping)
             k2t = om + 0.5 * h * k1w
@@ -463,12 +469,12 @@ def pendulum_block(acc, live, h, par, theta, omega, out):
             az = ln * (al * s + om * om * c)
             fx_s = -mass * ax
             fz_s = -mass * (gv + az)
-            out[0, k, p] = -m_rigid * a + fx_s
-            out[1, k, p] = -m_rigid * gv + fz_s
-            out[2, k, p] = -m_rigid * h_rigid * a + (z * fx_s - x * fz_s)
+            out[0, k, rp] = -m_rigid * a + fx_s
+            out[1, k, rp] = -m_rigid * gv + fz_s
+            out[2, k, rp] = -m_rigid * h_rigid * a + (z * fx_s - x * fz_s)
             e = 0.5 * mass * (ln * om) ** 2 + mass * gv * ln * (1.0 - c)
-            out[3, k, p] = math.sqrt(2.0 * e / k1)
-            out[4, k, p] = out[3, k, p]
+            out[3, k, rp] = math.sqrt(2.0 * e / k1)
+            out[4, k, rp] = out[3, k, rp]
 
 
 @njit(**_JIT)

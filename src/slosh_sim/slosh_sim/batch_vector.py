@@ -141,8 +141,8 @@ class _LinearVec:
         self.v = np.zeros((n, n_modes))
         self.d[:, 0] = amp
 
-    def block(self, acc, live, out):
-        linear_block(acc, live, self.phi, self.par, *self.consts, self.d, self.v, out)
+    def block(self, acc, live, runs, out):
+        linear_block(acc, live, runs, self.phi, self.par, *self.consts, self.d, self.v, out)
 
 
 class _PendulumVec:
@@ -158,8 +158,8 @@ class _PendulumVec:
         self.omega = np.array([m.omega for m in models], dtype=float)
         self.dt = dt
 
-    def block(self, acc, live, out):
-        pendulum_block(acc, live, self.dt, self.par, self.theta, self.omega, out)
+    def block(self, acc, live, runs, out):
+        pendulum_block(acc, live, runs, self.dt, self.par, self.theta, self.omega, out)
 
 
 class _MultimodalVec:
@@ -203,8 +203,8 @@ class _MultimodalVec:
         self.mom = np.empty((n, 5))
         multimodal_init(self.y, *self.coef, *self.consts, nm, self.ar, self.d, self.mom)
 
-    def block(self, acc, live, out):
-        bad = multimodal_block(acc, live, self.dt, self.y, self.d, self.d_prev, self.started,
+    def block(self, acc, live, runs, out):
+        bad = multimodal_block(acc, live, runs, self.dt, self.y, self.d, self.d_prev, self.started,
                                *self.coef, *self.consts, self.g, self.k_ref, self.nm, self.ar,
                                self.mom, out)
         if bad >= 0:
@@ -252,9 +252,10 @@ class _PerPlant:
             m.reset(displacement=float(a), velocity=0.0)
         self.dt = dt
 
-    def block(self, acc, live, out):
-        for i in np.flatnonzero(live):
-            m = self.models[i]
+    def block(self, acc, live, runs, out):
+        for m, i in zip(self.models, runs):
+            if not live[i]:
+                continue
             for k in range(acc.shape[0]):
                 m.step(self.dt, float(acc[k, i]))
                 out[:3, k, i] = m.force()
@@ -262,9 +263,10 @@ class _PerPlant:
 
 
 def _make_fluid(name, plants, dt, amp):
-    """The vector model of fluid ``name`` for these runs: ``block(acc, live, out)`` advances
-    the live runs by the steps of ``acc`` (steps x runs), loads and amplitudes into ``out``
-    (5 x steps x runs: Fx, Fz, My, the energy amplitude, the first mode's)."""
+    """The vector model of fluid ``name`` for these runs: ``block(acc, live, runs, out)``
+    advances its live runs by the steps of ``acc`` (steps x all runs), loads and amplitudes into
+    ``out`` (5 x steps x all runs: Fx, Fz, My, the energy amplitude, the first mode's);
+    ``runs``: the indices of its runs among all."""
     if name in ('linear', 'two_mode'):
         return _LinearVec(plants, 1 if name == 'linear' else 2, dt, amp)
     if name == 'pendulum':
@@ -272,20 +274,6 @@ def _make_fluid(name, plants, dt, amp):
     if name == 'multimodal' and all(p.tank.kind == 'cylinder' for p in plants):
         return _MultimodalVec(plants, amp, dt)
     return _PerPlant(name, plants, amp, dt)
-
-
-class _Grouped:
-    """Runs with different fluid models: each group's vector model on its runs, the outputs
-    scattered back into the array over all runs."""
-
-    def __init__(self, groups):
-        self.groups = groups
-
-    def block(self, acc, live, out):
-        for idx, f in self.groups.values():
-            sub = np.empty((5, acc.shape[0], idx.size))
-            f.block(np.ascontiguousarray(acc[:, idx]), live[idx], sub)
-            out[:, :, idx] = sub
 
 
 # --- bridge -----------------------------------------------------------------------------------
@@ -451,7 +439,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     noisy = cfg.noise > 0
 
     def noise_chunk():      # each run's next 1000 samples of cell noise, as the rig draws them
-        return np.stack([r.normal(0.0, cfg.noise, (1000, 6)) for r in rngs], axis=1) @ wx
+        return np.stack([r.normal(0.0, cfg.noise, (1000, 6)) @ wx for r in rngs], axis=1)
     noise_x = np.zeros((0, n))
     noise_index = 0
     if noisy:          # the rig's first sample (at reset) used row 0 of the first block
@@ -466,12 +454,9 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     groups = {}
     for i, name in enumerate(names):
         groups.setdefault(name, []).append(i)
-    if len(groups) == 1:
-        fluid = _make_fluid(names[0], plants, dt, amp0)
-    else:
-        fluid = _Grouped({name: (np.array(idx), _make_fluid(name, [plants[i] for i in idx], dt,
-                                                           amp0[idx]))
-                          for name, idx in groups.items()})
+    fluids = [(np.array(idx, dtype=np.int64), _make_fluid(name, [plants[i] for i in idx], dt,
+                                                          amp0[idx]))
+              for name, idx in groups.items()]
     drive = _DriveVec(plants, cfg.limits, cfg.tracking_hz, dt)
 
     # design side: the real cores give the coefficients
@@ -560,7 +545,8 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         # --- one control period of rig steps (setpoints already in the drive's ring) ---
         live = ~done
         drive.block(step, live, xs, acs)
-        fluid.block(acs, live, fl)
+        for runs, fluid in fluids:
+            fluid.block(acs, live, runs, fl)
         if noisy and noise_index + block > noise_x.shape[0]:
             noise_x = np.concatenate((noise_x[noise_index:], noise_chunk()))
             noise_index = 0
