@@ -475,7 +475,7 @@ def cmd_verify(args):
     res = vf.verify(cf, case, plants, fluids, scenarios, phases, free_motion=args.free_motion,
                     control_s=args.control_s, as_graph=args.as_graph, seed=args.seed,
                     linear_checks=not args.no_linear, metric=args.metric,
-                    say=lambda m: print(m, flush=True))
+                    workers=args.workers, say=lambda m: print(m, flush=True))
     st = res.statistics()
     for fluid in fluids:
         for sc in scenarios:
@@ -667,6 +667,8 @@ def build_parser():
     q.add_argument('--metric', choices=('energy', 'first_mode'), default='energy',
                    help="amplitude of the cycles: 'energy' (all modes) or 'first_mode' (the "
                    'first mode alone, the higher modes judged separately; docs/verification.md)')
+    q.add_argument('--workers', type=int, help='processes sharing the runs (default: one per '
+                   'core, at most 2; the results do not depend on it)')
     q.set_defaults(func=cmd_verify)
     q = sub.add_parser('compare-dkpy', help='dkpy next to ours on the same problem')
     q.add_argument('--case', default='600L')

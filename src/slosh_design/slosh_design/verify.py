@@ -37,7 +37,8 @@ FLUIDS = ('linear', 'pendulum', 'two_mode', 'multimodal')
 SCENARIOS = ('standard', 'large')
 
 __all__ = ['LARGE_AMPLITUDE', 'FLUIDS', 'SCENARIOS', 'Plant', 'Run', 'VerifyResult',
-           'box_plants', 'check_arguments', 'parse_plant', 'slosh_damping_over_box', 'verify']
+           'box_plants', 'check_arguments', 'default_workers', 'parse_plant',
+           'slosh_damping_over_box', 'verify']
 
 
 @dataclass(frozen=True)
@@ -191,6 +192,12 @@ class VerifyResult:
                 f'zeta_min={self.zeta_min:.4f} worst={st["worst"]}')
 
 
+def default_workers():
+    """Processes for the batch: one per core this process may use, at most 2."""
+    import os
+    return max(1, min(2, len(os.sched_getaffinity(0))))
+
+
 def scenario_excitation(case, name):
     """The scenario's excitation: ``standard`` as its file, ``large`` scaled to
     ``LARGE_AMPLITUDE`` (the profile is linear in its amplitude). Returns (Excitation,
@@ -230,13 +237,14 @@ def check_arguments(plants, fluids, scenarios, phases, free_motion, control_s):
 
 def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_motion=1.0,
            control_s=8.0, as_graph=False, seed=0, linear_checks=True, say=print,
-           zeta_points=(5, 3, 3), metric='energy'):
+           zeta_points=(5, 3, 3), metric='energy', workers=None):
     """Every plant x fluid x scenario x engage instant through the vectorised batch
     simulation (one call: all runs at once, the fluids side by side). ``as_graph``: the graph's
     schedule
     (the scenario file's free motion and control time, engage at the force maximum, tare).
     ``metric``: the amplitude of the cycles (``batch_vector.simulate_many``: 'energy' or
-    'first_mode'). Returns a :class:`VerifyResult`."""
+    'first_mode'). ``workers``: processes sharing the runs (default: one per core, at most 2).
+    Returns a :class:`VerifyResult`."""
     from slosh_controller.engage_logic import MODE_AT_MAXIMUM, MODE_IMMEDIATE
     from slosh_sim import batch
     from slosh_sim.batch_vector import ExcitationSource, Schedule, simulate_many
@@ -281,10 +289,11 @@ def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_
                         seeds * len(fluids), loop, schedule=replace(
                             schedule, arm_time=list(schedule.arm_time) * len(fluids),
                             excitation_scale=list(schedule.excitation_scale) * len(fluids)),
-                        metric=metric)
+                        metric=metric, workers=default_workers() if workers is None else workers)
     wall = time.perf_counter() - w0
     speeds = {'+'.join(fluids): (res[0].speed, len(res), res[0].cpu_speed)}
-    say(f'  {len(res)} runs at once ({len(fluids)} fluids), {wall:.0f} s wall: batch speed '
+    say(f'  {len(res)} runs at once ({len(fluids)} fluids, {workers or default_workers()} '
+        f'processes), {wall:.1f} s wall ({res[0].startup_s:.1f} s start-up): batch speed '
         f'{res[0].speed:.0f} simulated s per wall s ({res[0].cpu_speed:.0f} per CPU s)')
     runs = [Run(s[0], fluid, s[1], s[2], r) for (s, fluid), r in zip(spec_all, res)]
     out = VerifyResult(cf.name, case.name, runs, speeds)

@@ -25,6 +25,7 @@ engage immediately instead of at a force maximum (``Schedule.engage_mode``).
 from dataclasses import dataclass, replace
 from collections import deque
 import math
+import multiprocessing
 import time as _time
 
 import numpy as np
@@ -378,22 +379,102 @@ def _check_controller(ctl):
 
 
 def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, loop=LoopConfig(),
-                  rig_config=None, schedule=Schedule(), record=False, metric='energy'):
+                  rig_config=None, schedule=Schedule(), record=False, metric='energy', workers=1):
     """One closed-loop run per plant of ``plants`` (PlantCases; the rig simulates each as is),
     all at once; ``fluid_model``: a name, or one name per run (runs of several fluids share
     the loop). ``case``: the nominal design case; ``controller``: a ControllerFile; ``seeds``:
     one rig seed per run (default 0); ``schedule``: see :class:`Schedule`. ``record``: keep
     each run's amplitude and platform position (``result.trace_t``, ``.trace_amp``, ``.trace_x``,
     every control period). Returns a list of ``batch.RunResult`` (``.speed`` on the first:
-    simulated seconds per wall second, all runs together; ``.cpu_speed``: per CPU second of
-    this process, which a loaded machine does not change as much). ``metric``: the amplitude
-    of cycles_to_10pct: ``'energy'`` (all modes, energy-equivalent) or ``'first_mode'`` (the
-    first mode's alone; each result then also carries ``higher_mode_amplitude_at_engage`` and
-    ``higher_mode_amplitude_final``, the rest of the energy as an amplitude)."""
+    simulated seconds per wall second of the time stepping, all runs together; ``.cpu_speed``:
+    per CPU second, which a loaded machine does not change as much; ``.startup_s``: wall
+    seconds before the stepping, the models' set-up and loading (or, after an install,
+    compiling) the compiled kernels). ``metric``: the amplitude of cycles_to_10pct:
+    ``'energy'`` (all modes, energy-equivalent) or ``'first_mode'`` (the first mode's alone;
+    each result then also carries ``higher_mode_amplitude_at_engage`` and
+    ``higher_mode_amplitude_final``, the rest of the energy as an amplitude). ``workers``:
+    processes that share the runs (every ``workers``-th run each; the runs are independent,
+    so the results are the same); 1 when recording."""
+    if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+        raise ValueError(f'workers must be an integer >= 1, got {workers!r}')
+    plants = list(plants)
+    n = len(plants)
+    args = dict(case=case, controller=controller, loop=loop, rig_config=rig_config,
+                record=record, metric=metric)
+    if workers == 1 or record or n < 2 * workers:
+        results, timing = _simulate(plants=plants, fluid_model=fluid_model, seeds=seeds,
+                                    schedule=schedule, **args)
+        _set_speed(results, [timing], timing['step_wall'])
+        return results
+    wall0 = _time.perf_counter()
+    names = [fluid_model] * n if isinstance(fluid_model, str) else list(fluid_model)
+    seeds = [0] * n if seeds is None else list(seeds)
+    if len(names) != n or len(seeds) != n:
+        raise ValueError(f'simulate_many: {len(names)} fluid models and {len(seeds)} seeds for '
+                         f'{n} plants')
+    per_run = {f: (None if getattr(schedule, f) is None else
+                   _per_run(getattr(schedule, f), n, 0.0, f.replace('_', ' ')))
+               for f in ('initial_amplitude', 'arm_time', 'excitation_scale')}
+
+    def part(idx):
+        sch = replace(schedule, **{f: (None if v is None else v[idx]) for f, v in
+                                   per_run.items()})
+        return dict(plants=[plants[i] for i in idx], fluid_model=[names[i] for i in idx],
+                    seeds=[seeds[i] for i in idx], schedule=sch, **args)
+
+    parts = [np.arange(w, n, workers) for w in range(workers)]
+    ctx = multiprocessing.get_context('fork')
+    children = []
+    for idx in parts[1:]:
+        recv, send = ctx.Pipe(duplex=False)
+        proc = ctx.Process(target=_worker, args=(send, part(idx)), daemon=True)
+        proc.start()
+        send.close()
+        children.append((recv, proc))
+    out = [_simulate(**part(parts[0]))]
+    for recv, proc in children:
+        try:
+            status, value = recv.recv()
+        except EOFError:
+            status, value = 'error', 'the worker process ended without an answer'
+        proc.join()
+        if status != 'ok':
+            raise RuntimeError(f'simulate_many worker: {value}')
+        out.append(value)
+    results = [None] * n
+    for idx, (res, _) in zip(parts, out):
+        for i, r in zip(idx, res):
+            results[i] = r
+    startup = out[0][1]['startup_wall']
+    _set_speed(results, [t for _, t in out], _time.perf_counter() - wall0 - startup,
+               startup)
+    return results
+
+
+def _worker(conn, kwargs):
+    """A worker process of :func:`simulate_many`: its runs' results, or the error, back."""
+    try:
+        conn.send(('ok', _simulate(**kwargs)))
+    except Exception as err:            # noqa: BLE001 - handed to the parent, which raises
+        conn.send(('error', f'{type(err).__name__}: {err}'))
+    finally:
+        conn.close()
+
+
+def _set_speed(results, timings, step_wall, startup=None):
+    sim = sum(t['sim'] for t in timings)
+    cpu = sum(t['step_cpu'] for t in timings)
+    results[0].speed = sim / step_wall if step_wall > 0 else math.inf
+    results[0].cpu_speed = sim / cpu if cpu > 0 else math.inf
+    results[0].startup_s = timings[0]['startup_wall'] if startup is None else startup
+
+
+def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, schedule, record,
+              metric):
+    """:func:`simulate_many` in this process; returns (results, timing)."""
     if metric not in ('energy', 'first_mode'):
         raise ValueError(f"metric must be 'energy' or 'first_mode', got {metric!r}")
     wall0 = _time.perf_counter()
-    cpu0 = _time.process_time()
     plants = list(plants)
     n = len(plants)
     if n < 1:
@@ -541,7 +622,10 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     cx3 = np.array([cx_fx, cx_fz, cx_my], dtype=float)
     first_mode = metric == 'first_mode'
     step = 0
+    wall1 = cpu1 = None
     while not done.all():
+        if step == block:               # the first period done: the kernels are loaded
+            wall1, cpu1 = _time.perf_counter(), _time.process_time()
         # --- one control period of rig steps (setpoints already in the drive's ring) ---
         live = ~done
         drive.block(step, live, xs, acs)
@@ -594,8 +678,9 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
             rec[1].append(amp.copy())
             rec[2].append(drive.x.copy())
         done |= timed_out | (live & (t >= ftimes[:, 5]))
-    wall = _time.perf_counter() - wall0
-    cpu = _time.process_time() - cpu0
+    wall2, cpu2 = _time.perf_counter(), _time.process_time()
+    if wall1 is None:
+        wall1, cpu1 = wall2, cpu2
     results = []
     for i, p in enumerate(plants):
         r = RunResult(names[i], {}, seeds[i], bool(engaged[i]), period=p.period)
@@ -622,7 +707,5 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
             r.trace_amp = np.array([a[i] for a in rec[1]])
             r.trace_x = np.array([x[i] for x in rec[2]])
         results.append(r)
-    sim_seconds = float(np.sum(ist[:, 1]) * dt)
-    results[0].speed = sim_seconds / wall if wall > 0 else math.inf
-    results[0].cpu_speed = sim_seconds / cpu if cpu > 0 else math.inf
-    return results
+    return results, dict(sim=float(np.sum(ist[:, 1]) * dt), startup_wall=wall1 - wall0,
+                         step_wall=wall2 - wall1, step_cpu=cpu2 - cpu1)

@@ -140,3 +140,76 @@ def test_vector_equals_scalar_with_amplitude_schedule_and_tracking_start(case, c
     scalar = [batch.simulate(case, p, sched, 'linear', s, loop) for p, s in zip(ps, [3, 4])]
     assert all(r.engaged for r in scalar)
     assert_same(scalar, vector)
+
+
+def test_worker_processes_give_the_scalar_runs(case, cf):
+    """Runs shared by two processes (every second run each, several fluids, an excitation and
+    immediate engages at per-run instants, runs that end at different times) equal the scalar
+    batch run by run, in the caller's order."""
+    ex = load_scenario('standard', case).excitation
+    source = ExcitationSource(ex, start=0.2, rate_hz=100.0)
+    ps = plants(case, 2) * 2
+    fluids = ['linear', 'pendulum', 'pendulum', 'linear']
+    arm = source.end + np.array([0.3, 0.5, 0.7, 0.9])
+    seeds = [21, 22, 23, 24]
+    loop = batch.LoopConfig(control_s=1.0, initial_amplitude=0.0, settle_s=float(arm.max()))
+    vector = simulate_many(case, ps, cf, fluids, seeds, loop, workers=2,
+                           schedule=Schedule(initial_amplitude=0.0, arm_time=arm,
+                                             engage_mode=MODE_IMMEDIATE, excitation=source))
+    scalar = [batch.simulate(case, p, cf, f, s,
+                             batch.LoopConfig(control_s=1.0, initial_amplitude=0.0,
+                                              settle_s=float(a)),
+                             excitation=source, engage_mode=MODE_IMMEDIATE)
+              for p, f, s, a in zip(ps, fluids, seeds, arm)]
+    assert [r.fluid_model for r in vector] == fluids
+    assert_same(scalar, vector)
+    assert vector[0].speed > 0 and vector[0].cpu_speed > 0 and vector[0].startup_s >= 0
+    with pytest.raises(ValueError, match='workers'):
+        simulate_many(case, ps, cf, 'linear', seeds, loop, workers=0)
+
+
+def test_multimodal_sparse_products_equal_the_dense_model(case):
+    """The multimodal kernel's coefficient products (symmetric pairs folded, vanishing
+    entries left out) give the scalar model's J, A and dynamic term at random states."""
+    from slosh_sim.batch_vector import multimodal_coefficients
+    from slosh_sim.fluid import make_fluid_model
+    m = make_fluid_model('multimodal', case)
+    nm = m._nm
+    mri, mci, mv, qri, qci, qv, nlin, nt = multimodal_coefficients(m._M, m._Qn, nm)
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        beta, rr = rng.normal(0.0, 0.02, nm), rng.normal(0.0, 0.05, nm)
+        pairs_b = np.array([beta[i] * beta[j] for i in range(nm) for j in range(i, nm)])
+        pairs_r = np.array([rr[i] * rr[j] for i in range(nm) for j in range(i, nm)])
+        z = np.concatenate((beta, pairs_b, [1.0]))
+        lin = np.zeros(nlin)
+        np.add.at(lin, mri, mv * z[mci])
+        jm, am = m._assemble(beta)
+        for got, want in ((lin[:nm * nm], jm), (lin[nm * nm:], am)):
+            assert np.allclose(got.reshape(nm, nm), want, rtol=1e-12,
+                               atol=1e-12 * abs(want).max())
+        t = np.zeros(nt)
+        np.add.at(t, qri, qv * pairs_r[qci])
+        quad = t[:nm] + beta @ t[nm:].reshape(nm, nm)
+        y2 = np.concatenate((np.outer(rr, rr).ravel(), (np.outer(rr, rr).ravel()[:, None]
+                                                         * beta[None, :]).ravel()))
+        want = y2 @ m._Qn
+        assert np.allclose(quad, want, rtol=1e-11, atol=1e-12 * abs(want).max())
+
+
+def test_small_lu_solves_equal_lapack():
+    """The kernels' 7 x 7 elimination (partial pivoting) against scipy's LU, both ways."""
+    import scipy.linalg
+    from slosh_sim.batch_kernels import lu_factor, lu_solve
+    rng = np.random.default_rng(8)
+    for _ in range(20):
+        a = rng.normal(size=(7, 7))
+        a[0, 0] = 1e-6              # the first pivot must come from another row
+        b = rng.normal(size=7)
+        lu, piv = a.copy(), np.zeros(7, dtype=np.int64)
+        lu_factor(lu, piv)
+        for trans in (0, 1):
+            x = b.copy()
+            lu_solve(lu, piv, x, trans)
+            want = scipy.linalg.solve(a.T if trans else a, b)
+            assert np.allclose(x, want, rtol=1e-10, atol=1e-12)
