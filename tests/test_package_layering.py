@@ -36,7 +36,7 @@ ROS_MODULES = {
 }
 # Third-party modules with a rosdep key.
 THIRD_PARTY = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
-               'matplotlib': 'python3-matplotlib'}
+               'matplotlib': 'python3-matplotlib', 'numba': 'python3-numba'}
 TOOLS = {'benchlib'}   # the bench's command line (tools/): no package may import it
 
 
