@@ -667,7 +667,7 @@ def build_parser():
     q.add_argument('--metric', choices=('energy', 'first_mode'), default='energy',
                    help="amplitude of the cycles: 'energy' (all modes) or 'first_mode' (the "
                    'first mode alone, the higher modes judged separately; docs/verification.md)')
-    q.add_argument('--workers', type=int, help='processes sharing the runs (default: one per '
+    q.add_argument('--workers', type=int, help='threads sharing the runs (default: one per '
                    'core, at most 2; the results do not depend on it)')
     q.set_defaults(func=cmd_verify)
     q = sub.add_parser('compare-dkpy', help='dkpy next to ours on the same problem')

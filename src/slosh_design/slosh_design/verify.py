@@ -193,7 +193,7 @@ class VerifyResult:
 
 
 def default_workers():
-    """Processes for the batch: one per core this process may use, at most 2."""
+    """Threads for the batch: one per core this process may use, at most 2."""
     import os
     return max(1, min(2, len(os.sched_getaffinity(0))))
 
@@ -243,7 +243,7 @@ def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_
     schedule
     (the scenario file's free motion and control time, engage at the force maximum, tare).
     ``metric``: the amplitude of the cycles (``batch_vector.simulate_many``: 'energy' or
-    'first_mode'). ``workers``: processes sharing the runs (default: one per core, at most 2).
+    'first_mode'). ``workers``: threads sharing the runs (default: one per core, at most 2).
     Returns a :class:`VerifyResult`."""
     from slosh_controller.engage_logic import MODE_AT_MAXIMUM, MODE_IMMEDIATE
     from slosh_sim import batch
@@ -293,7 +293,7 @@ def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_
     wall = time.perf_counter() - w0
     speeds = {'+'.join(fluids): (res[0].speed, len(res), res[0].cpu_speed)}
     say(f'  {len(res)} runs at once ({len(fluids)} fluids, {workers or default_workers()} '
-        f'processes), {wall:.1f} s wall ({res[0].startup_s:.1f} s start-up): batch speed '
+        f'threads), {wall:.1f} s wall ({res[0].startup_s:.1f} s start-up): batch speed '
         f'{res[0].speed:.0f} simulated s per wall s ({res[0].cpu_speed:.0f} per CPU s)')
     runs = [Run(s[0], fluid, s[1], s[2], r) for (s, fluid), r in zip(spec_all, res)]
     out = VerifyResult(cf.name, case.name, runs, speeds)

@@ -24,8 +24,8 @@ engage immediately instead of at a force maximum (``Schedule.engage_mode``).
 """
 from dataclasses import dataclass, replace
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 import math
-import multiprocessing
 import time as _time
 
 import numpy as np
@@ -387,14 +387,15 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     each run's amplitude and platform position (``result.trace_t``, ``.trace_amp``, ``.trace_x``,
     every control period). Returns a list of ``batch.RunResult`` (``.speed`` on the first:
     simulated seconds per wall second of the time stepping, all runs together; ``.cpu_speed``:
-    per CPU second, which a loaded machine does not change as much; ``.startup_s``: wall
-    seconds before the stepping, the models' set-up and loading (or, after an install,
-    compiling) the compiled kernels). ``metric``: the amplitude of cycles_to_10pct:
+    per CPU second of the stepping threads, which a loaded machine does not change as much;
+    ``.startup_s``: wall seconds before the stepping, the models' set-up and loading (or, after
+    an install, compiling) the compiled kernels). ``metric``: the amplitude of cycles_to_10pct:
     ``'energy'`` (all modes, energy-equivalent) or ``'first_mode'`` (the first mode's alone;
     each result then also carries ``higher_mode_amplitude_at_engage`` and
     ``higher_mode_amplitude_final``, the rest of the energy as an amplitude). ``workers``:
-    processes that share the runs (every ``workers``-th run each; the runs are independent,
-    so the results are the same); 1 when recording."""
+    threads that share the runs (every ``workers``-th run each; the runs are independent, so
+    the results are the same; the compiled kernels run without the interpreter lock, so the
+    threads use as many cores); 1 when recording."""
     if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
         raise ValueError(f'workers must be an integer >= 1, got {workers!r}')
     plants = list(plants)
@@ -422,43 +423,23 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
         return dict(plants=[plants[i] for i in idx], fluid_model=[names[i] for i in idx],
                     seeds=[seeds[i] for i in idx], schedule=sch, **args)
 
+    # load (or compile) the kernels once, on one short run of each fluid, before the threads
+    warm = part(np.array(sorted({nm: i for i, nm in reversed(list(enumerate(names)))}.values())))
+    warm['loop'] = replace(loop, control_s=5.0 / loop.control_rate_hz)
+    _simulate(**warm)
+    t_warm = _time.perf_counter()
     parts = [np.arange(w, n, workers) for w in range(workers)]
-    ctx = multiprocessing.get_context('fork')
-    children = []
-    for idx in parts[1:]:
-        recv, send = ctx.Pipe(duplex=False)
-        proc = ctx.Process(target=_worker, args=(send, part(idx)), daemon=True)
-        proc.start()
-        send.close()
-        children.append((recv, proc))
-    out = [_simulate(**part(parts[0]))]
-    for recv, proc in children:
-        try:
-            status, value = recv.recv()
-        except EOFError:
-            status, value = 'error', 'the worker process ended without an answer'
-        proc.join()
-        if status != 'ok':
-            raise RuntimeError(f'simulate_many worker: {value}')
-        out.append(value)
+    with ThreadPoolExecutor(workers - 1) as pool:
+        futures = [pool.submit(_simulate, **part(idx)) for idx in parts[1:]]
+        out = [_simulate(**part(parts[0]))] + [f.result() for f in futures]
     results = [None] * n
     for idx, (res, _) in zip(parts, out):
         for i, r in zip(idx, res):
             results[i] = r
-    startup = out[0][1]['startup_wall']
+    startup = (t_warm - wall0) + max(t['startup_wall'] for _, t in out)
     _set_speed(results, [t for _, t in out], _time.perf_counter() - wall0 - startup,
                startup)
     return results
-
-
-def _worker(conn, kwargs):
-    """A worker process of :func:`simulate_many`: its runs' results, or the error, back."""
-    try:
-        conn.send(('ok', _simulate(**kwargs)))
-    except Exception as err:            # noqa: BLE001 - handed to the parent, which raises
-        conn.send(('error', f'{type(err).__name__}: {err}'))
-    finally:
-        conn.close()
 
 
 def _set_speed(results, timings, step_wall, startup=None):
@@ -625,7 +606,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
     wall1 = cpu1 = None
     while not done.all():
         if step == block:               # the first period done: the kernels are loaded
-            wall1, cpu1 = _time.perf_counter(), _time.process_time()
+            wall1, cpu1 = _time.perf_counter(), _time.thread_time()
         # --- one control period of rig steps (setpoints already in the drive's ring) ---
         live = ~done
         drive.block(step, live, xs, acs)
@@ -678,7 +659,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
             rec[1].append(amp.copy())
             rec[2].append(drive.x.copy())
         done |= timed_out | (live & (t >= ftimes[:, 5]))
-    wall2, cpu2 = _time.perf_counter(), _time.process_time()
+    wall2, cpu2 = _time.perf_counter(), _time.thread_time()
     if wall1 is None:
         wall1, cpu1 = wall2, cpu2
     results = []

@@ -142,8 +142,8 @@ def test_vector_equals_scalar_with_amplitude_schedule_and_tracking_start(case, c
     assert_same(scalar, vector)
 
 
-def test_worker_processes_give_the_scalar_runs(case, cf):
-    """Runs shared by two processes (every second run each, several fluids, an excitation and
+def test_worker_threads_give_the_scalar_runs(case, cf):
+    """Runs shared by two threads (every second run each, several fluids, an excitation and
     immediate engages at per-run instants, runs that end at different times) equal the scalar
     batch run by run, in the caller's order."""
     ex = load_scenario('standard', case).excitation
