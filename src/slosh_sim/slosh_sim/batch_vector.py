@@ -1,18 +1,19 @@
-"""Vectorised closed-loop batch simulation: many plants at once, numpy arrays over the plants.
+"""Vectorised closed-loop batch simulation: many plants at once, arrays over the plants.
 
 The same closed loop as ``slosh_sim.batch.simulate`` (rig 1 kHz -> load cells -> block average
 and 6x6 wrench -> estimator -> engage logic -> controller file's discretisation -> command
 bridge (sum of sources, NL block, stroke-safe envelope) -> after the loop latency the rig drive
 -> tank + fluid; the stroke loop answers every applied setpoint), with every core's arithmetic
-written over a vector of runs instead of one run. Each run has its own plant (k, m_r, modes,
-drive delay), noise seed, initial slosh, arm instant and end; the design side (estimator,
-stroke loop, controller) is the same for all. ``simulate_many`` returns one
+written as a loop over the runs and compiled (``batch_kernels``: one call per control period
+for the drive, each fluid group, the rig side and the control side). Each run has its own plant
+(k, m_r, modes, drive delay), noise seed, initial slosh, arm instant and end; the design side
+(estimator, stroke loop, controller) is the same for all. ``simulate_many`` returns one
 ``batch.RunResult`` per run, equal to ``batch.simulate`` on that run up to round-off.
 
 Fluids: ``linear`` and ``two_mode`` (exact ZOH per mode, per plant coefficients as
-``fluid.LinearModes``), ``pendulum`` (RK4) and ``multimodal`` in a cylinder (AB2 on batched
-solves, per run restoring term and damping) are vectorised; any other registered model is
-stepped per run (one scalar model each, in a loop; the rest of the loop stays vectorised).
+``fluid.LinearModes``), ``pendulum`` (RK4) and ``multimodal`` in a cylinder (AB2, per run
+restoring term and damping) are compiled; any other registered model is stepped per run (one
+scalar model each, in a loop; the rest of the loop stays compiled).
 
 Scope (checked, else ValueError): the controller runs with the batch's node defaults (no engage
 ramp, cold start, a state that can cancel the feed-through); inputs are always valid (the batch
@@ -43,8 +44,7 @@ from slosh_controller.stroke_loop import StrokeLoop
 from slosh_model.metrics import interpolated_crossing
 from slosh_sim.batch import _STAMP_TOLERANCE, LoopConfig, RunResult
 from slosh_sim.batch_kernels import (control_period, drive_block, linear_block, multimodal_block,
-                                   multimodal_init, pendulum_block, rig_block, shaper_step,
-                                   violations)
+                                   multimodal_init, pendulum_block, rig_block, violations)
 from slosh_sim.drive import HexapodDrive
 from slosh_sim.fluid import LinearModes, Pendulum, make_fluid_model
 from slosh_sim.rig import RigConfig
@@ -281,7 +281,8 @@ def _make_fluid(name, plants, dt, amp):
 
 class _ShaperVec:
     """``CommandShaper`` in MODE_RUN over a vector of runs (the batch never stops the bridge):
-    the scalar shaper's step, compiled (``batch_kernels.shaper_step``)."""
+    its state and limit counters; ``batch_kernels.control_period`` steps it
+    (``batch_kernels.shaper_step``)."""
 
     def __init__(self, params, n):
         self.p = params
@@ -305,15 +306,6 @@ class _ShaperVec:
                    np.asarray(a, dtype=float), p.stroke - margin, p.velocity, p.dt, p.max_delta,
                    p.acceleration, self.max_brake_steps, out)
         return out
-
-    def step(self, requested, live):
-        """One step of every run; the limits count for the ``live`` runs."""
-        requested = np.ascontiguousarray(requested, dtype=float)
-        if shaper_step(self.x, self.v, self.a, requested, self.par, self.max_brake_steps,
-                       live, self.counts):
-            raise RuntimeError('vector shaper: a state left the envelope (the scalar shaper would '
-                               'hard-clamp it; never expected)')
-        return self.x.copy(), self.v.copy(), self.a.copy()
 
 
 # --- drive ------------------------------------------------------------------------------------
