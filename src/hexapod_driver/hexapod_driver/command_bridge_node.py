@@ -32,10 +32,8 @@ runs a step the controller did not run by its deadline and catches up missed ste
 stall of more than ``max_catch_up_s`` it runs them but sends only the newest). The
 I/O thread blocks on the feedback socket with a time-out equal to the time left until the next
 deadline (no rclpy timer on the hot path), drains the socket, then runs the watchdogs (command,
-feedback) and the due steps. /hexapod/feedback at most ``feedback_max_rate_hz``, and only while
-it has a subscriber (like /force_sensor/cells: streams for inspection and recording);
-/diagnostics and /hexapod/state once per ``diagnostics_period`` and /hexapod/state at every
-state change.
+feedback) and the due steps. /hexapod/feedback at most ``feedback_max_rate_hz``; /diagnostics and
+/hexapod/state once per ``diagnostics_period`` and /hexapod/state at every state change.
 """
 import socket
 import threading
@@ -452,8 +450,6 @@ class CommandBridgeNode(LifecycleNode):
         now = self._now()
         if 0.0 <= now - self._fb_published_at < 0.999 / self.feedback_max_rate:
             return
-        if not self.feedback_pub.get_subscription_count():
-            return             # a stream for inspection and recording: only while someone listens
         self._fb_published_at = now
         self.fb_published += 1
         msg = self.feedback_msg

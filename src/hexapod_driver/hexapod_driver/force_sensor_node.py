@@ -176,8 +176,7 @@ class ForceSensorNode(LifecycleNode):
         force.x, force.y, force.z = fx, fy, fz
         torque.x, torque.y, torque.z = mx, my, mz
         self.wrench_pub.publish(msg)
-        # a stream for inspection and recording: built and sent only while someone listens
-        if self.publish_cells and self.cells_pub.get_subscription_count():
+        if self.publish_cells:
             cells = self.cells_msg
             cells.header.stamp = stamp
             cells.sequence = int(block.sequence)

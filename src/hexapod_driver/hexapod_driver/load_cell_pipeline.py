@@ -50,7 +50,7 @@ PARAMETERS = table(
     ParamSpec('frame_id', topics.LOAD_CELL_FRAME, 'frame of the wrench and cell samples',
               read_only=True),
     ParamSpec('publish_cells', True, 'publish block-averaged cell samples on '
-              f'{topics.LOAD_CELLS.name} (while it has a subscriber)'),
+              f'{topics.LOAD_CELLS.name}'),
     ParamSpec('stale_after', 0.1, 's without samples before diagnostics warn', 0.001, 60.0),
     ParamSpec('diagnostics_period', 1.0, 's between /diagnostics messages', 0.05, 60.0,
               read_only=True),
