@@ -7,6 +7,9 @@ What it does on top of the controller file runner (``linear_controller``) and th
 - loads a controller file atomically (``controller_file.load`` checks schema, dimensions,
   stability and the node's sample time; here also the peak gain against ``max_gain``), refused
   while engaged, armed or fading;
+- keeps the newest platform position (``on_setpoint``, the bridge's applied setpoint) for a
+  file's stroke schedule; a setpoint that does not answer the previous estimate yet is
+  counted (``stale_positions``), the older position is used;
 - steps the controller once per estimate; estimates lost in between (a gap of 2..MAX_FILL
   periods between stamps) are filled by interpolating the input, so the discrete dynamics stay
   in time; duplicate or older stamps are dropped;
@@ -115,7 +118,9 @@ class ControllerCore:
         self.counts = dict(estimates=0, invalid_estimates=0, out_of_order=0, commands=0,
                            filled_steps=0, watchdog_steps=0, watchdog_events=0, engages=0,
                            disengages=0, fault_disengages=0, emergency_stops=0, loads=0,
-                           refused_loads=0)
+                           refused_loads=0, stale_positions=0)
+        self.position = None               # newest platform (position m, acceleration m/s^2)
+        self.position_source = None        # and the sample time of the estimate behind it
         self.last_disengage_reason = ''
         self.last_refusal = ''
         self.hexapod_armed = None          # latest bridge state: None (unknown), True, False
@@ -182,6 +187,7 @@ class ControllerCore:
                 engage_ramp_s=start.get('ramp_s', p['engage_ramp_s']),
                 fade_s=p['fade_s'], max_invalid=p['max_invalid'],
                 state_init=start.get('state_init', p['state_init']),
+                engage_split_s=start.get('split_s', 0.0),
                 input_limit=p['input_limit'])
         except (ControllerFileError, LinearControllerError) as err:
             return self._refuse(name, err)
@@ -206,6 +212,14 @@ class ControllerCore:
         return False, self.last_refusal
 
     # --- the loop ------------------------------------------------------------------------------
+    def on_setpoint(self, position, acceleration, source_stamp=None):
+        """The bridge's applied setpoint: ``position`` (m), ``acceleration`` (m/s^2) and the
+        sample time of the estimate it answers; the stroke schedule's platform state from the
+        next estimate on."""
+        if _finite(position) and _finite(acceleration):
+            self.position = (float(position), float(acceleration))
+            self.position_source = source_stamp
+
     def on_estimate(self, stamp, force, valid, now):
         """One estimate (sample time ``stamp``) arrived at ``now``. Returns a ``Step``, or None
         for a duplicate or older stamp (dropped)."""
@@ -229,12 +243,17 @@ class ControllerCore:
                     _, fired = self._advance(u, True, now)
                     engaged_now = engaged_now or fired
                     self.counts['filled_steps'] += 1
+        previous = self.last_estimate_stamp
         self.last_estimate_stamp = stamp
         self.last_input = force if valid else None
         self.watchdog_active = False
         if self.scheduled is not None and stamp >= self.scheduled[1] - _STAMP_TOLERANCE:
             self.logic.arm(self.scheduled[0])
             self.scheduled = None
+        if (self.position is not None and self.ctl is not None and self.ctl.stroke_schedule
+                and self.ctl.active and previous is not None and self.position_source is not None
+                and self.position_source < previous - _STAMP_TOLERANCE):
+            self.counts['stale_positions'] += 1
         out, fired = self._advance(force, valid, stamp)
         self.last_step_time = now
         self.counts['commands'] += 1
@@ -253,7 +272,8 @@ class ControllerCore:
             self._say('info', f'engaged ({self.logic.reason})')
             fired = True
         was_engaged = self.ctl is not None and self.ctl.engaged
-        out = self.ctl.step(force, valid) if self.ctl is not None else 0.0
+        out = (self.ctl.step(force, valid, *(self.position or (None, None)))
+               if self.ctl is not None else 0.0)
         if was_engaged and not self.ctl.engaged:
             self._note_disengage(self.ctl.disengage_reason)
         return out, fired
@@ -395,6 +415,7 @@ class ControllerCore:
                       controller_case=self.cf.case_name if self.cf else '',
                       dt=self.dt, estimate_age_s=age, last_command=ctl.output if ctl else 0.0,
                       gain=ctl.gain if ctl else 0.0,
+                      schedule_gain=ctl.schedule_gain if ctl else 1.0,
                       saturation_count=ctl.saturation_count if ctl else 0,
                       invalid_input_total=ctl.invalid_total if ctl else 0,
                       last_disengage_reason=reason or 'none',

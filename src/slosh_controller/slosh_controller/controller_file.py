@@ -94,7 +94,7 @@ class ControllerFile:
     case: dict = field(default_factory=dict)
     path: str = ''
     document: dict = field(default_factory=dict, repr=False)
-    schedule: dict | None = None   # amplitude schedule {'kind', 'force_ref_N', 'window_s'}
+    schedule: dict | None = None   # input schedule {'kind': 'amplitude' | 'stroke', ...}
     engage: dict | None = None     # how it starts: {'state_init', 'ramp_s'} (None: the node's)
 
     @property
@@ -148,9 +148,10 @@ def make_document(name, structure, case_name, sys_c, design=None, provenance=Non
 
     sys_c: python-control StateSpace (or anything ``control.ss`` accepts), input slosh force in
     N, output acceleration in m/s^2. case_name: the case name, or a PlantCase (its name and
-    summary are stored). Discretised with Tustin at each of ``rates`` (Hz). ``schedule``: an
-    amplitude schedule of the input (``{'force_ref_N': F, 'window_s': W}``,
-    ``linear_controller``), or None. ``engage``: how the controller starts
+    summary are stored). Discretised with Tustin at each of ``rates`` (Hz). ``schedule``: a
+    schedule of the input (``{'force_ref_N': F, 'window_s': W}``, or ``{'kind': 'stroke',
+    'stroke_m', 'omega_rad_s', 'window_s', 'offset_window_s'}``, ``linear_controller``), or
+    None. ``engage``: how the controller starts
     (``{'state_init': 'track' | 'zero', 'ramp_s': s}``, overriding the node's parameters), or
     None. Raises
     ControllerFileError if the result would not pass ``load`` (non-finite, unstable, ...).
@@ -209,6 +210,7 @@ def make_document(name, structure, case_name, sys_c, design=None, provenance=Non
     }
     if schedule:
         doc['schedule'] = {'kind': 'amplitude', **_jsonable(dict(schedule), 'schedule')}
+        # (a 'kind' in ``schedule`` overrides the default 'amplitude')
     if engage:
         doc['engage'] = _jsonable(dict(engage), 'engage')
     from_document(doc)   # the document must pass the validation of load
@@ -397,7 +399,8 @@ def from_document(doc, expected_dt=None, source=''):
 
 def _read_engage(obj, where):
     """The optional start: None, or {'state_init': 'zero' | 'track', 'ramp_s' >= 0} ('track'
-    needs a ramp: the running state's output is switched in by the gain ramp)."""
+    needs a ramp: the running state's output is switched in by the gain ramp), with 'track'
+    optionally 'split_s' > ramp_s (half the output at engage, the other half split_s later)."""
     if obj is None:
         return None
     if not isinstance(obj, dict) or obj.get('state_init') not in ('zero', 'track'):
@@ -408,19 +411,31 @@ def _read_engage(obj, where):
         raise ControllerFileError(f'{where}: engage.ramp_s must be a number >= 0, got {ramp!r}')
     if obj['state_init'] == 'track' and not ramp > 0:
         raise ControllerFileError(f"{where}: engage.state_init 'track' needs ramp_s > 0")
-    return {'state_init': obj['state_init'], 'ramp_s': float(ramp)}
+    out = {'state_init': obj['state_init'], 'ramp_s': float(ramp)}
+    if 'split_s' in obj:
+        split = obj['split_s']
+        if not _is_number(split) or not (math.isfinite(split) and split > ramp):
+            raise ControllerFileError(f'{where}: engage.split_s must be a number > ramp_s, got '
+                                      f'{split!r}')
+        if obj['state_init'] != 'track':
+            raise ControllerFileError(f"{where}: engage.split_s needs state_init 'track'")
+        out['split_s'] = float(split)
+    return out
 
 
 def _read_schedule(obj, where):
-    """The optional amplitude schedule: None, or {'kind': 'amplitude', 'force_ref_N' > 0,
-    'window_s' > 0}."""
+    """The optional input schedule: None, or {'kind': 'amplitude', 'force_ref_N' > 0,
+    'window_s' > 0}, or {'kind': 'stroke', 'stroke_m' > 0, 'omega_rad_s' > 0, 'window_s' > 0,
+    'offset_window_s' > 0} (``linear_controller``); other keys stay in the document only."""
     if obj is None:
         return None
-    if not isinstance(obj, dict) or obj.get('kind') != 'amplitude':
-        raise ControllerFileError(f"{where}: schedule must be an object with kind 'amplitude', "
-                                  f'got {obj!r}')
-    out = {'kind': 'amplitude'}
-    for key in ('force_ref_N', 'window_s'):
+    kinds = {'amplitude': ('force_ref_N', 'window_s'),
+             'stroke': ('stroke_m', 'omega_rad_s', 'window_s', 'offset_window_s')}
+    if not isinstance(obj, dict) or obj.get('kind') not in kinds:
+        raise ControllerFileError(f"{where}: schedule must be an object with kind 'amplitude' "
+                                  f"or 'stroke', got {obj!r}")
+    out = {'kind': obj['kind']}
+    for key in kinds[obj['kind']]:
         v = obj.get(key)
         if not _is_number(v) or not (math.isfinite(v) and v > 0):
             raise ControllerFileError(f'{where}: schedule.{key} must be a positive number, '

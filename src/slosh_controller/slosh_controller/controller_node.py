@@ -1,6 +1,7 @@
 """Slosh controller node: a thin shell around ``controller_core.ControllerCore``.
 
-Runs the controller file on /slosh/estimate and publishes its acceleration command on
+Runs the controller file on /slosh/estimate (and the platform position of /hexapod/setpoint for
+a file's stroke schedule) and publishes its acceleration command on
 /hexapod/acceleration_command (source CONTROLLER) for every estimate, with the estimate's stamp
 (the rig sample time travels on); 0 while disengaged. Services: /controller/engage (now, or at a
 slosh-force maximum; disengage fades out) and /controller/load (refused while engaged, armed or
@@ -48,6 +49,9 @@ class ControllerNode(Node):
         self.cmd.source = AccelerationCommand.SOURCE_CONTROLLER
         self.status_pub = qos.publisher(self, topics.CONTROLLER_STATUS)
         self.diagnostics = Diagnostics(self, 'slosh_controller: controller', self.case_name)
+        # the platform position for a stroke schedule; subscribed before the estimate, as in
+        # the estimator: the setpoint answering the previous estimate is taken first
+        qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
         qos.subscription(self, topics.SLOSH_ESTIMATE, self._on_estimate)
         qos.subscription(self, topics.EMERGENCY_STOP, self._on_emergency_stop)
         try:
@@ -90,6 +94,9 @@ class ControllerNode(Node):
             return                                 # duplicate or older: dropped
         self._publish_command(step.command, msg.header.stamp)
         self.monitor.record(stamp, self._now(), time.monotonic() - t_start)
+
+    def _on_setpoint(self, msg):
+        self.core.on_setpoint(msg.position, msg.acceleration, to_seconds(msg.source_sample_time))
 
     def _publish_command(self, out, stamp):
         cmd = self.cmd

@@ -2,20 +2,40 @@
 
     x+ = A x + B s u,   y = C x + D s u,   output = sat(g * y)
 
-``s`` is the amplitude schedule's input gain (1 without one): with ``schedule_force`` F_ref
-(N) and ``schedule_window`` (samples, about half a slosh period), ``s = min(1, F_ref / e)``,
-``e`` the largest |u| of the last window samples (for a sine of half-period window exactly its
-amplitude). The linear law then acts on a slosh force of at most F_ref: at large slosh the
-command, and with it the stroke, stays at what F_ref asks for while the slosh decays at a
-constant rate (a fixed stroke amplitude removes a fixed amount of amplitude per cycle), instead
-of the command growing with the amplitude into the stroke envelope; below F_ref it is the
-linear design.
+``s`` is the schedule's input gain (1 without one); two kinds, both with a window of
+``schedule_window`` samples (about half a slosh period, so that a sine's largest |value| in it
+is its amplitude):
+- amplitude (``schedule_force`` F_ref, N): ``s = min(1, F_ref / max|u|)``, the linear law
+  acts on a slosh force of at most F_ref;
+- stroke (``schedule_stroke`` X_max, m, ``schedule_omega`` w, rad/s): a copy of the state
+  runs on the unscaled input and gives the command y_u the linear law would give;
+  ``s = min(1, X_a / X_u)`` (``stroke_scale``) with ``X_u = max|y_u| / w^2`` the platform
+  motion that command would cause at the slosh frequency (a sine command of amplitude a moves
+  the platform by a / w^2) and ``X_a = max(0, X_max - |c|)`` the stroke left about the centre
+  c the platform oscillates about: ``c = x + a / w^2`` from the platform's position x and
+  acceleration a (``position``, ``acceleration`` of ``step``; for x = c - (A / w^2) sin(w t),
+  a = A sin(w t) it is exactly c), averaged over the last ``schedule_offset_window`` samples.
+  The centre holds the offset from the excitation, the walk, the stroke loop, and the swing of
+  a command switched on at its maximum (x is 0 while a jumps: the platform then swings between
+  0 and 2 a / w^2).
+At large slosh the command, and with it the stroke, stays at the reference while the slosh
+decays at a constant rate (a stroke amplitude X removes about pi X of slosh amplitude per
+cycle), instead of growing with the amplitude into the stroke envelope; below it the linear
+design acts unchanged.
 
 ``g`` is a blend gain in [0, 1] that follows a raised-cosine ramp: 0 -> 1 on engage
 (``engage_ramp_s``, may be 0), 1 -> 0 on disengage (``fade_s``). The output is therefore
 continuous at engage and disengage; re-engaging during a fade continues from the current gain
 and ramps back up (over ``engage_ramp_s``, or over ``fade_s`` when there is no engage ramp: a
 jump of the gain to 1 would be a bump).
+
+Split engage (``engage_split_s`` D > 0, with a ramp): the gain is ``g = g_ramp * (1 + g_D) / 2``,
+``g_D`` the same raised-cosine ramp started D after the engage: half the command is switched in
+at once, the other half D later. With D half a slosh period the platform's two switch-on
+transients cancel at the slosh frequency (the ramp's spectrum times ``(1 + exp(-j w D)) / 2``
+is 0 at ``w = pi / D``; an input shaper): a sine command switched on leaves the platform no
+offset and no drift velocity, where a switch-on at once leaves up to a / w^2 of offset or
+a / w of velocity, which the slow stroke loop turns into a swing to the envelope.
 
 State on engage (``state_init``):
 - ``'zero'`` (cold start): the state is set so that the output starts at 0 for the current
@@ -50,7 +70,8 @@ class LinearControllerError(ValueError):
 class LinearController:
     def __init__(self, a, b, c, d, dt, output_limit=math.inf, engage_ramp_s=0.0, fade_s=0.2,
                  max_invalid=3, state_init='zero', input_limit=math.inf,
-                 schedule_force=math.inf, schedule_window=1):
+                 schedule_force=math.inf, schedule_window=1, schedule_stroke=math.inf,
+                 schedule_omega=math.nan, schedule_offset_window=1, engage_split_s=0.0):
         a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (a, b, c, d))
         n = a.shape[0] if a.size else 0
         a = a.reshape(n, n)
@@ -79,6 +100,24 @@ class LinearController:
             raise LinearControllerError(f'schedule_force must be positive, got {schedule_force!r}')
         if int(schedule_window) < 1:
             raise LinearControllerError(f'schedule_window must be >= 1, got {schedule_window!r}')
+        if not (schedule_stroke > 0):
+            raise LinearControllerError(f'schedule_stroke must be positive, got '
+                                        f'{schedule_stroke!r}')
+        if math.isfinite(schedule_stroke):
+            if math.isfinite(schedule_force):
+                raise LinearControllerError('schedule_force and schedule_stroke exclude each '
+                                            'other (one schedule)')
+            if not (math.isfinite(schedule_omega) and schedule_omega > 0):
+                raise LinearControllerError(f'schedule_omega must be positive and finite with a '
+                                            f'stroke schedule, got {schedule_omega!r}')
+        if int(schedule_offset_window) < 1:
+            raise LinearControllerError(f'schedule_offset_window must be >= 1, got '
+                                        f'{schedule_offset_window!r}')
+        if not (math.isfinite(engage_split_s) and engage_split_s >= 0):
+            raise LinearControllerError(f'engage_split_s must be >= 0 and finite, got '
+                                        f'{engage_split_s!r}')
+        if engage_split_s > 0 and not engage_ramp_s > 0:
+            raise LinearControllerError('engage_split_s needs engage_ramp_s > 0')
         if int(max_invalid) < 1:
             raise LinearControllerError(f'max_invalid must be >= 1, got {max_invalid!r}')
         self.a, self.b, self.c, self.d = a, b, c, d
@@ -91,6 +130,12 @@ class LinearController:
         self.input_limit = float(input_limit)
         self.schedule_force = float(schedule_force)
         self.schedule_window = int(schedule_window)
+        self.schedule_stroke = float(schedule_stroke)
+        self.schedule_omega = float(schedule_omega)
+        self.schedule_offset_window = int(schedule_offset_window)
+        self.stroke_schedule = math.isfinite(self.schedule_stroke)
+        self.engage_split_s = float(engage_split_s)
+        self._split_steps = int(round(self.engage_split_s / self.dt))
         self._ramp_s = self.engage_ramp_s    # ramp in use (a re-engage during a fade: fade_s)
         with np.errstate(all='ignore'):
             self._c_pinv = np.linalg.pinv(c) if n else np.zeros((0, 1))
@@ -105,10 +150,16 @@ class LinearController:
     @classmethod
     def from_discretisation(cls, dz, schedule=None, **kw):
         """From a ``controller_file.Discretisation``; ``schedule``: a controller file's
-        amplitude schedule (``{'force_ref_N', 'window_s'}``) or None."""
+        schedule (kind 'amplitude': ``{'force_ref_N', 'window_s'}``; kind 'stroke':
+        ``{'stroke_m', 'omega_rad_s', 'window_s', 'offset_window_s'}``) or None."""
         if schedule:
-            kw['schedule_force'] = float(schedule['force_ref_N'])
-            kw['schedule_window'] = max(1, int(round(float(schedule['window_s']) / dz.dt)))
+            kw['schedule_window'] = _samples(schedule['window_s'], dz.dt)
+            if schedule.get('kind', 'amplitude') == 'stroke':
+                kw['schedule_stroke'] = float(schedule['stroke_m'])
+                kw['schedule_omega'] = float(schedule['omega_rad_s'])
+                kw['schedule_offset_window'] = _samples(schedule['offset_window_s'], dz.dt)
+            else:
+                kw['schedule_force'] = float(schedule['force_ref_N'])
         return cls(dz.a, dz.b, dz.c, dz.d, dz.dt, **kw)
 
     @property
@@ -118,9 +169,12 @@ class LinearController:
     # --- state machine -------------------------------------------------------------------------
     def reset(self):
         self.x = np.zeros((self.order, 1))
+        self.x_u = np.zeros((self.order, 1))   # stroke schedule: the state on the unscaled input
         self.mode = DISENGAGED
         self.gain = 0.0
         self._phase = 0.0          # ramp phase in [0, 1]; gain = raised cosine of it
+        self._split_phase = 1.0    # split engage: the second half's ramp phase
+        self._split_count = 0      # samples since the engage (split engage)
         self.output = 0.0
         self.raw_output = 0.0      # C x + D u before gain and saturation
         self.saturated = False
@@ -131,9 +185,14 @@ class LinearController:
         self.disengage_reason = ''
         self._u_last = 0.0
         self._init_pending = False
-        self._window = np.zeros(self.schedule_window)    # |u| of the last samples
+        self._window = np.zeros(self.schedule_window)    # |u| (|y_u|) of the last samples
         self._window_i = 0
         self.schedule_gain = 1.0
+        self.position = 0.0              # newest centre of the platform motion (stroke schedule)
+        self._positions = np.zeros(self.schedule_offset_window)
+        self._positions_i = 0
+        self.offset = 0.0                # its mean over the offset window
+        self.predicted_stroke = 0.0      # X_u: what the unscaled command would move
 
     @property
     def engaged(self):
@@ -156,6 +215,8 @@ class LinearController:
                 if self._ramp_s <= 0.0 and not self._can_cancel:
                     self._ramp_s = self.fade_s if self.fade_s > 0 else COLD_RAMP_S
             self._phase = 0.0
+            if self._split_steps > 0:
+                self._split_phase, self._split_count = 0.0, 0
         elif self._ramp_s <= 0.0:             # fading: ramp back up at the fade's rate
             self._ramp_s = self.fade_s
         self.disengage_reason = ''
@@ -164,7 +225,7 @@ class LinearController:
         if self._ramp_s <= 0.0:
             self._phase = 1.0
         self.mode = ENGAGED if self._phase >= 1.0 else ENGAGING
-        self.gain = _shape(self._phase)
+        self.gain = self._gain()
 
     def disengage(self, reason='requested'):
         if self.mode == DISENGAGED:
@@ -194,8 +255,10 @@ class LinearController:
         return ok
 
     # --- one sample ----------------------------------------------------------------------------
-    def step(self, u, valid=True):
-        """Advance one sample with input ``u`` (N); returns the output (m/s^2), always finite."""
+    def step(self, u, valid=True, position=None, acceleration=0.0):
+        """Advance one sample with input ``u`` (N); returns the output (m/s^2), always finite.
+        ``position``, ``acceleration``: the newest platform position (m) and acceleration
+        (m/s^2), for the stroke schedule (None or not finite: the last ones are kept)."""
         good = (bool(valid) and isinstance(u, (int, float, np.floating)) and math.isfinite(u)
                 and abs(u) <= self.input_limit)
         if good:
@@ -213,8 +276,18 @@ class LinearController:
                 self._window_i = (self._window_i + 1) % self.schedule_window
             peak = float(np.max(self._window))
             self.schedule_gain = min(1.0, self.schedule_force / peak) if peak > 0 else 1.0
-        u_raw, u = u, u * self.schedule_gain
+        u_raw = u
         run_state = self.mode != DISENGAGED or self.state_init == 'track'
+        if self.stroke_schedule:
+            if not run_state:             # no linear law running: no command to predict
+                y_u = 0.0
+            else:
+                if good and self._init_pending:     # a cold start of the unscaled copy
+                    self.x_u = self._state_for_output(0.0, u)
+                y_u = (float((self.c @ self.x_u)[0, 0] + self.d[0, 0] * u) if self.order
+                       else float(self.d[0, 0] * u))
+            self._stroke_schedule(y_u, good, position, acceleration)
+        u = u * self.schedule_gain
         if self.mode == DISENGAGED and not run_state:
             self._u_last = u_raw
             self.raw_output = 0.0
@@ -241,11 +314,16 @@ class LinearController:
                 self.mode = ENGAGED
         elif self.mode == FADING:
             self._phase = max(0.0, self._phase - self.dt / self.fade_s)
-        gain = _shape(self._phase) if self.mode != DISENGAGED else 0.0
+        if self._split_phase < 1.0 and good and self.mode in (ENGAGING, ENGAGED):
+            self._split_count += 1
+            if self._split_count > self._split_steps:
+                self._split_phase = min(1.0, self._split_phase + self.dt / self.engage_ramp_s)
+        gain = self._gain() if self.mode != DISENGAGED else 0.0
         out = gain * y
         if not (math.isfinite(y) and math.isfinite(out)):
             self.fault = 'non-finite controller output'
             self.x = np.zeros((self.order, 1))
+            self.x_u = np.zeros((self.order, 1))
             self.raw_output = 0.0
             self._to_disengaged()
             self.disengage_reason = self.fault
@@ -260,6 +338,10 @@ class LinearController:
             if not np.all(np.isfinite(self.x)):
                 self.x = np.zeros((self.order, 1))
                 self.fault = 'non-finite controller state'
+            if self.stroke_schedule:
+                self.x_u = self.a @ self.x_u + self.b * u_raw
+                if not np.all(np.isfinite(self.x_u)):
+                    self.x_u = np.zeros((self.order, 1))
         self._u_last = u_raw
         self.raw_output = y
         self.gain = gain
@@ -267,6 +349,57 @@ class LinearController:
         if self.mode == FADING and self._phase <= 0.0:
             self._to_disengaged()
         return out
+
+
+    def _state_for_output(self, y0, u):
+        """The minimum-norm state with C x + D u = y0; zeros if there is none."""
+        with np.errstate(all='ignore'):
+            x = self._c_pinv * (y0 - float(self.d[0, 0]) * u)
+        return x if bool(np.all(np.isfinite(x))) else np.zeros((self.order, 1))
+
+    def _gain(self):
+        """The blend gain: the ramp's raised cosine, times the split engage's second half."""
+        g = _shape(self._phase)
+        if self._split_steps > 0:
+            g = g * (0.5 + 0.5 * _shape(self._split_phase))
+        return g
+
+    def _stroke_schedule(self, y, good, position, acceleration):
+        """The stroke schedule's input gain for this sample, from the unscaled linear law's
+        output ``y`` (see the module docstring)."""
+        if _finite(position) and _finite(acceleration):
+            self.position = float(position) + float(acceleration) / self.schedule_omega ** 2
+        self._positions[self._positions_i] = self.position
+        self._positions_i = (self._positions_i + 1) % self.schedule_offset_window
+        self.offset = float(np.mean(self._positions))
+        if good:
+            self._window[self._window_i] = abs(y) if math.isfinite(y) else 0.0
+            self._window_i = (self._window_i + 1) % self.schedule_window
+        peak = float(np.max(self._window))
+        self.predicted_stroke = peak / self.schedule_omega ** 2
+        self.schedule_gain = float(stroke_scale(peak, self.schedule_omega, self.schedule_stroke,
+                                                self.offset))
+
+
+def stroke_scale(peak_command, omega, stroke, offset):
+    """The stroke schedule's input gain ``min(1, max(0, stroke - |offset|) / (peak_command /
+    omega^2))`` (1 for no command, 0 for non-finite data); numpy arrays element-wise.
+    ``peak_command``: largest |command| (m/s^2) of the linear law over the window; ``omega``:
+    rad/s; ``stroke``: X_max (m); ``offset``: the platform's mean position (m)."""
+    peak = np.abs(np.asarray(peak_command, dtype=float)) / (float(omega) ** 2)
+    left = np.maximum(float(stroke) - np.abs(np.asarray(offset, dtype=float)), 0.0)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        s = np.where(peak > 0, np.minimum(1.0, left / peak), 1.0)
+    return np.where(np.isfinite(s) & np.isfinite(peak), s, 0.0)
+
+
+def _finite(x):
+    return x is not None and isinstance(x, (int, float, np.floating)) and math.isfinite(x)
+
+
+def _samples(seconds, dt):
+    """A window of ``seconds`` in samples of ``dt`` (at least 1)."""
+    return max(1, int(round(float(seconds) / dt)))
 
 
 def _shape(phase):

@@ -261,3 +261,29 @@ def test_a_scheduled_engage_is_cancelled_by_a_disengage_and_bad_times_are_refuse
         assert not ok and 'not_before' in message
     # a time already passed: armed at once
     assert core.request(True, MODE_IMMEDIATE, not_before=0.1)[1] == 'engaging at the next estimate'
+
+
+def test_the_setpoint_feeds_the_stroke_schedule_and_a_stale_one_is_counted(case):
+    """A static gain of 2e-3 (m/s^2)/N with a stroke schedule (X_max 30 mm at w = 4 rad/s):
+    a constant 1000 N asks for 2 m/s^2, i.e. 125 mm at w; with the platform at rest 10 mm off
+    centre the scale is (30 - 10) / 125. The setpoint answering the previous estimate is
+    fresh; one that answers an older estimate is counted."""
+    doc = controller_file.make_document('static', 'first', case, ct.ss([], [], [], [[2e-3]]),
+                                        rates=(RATE,), schedule={
+                                            'kind': 'stroke', 'stroke_m': 0.03,
+                                            'omega_rad_s': 4.0, 'window_s': 0.05,
+                                            'offset_window_s': 0.05})
+    core = ControllerCore(dict(control_rate_hz=RATE, engage_ramp_s=0.1, state_init='track'))
+    assert core.install(controller_file.from_document(doc))[0]
+    engage_now(core, 0.0, 1000.0)
+    for k in range(1, 100):
+        core.on_setpoint(0.01, 0.0, (k - 1) * DT)
+        step = core.on_estimate(k * DT, 1000.0, True, k * DT)
+    assert core.ctl.schedule_gain == pytest.approx(0.02 / (2.0 / 16.0), rel=1e-12)
+    assert step.command == pytest.approx(0.02 / (2.0 / 16.0) * 2.0, rel=1e-9)
+    assert core.counts['stale_positions'] == 0
+    core.on_setpoint(0.01, 0.0, 90 * DT)
+    core.on_estimate(101 * DT, 1000.0, True, 101 * DT)
+    assert core.counts['stale_positions'] == 1
+    core.on_setpoint(math.nan, 0.0, 100 * DT)       # ignored: the last good one stays
+    assert core.position == (0.01, 0.0)

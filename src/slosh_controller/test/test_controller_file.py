@@ -208,9 +208,19 @@ def test_schedule_and_engage_sections_round_trip_and_are_checked(tmp_path):
     assert cf.schedule == {'kind': 'amplitude', 'force_ref_N': 250.0, 'window_s': 0.7}
     assert cf.engage == {'state_init': 'track', 'ramp_s': 0.1}
     assert cfm.load(cfm.find('first_600L')).schedule is None
+    stroke = {'kind': 'stroke', 'stroke_m': 0.03, 'omega_rad_s': 4.6, 'window_s': 0.7,
+              'offset_window_s': 1.4}
+    cfm.save(doc_first_order(schedule=stroke), path)
+    assert cfm.load(path).schedule == stroke
     for key, bad, message in (('schedule', {'kind': 'amplitude', 'force_ref_N': -1.0,
                                             'window_s': 0.7}, 'force_ref_N'),
-                              ('schedule', {'kind': 'stroke'}, 'kind'),
+                              ('schedule', {'kind': 'force'}, 'kind'),
+                              ('schedule', {'kind': 'stroke', 'stroke_m': 0.03,
+                                            'omega_rad_s': 4.6, 'window_s': 0.7},
+                                            'offset_window_s'),
+                              ('schedule', {'kind': 'stroke', 'stroke_m': 0.0, 'omega_rad_s': 4.6,
+                                            'window_s': 0.7, 'offset_window_s': 1.4},
+                                            'stroke_m'),
                               ('engage', {'state_init': 'track', 'ramp_s': 0.0}, 'ramp_s'),
                               ('engage', {'state_init': 'warm'}, 'state_init')):
         d = copy.deepcopy(doc)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from slosh_controller.linear_controller import (DISENGAGED, ENGAGED, FADING, LinearController,
-                                                LinearControllerError)
+                                                LinearControllerError, stroke_scale)
 
 DT = 0.005
 
@@ -184,3 +184,115 @@ def test_amplitude_schedule_rejects_bad_parameters():
         first_order(schedule_force=0.0)
     with pytest.raises(LinearControllerError):
         first_order(schedule_window=0)
+
+
+def test_stroke_scale_closed_forms():
+    """s = min(1, max(0, X - |c|) / (a / w^2)): a = 0.5 m/s^2 at w = 4 rad/s moves the platform
+    by 0.5 / 16 = 31.25 mm; 30 mm of stroke with 10 mm of offset leaves 20 mm: s = 0.64."""
+    assert stroke_scale(0.5, 4.0, 0.03, 0.01) == pytest.approx(0.02 / 0.03125, rel=1e-12)
+    assert stroke_scale(0.5, 4.0, 0.03, -0.01) == pytest.approx(0.64, rel=1e-12)
+    assert stroke_scale(0.1, 4.0, 0.03, 0.0) == 1.0            # 6.25 mm < 30 mm: no scaling
+    assert stroke_scale(0.0, 4.0, 0.03, 0.0) == 1.0            # no command
+    assert stroke_scale(0.5, 4.0, 0.03, 0.04) == 0.0           # no stroke left
+    got = stroke_scale(np.array([0.5, math.nan, math.inf, 2.0]), 4.0, 0.03,
+                       np.array([math.nan, 0.0, 0.0, 0.0]))
+    assert got.tolist() == pytest.approx([0.0, 0.0, 0.0, 0.03 / (2.0 / 16.0)])
+    rng = np.random.default_rng(3)
+    s = stroke_scale(rng.uniform(0, 5, 1000), 4.46, 0.03, rng.normal(0, 0.02, 1000))
+    assert np.all((s >= 0) & (s <= 1))
+
+
+def pure_gain(g=2e-3, **kw):
+    return LinearController(np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), [[g]], DT,
+                            **kw)
+
+
+def test_stroke_schedule_of_a_sine_is_the_hand_computed_scale():
+    """A pure gain g = 2e-3 (m/s^2)/N on a 400 N sine at w: the command would be 0.8 m/s^2,
+    i.e. 0.8 / w^2 of platform motion; with X_max = 30 mm and the platform oscillating about
+    c = 8 mm (x = c - (A / w^2) sin, a = A sin: the centre estimate is exactly c), the scale
+    is (30 - 8) mm / (0.8 / w^2), and the output is that scale times g u."""
+    w, amp, c, A = 4.0, 400.0, 0.008, 0.3
+    half = int(round(math.pi / w / DT))
+    ctl = pure_gain(schedule_stroke=0.03, schedule_omega=w, schedule_window=half,
+                    schedule_offset_window=2 * half)
+    ctl.engage()
+    t = np.arange(4 * half) * DT
+    for tk in t:
+        out = ctl.step(amp * math.sin(w * tk), True, c - A / w ** 2 * math.sin(w * tk),
+                       A * math.sin(w * tk))
+    expect = (0.03 - c) / (2e-3 * amp / w ** 2)
+    assert ctl.offset == pytest.approx(c, abs=1e-12)
+    # the window samples the sine: its maximum is within 1 - cos(w dt / 2) of the amplitude
+    assert ctl.schedule_gain == pytest.approx(expect, rel=1e-4)
+    assert out == pytest.approx(expect * 2e-3 * amp * math.sin(w * t[-1]), rel=1e-4)
+    # small slosh: the scale is 1
+    small = pure_gain(schedule_stroke=0.03, schedule_omega=w, schedule_window=half,
+                      schedule_offset_window=half)
+    small.engage()
+    for tk in t:
+        small.step(20.0 * math.sin(w * tk), True, 0.0, 0.0)
+    assert small.schedule_gain == 1.0
+
+
+def test_stroke_schedule_never_exceeds_one_and_survives_bad_input():
+    ctl = LinearController([[0.9]], [[1.0]], [[1e-3]], [[0.0]], DT, schedule_stroke=0.03,
+                           schedule_omega=4.46, schedule_window=140, schedule_offset_window=280)
+    ctl.engage()
+    rng = np.random.default_rng(1)
+    outs = []
+    for k in range(2000):
+        u = rng.normal(0, 2000) if k % 97 else math.nan
+        pos = rng.normal(0, 0.03) if k % 53 else math.nan
+        acc = rng.normal(0, 2.0) if k % 31 else math.inf
+        outs.append(ctl.step(u, True, pos, acc))
+        assert 0.0 <= ctl.schedule_gain <= 1.0
+    assert np.all(np.isfinite(outs))
+    # no platform data at all: centred, the scale follows the command alone
+    ctl2 = pure_gain(schedule_stroke=0.03, schedule_omega=4.0, schedule_window=10,
+                     schedule_offset_window=10)
+    ctl2.engage()
+    ctl2.step(1000.0)
+    assert ctl2.offset == 0.0
+    assert ctl2.schedule_gain == pytest.approx(0.03 / (2.0 / 16.0))
+
+
+def test_stroke_schedule_rejects_bad_parameters():
+    for kw in (dict(schedule_stroke=0.0, schedule_omega=4.0),
+               dict(schedule_stroke=0.03),                          # no omega
+               dict(schedule_stroke=0.03, schedule_omega=-1.0),
+               dict(schedule_stroke=0.03, schedule_omega=4.0, schedule_force=100.0),
+               dict(schedule_stroke=0.03, schedule_omega=4.0, schedule_offset_window=0)):
+        with pytest.raises(LinearControllerError):
+            first_order(**kw)
+
+
+def test_split_engage_leaves_the_platform_no_drift_at_the_slosh_frequency():
+    """A sine command switched in through the gain ramp moves a double integrator (the
+    platform) by a drift velocity of up to a / w (phase dependent). Half at engage and half
+    half a period later: the two transients cancel at w, the mean velocity over the following
+    periods is 0 (raised cosine pulses: the ramp's spectrum times (1 + exp(-j w D)) / 2 = 0 at
+    w D = pi), whatever the phase; with a plain ramp it is not."""
+    w = 4.46
+    D = math.pi / w
+    period = int(round(2 * math.pi / w / DT))
+    plain = []
+    for phase in (0.0, 0.7, 1.6, 2.5):
+        drifts = {}
+        for split in (0.0, D):
+            ctl = pure_gain(1.0, engage_ramp_s=0.1, state_init='track', engage_split_s=split)
+            for k in range(20):
+                ctl.step(math.sin(w * k * DT + phase))
+            ctl.engage()
+            v, vs = 0.0, []
+            for k in range(20, 20 + 6 * period):
+                v += ctl.step(math.sin(w * k * DT + phase)) * DT
+                vs.append(v)
+            drifts[split] = abs(np.mean(vs[-3 * period:]))     # a / w = 0.224 m/s at most
+            assert ctl.mode == ENGAGED and ctl.gain == 1.0
+        assert drifts[D] < 0.01 * (1 / w)
+        plain.append(drifts[0.0])
+    assert max(plain) > 0.5 * (1 / w)
+    # the split needs a ramp
+    with pytest.raises(LinearControllerError, match='split'):
+        pure_gain(engage_split_s=0.5)

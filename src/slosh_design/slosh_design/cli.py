@@ -16,6 +16,9 @@
                                       time-domain verification over the box (slosh_design.verify):
                                       RESULT controller=.. cycles_p95=.. zeta_min=.. worst=..
     compare-dkpy [--case 600L]        dkpy's D-K (complex blocks only) next to ours, same problem
+    sections FILE [--schedule-stroke X] [--engage-ramp S] -o OUT
+                                      the same controller with other runtime sections; records
+                                      the design command that makes it from scratch
     reproduce FILE [--tol 1e-3]       re-run the design command a controller file records on this
                                       checkout; compare mu peak (within tol) and order;
                                       RESULT reproduce=... ok=...
@@ -67,10 +70,27 @@ def _build_provenance():
     return out
 
 
-def _schedule(case, amplitude):
-    """The amplitude schedule of a controller file (``linear_controller``): the linear law
-    acts on at most the slosh force of ``amplitude`` m of first-mode slosh on the nominal case
-    (``k A``), measured as the largest |force| over half a slosh period; None for 0."""
+def _schedule(case, amplitude, stroke=0.0, omega_ratio=None):
+    """The input schedule of a controller file (``linear_controller``), None for none.
+    ``amplitude`` (m): the linear law acts on at most the slosh force of that much first-mode
+    slosh on the nominal case (``k A``), measured as the largest |force| over half a slosh
+    period. ``stroke`` (m): the linear law's command is scaled so that the platform motion it
+    would cause at ``omega_ratio`` omega0 (default: the lowest slosh frequency of the
+    uncertainty box, ``sqrt(1 - dk)``; a lower frequency asks for more stroke) over half a
+    period stays within ``stroke`` less the platform's mean offset over a period."""
+    if amplitude and stroke:
+        raise ValueError('--schedule-amplitude and --schedule-stroke exclude each other')
+    if stroke:
+        if not (np.isfinite(stroke) and stroke > 0):
+            raise ValueError(f'--schedule-stroke must be positive, got {stroke!r}')
+        if omega_ratio is None:
+            omega_ratio = float(np.sqrt(1.0 - float(case.uncertainty.get('k', 0.0))))
+        if not (np.isfinite(omega_ratio) and omega_ratio > 0):
+            raise ValueError(f'--schedule-omega-ratio must be positive, got {omega_ratio!r}')
+        return {'kind': 'stroke', 'stroke_m': float(stroke),
+                'omega_rad_s': float(omega_ratio * case.omega0),
+                'window_s': float(case.period / 2), 'offset_window_s': float(case.period),
+                'omega_ratio': float(omega_ratio)}
     if not amplitude:
         return None
     if not (np.isfinite(amplitude) and amplitude > 0):
@@ -79,14 +99,27 @@ def _schedule(case, amplitude):
             'amplitude_m': float(amplitude)}
 
 
-def _engage(ramp_s):
+def _file_schedule(case, args):
+    """The schedule the file-section options ask for."""
+    return _schedule(case, args.schedule_amplitude, args.schedule_stroke,
+                     args.schedule_omega_ratio)
+
+
+def _engage(ramp_s, split=False, case=None):
     """The file's start: 'track' (the state runs on the estimate while disengaged, the output
-    is switched in by a raised-cosine ramp of ``ramp_s``), None for 0 (the node's default)."""
+    is switched in by a raised-cosine ramp of ``ramp_s``), None for 0 (the node's default).
+    ``split``: half the output at engage, the other half half a nominal slosh period later
+    (``linear_controller``: no platform offset or drift from the switch-on)."""
     if not ramp_s:
+        if split:
+            raise ValueError('--engage-split needs --engage-ramp')
         return None
     if not (np.isfinite(ramp_s) and ramp_s > 0):
         raise ValueError(f'--engage-ramp must be positive, got {ramp_s!r}')
-    return {'state_init': 'track', 'ramp_s': float(ramp_s)}
+    out = {'state_init': 'track', 'ramp_s': float(ramp_s)}
+    if split:
+        out['split_s'] = float(case.period / 2)
+    return out
 
 
 def _write_controller(name, structure, case, K, design, path, provenance=None, schedule=None,
@@ -155,8 +188,8 @@ def cmd_mu(args):
         ''.join(f' --notch {n}' for n in args.notch or ()) + \
         _file_section_args(args)
     _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd},
-                      schedule=_schedule(case, args.schedule_amplitude),
-                      engage=_engage(args.engage_ramp))
+                      schedule=_file_schedule(case, args),
+                      engage=_engage(args.engage_ramp, args.engage_split, case))
     print(f'wrote {out}')
     if args.figures:
         from . import analysis_plots
@@ -177,9 +210,23 @@ def _add_file_section_options(q):
     q.add_argument('--schedule-amplitude', type=float, default=0.0, metavar='A',
                    help='amplitude schedule: the linear law acts on at most the slosh force of '
                    'A m of slosh (0: none; linear_controller)')
+    q.add_argument('--schedule-stroke', type=float, default=0.0, metavar='X',
+                   help='stroke schedule: the linear law moves the platform by at most X m less '
+                   'its offset (0: none; linear_controller)')
+    q.add_argument('--schedule-omega-ratio', type=float, default=None, metavar='R',
+                   help='frequency of the stroke prediction, R omega0 (default: the lowest of '
+                   'the box, sqrt(1 - dk))')
     q.add_argument('--engage-ramp', type=float, default=0.0, metavar='S',
                    help="the file's start: state tracking while disengaged, gain ramp of S s "
                    "(0: the node's default, cold start)")
+    q.add_argument('--engage-split', action='store_true',
+                   help='with --engage-ramp: half the output at engage, the other half half a '
+                   'slosh period later (no platform offset or drift from the switch-on)')
+
+
+_FILE_SECTION_OPTIONS = ('--schedule-amplitude', '--schedule-stroke', '--schedule-omega-ratio',
+                         '--engage-ramp')       # each with a value
+_FILE_SECTION_FLAGS = ('--engage-split',)
 
 
 def _washout_args(args):
@@ -192,7 +239,53 @@ def _file_section_args(args):
     """The schedule / engage options as the recorded design command spells them."""
     return ((f' --schedule-amplitude {args.schedule_amplitude}' if args.schedule_amplitude
              else '')
-            + (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else ''))
+            + (f' --schedule-stroke {args.schedule_stroke}' if args.schedule_stroke else '')
+            + (f' --schedule-omega-ratio {args.schedule_omega_ratio}'
+               if args.schedule_stroke and args.schedule_omega_ratio is not None else '')
+            + (f' --engage-ramp {args.engage_ramp}' if args.engage_ramp else '')
+            + (' --engage-split' if args.engage_split else ''))
+
+
+def cmd_sections(args):
+    """A copy of a controller file with other runtime sections (schedule, engage): the same
+    controller, so the design need not be re-run; the recorded command is the source's with
+    its file-section options replaced, i.e. the command that makes this file from scratch
+    (``design reproduce`` re-runs it)."""
+    import shlex
+    from slosh_controller import controller_file
+    cf = controller_file.load(controller_file.find(args.file))
+    command = (cf.provenance or {}).get('command', '')
+    argv = shlex.split(command)
+    if argv[:1] != ['design'] or len(argv) < 2 or argv[1] not in ('mu', 'fixed'):
+        raise ValueError(f'{cf.name}: recorded command {command!r} is not a design mu / fixed '
+                         'command; the new file could not say how it is made')
+    kept, i = [], 2
+    while i < len(argv):
+        if argv[i] in _FILE_SECTION_OPTIONS or argv[i] in _FILE_SECTION_FLAGS:
+            i += 1 if argv[i] in _FILE_SECTION_FLAGS else 2
+            continue
+        kept.append(argv[i])
+        i += 1
+    new_command = shlex.join(argv[:2] + kept) + _file_section_args(args)
+    case = _case(cf.case_name)
+    name = args.name or cf.name
+    out = Path(args.output or f'{name}.json')
+    prov = {k: v for k, v in (cf.provenance or {}).items()}
+    prov.update({'command': new_command,
+                 'sections_from': {'file': str(cf.path), 'command': command,
+                                   'created_utc': prov.get('created_utc'),
+                                   'git_commit': prov.get('git_commit')},
+                 'sections_command': f'design sections {cf.name}' + _file_section_args(args)})
+    for key in ('created_utc', 'git_commit', 'git_dirty'):   # this file's: make_document's
+        prov.pop(key, None)
+    prov.update(_build_provenance())
+    doc = controller_file.make_document(name, cf.structure, case, cf.sys_c(), design=cf.design,
+                                        provenance=prov, rates=cf.rates_hz,
+                                        schedule=_file_schedule(case, args),
+                                        engage=_engage(args.engage_ramp, args.engage_split, case))
+    controller_file.save(doc, out)
+    print(f'wrote {out} (command: {new_command})')
+    return 0
 
 
 def cmd_fixed(args):
@@ -230,8 +323,8 @@ def cmd_fixed(args):
         _file_section_args(args)
     _write_controller(name, 'fixed', case, res.K_shaped, design, out,
                       provenance={'command': command},
-                      schedule=_schedule(case, args.schedule_amplitude),
-                      engage=_engage(args.engage_ramp))
+                      schedule=_file_schedule(case, args),
+                      engage=_engage(args.engage_ramp, args.engage_split, case))
     print(f'wrote {out}')
     print(f'RESULT worst_case_hinf={res.worst_case:.4f} mu_peak={res.mu_peak:.4f} '
           f'params={json.dumps(res.params_dict())} seconds={seconds:.1f}')
@@ -612,6 +705,13 @@ def build_parser():
     _add_washout_options(q, 'in series with the structure')
     _add_file_section_options(q)
     q.set_defaults(func=cmd_fixed)
+    q = sub.add_parser('sections', help="a controller file with other runtime sections "
+                       "(schedule, engage), the controller unchanged")
+    q.add_argument('file', metavar='FILE', help='controller file or shipped name')
+    q.add_argument('-o', '--output')
+    q.add_argument('--name')
+    _add_file_section_options(q)
+    q.set_defaults(func=cmd_sections)
     q = sub.add_parser('identify', help='identify m_r, k, m_s, c from a pulse record')
     q.add_argument('run', help='run directory (with an MCAP file), .mcap or .csv')
     q.add_argument('-o', '--output', help='case file to write')

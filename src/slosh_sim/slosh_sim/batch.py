@@ -217,6 +217,7 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
             shaper.set_command(SOURCE_EXCITATION, *held)
         out = shaper.step(t)
         applied_a = out.acceleration
+        core.on_setpoint(out.position, out.acceleration, t)
         if round(t / dt_ctl) % loop.stroke_every == 0:
             stroke_queue.append((t + lag, stroke.command(out.position, out.velocity)))
         if (abs(out.position) > lim.stroke * (1 + 1e-9)

@@ -37,7 +37,7 @@ from hexapod_driver.load_cell_pipeline import block_size_for
 from hexapod_driver.load_cells import LoadCellGeometry, default_geometry
 from slosh_controller.engage_logic import EngageLogic, MODE_AT_MAXIMUM, MODE_IMMEDIATE
 from slosh_controller.estimator import SloshEstimator
-from slosh_controller.linear_controller import LinearController
+from slosh_controller.linear_controller import LinearController, stroke_scale
 from slosh_controller.stroke_loop import StrokeLoop
 from slosh_model.metrics import interpolated_crossing
 from slosh_sim.batch import _STAMP_TOLERANCE, LoopConfig, RunResult
@@ -843,17 +843,29 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
                                                    output_limit=loop.output_limit,
                                                    fade_s=loop.fade_s,
                                                    engage_ramp_s=start.get('ramp_s', 0.0),
-                                                   state_init=start.get('state_init', 'zero'))
+                                                   state_init=start.get('state_init', 'zero'),
+                                                   engage_split_s=start.get('split_s', 0.0))
     track = ctl_ref.state_init == 'track'     # state runs while disengaged, raised-cosine ramp
     ramp_phase = np.zeros(n)
+    split_steps = ctl_ref._split_steps         # split engage: the second half's ramp
+    split_phase = np.zeros(n)
+    split_count = np.zeros(n, dtype=int)
+    if split_steps and not track:
+        raise ValueError('vector batch: a split engage needs the tracking start')
     sched_f = ctl_ref.schedule_force          # amplitude schedule (inf: none)
     sched_buf = np.zeros((n, ctl_ref.schedule_window))
     sched_i = 0
+    sched_stroke = ctl_ref.stroke_schedule    # stroke schedule: an unscaled copy of the state
+    pos_buf = np.zeros((n, ctl_ref.schedule_offset_window))   # platform positions
+    pos_i = 0
     _check_controller(ctl_ref)
     A, B, C, D = ctl_ref.a, ctl_ref.b, ctl_ref.c, float(ctl_ref.d[0, 0])
     c_pinv = ctl_ref._c_pinv[:, 0]
     nk = ctl_ref.order
     xk = np.zeros((n, nk))
+    xu = np.zeros((n, nk))
+    last_x = np.zeros(n)                 # the newest setpoint position and acceleration
+    last_a = np.zeros(n)                 # (stroke schedule)
     stroke = StrokeLoop.for_case(case, loop.stroke_ratio, loop.stroke_zeta, loop.stroke_limit)
     sw, sz, slim = stroke.omega, stroke.zeta, stroke.output_limit
     lim = loop.setpoint_limits
@@ -1011,17 +1023,41 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
             peak = sched_buf.max(axis=1)
             with np.errstate(divide='ignore'):
                 slosh = slosh * np.where(peak > 0, np.minimum(1.0, sched_f / peak), 1.0)
+        slosh_raw = slosh
+        if sched_stroke:                      # the stroke schedule (linear_controller)
+            pos_buf[:, pos_i] = last_x + last_a / ctl_ref.schedule_omega ** 2
+            pos_i = (pos_i + 1) % pos_buf.shape[1]
+            offset = np.mean(pos_buf, axis=1)
+            if nk and not track:
+                xu[fire] = c_pinv[None, :] * (0.0 - D * slosh[fire])[:, None]
+            y_u = xu @ C[0] + D * slosh if nk else D * slosh
+            y_seen = np.where(engaged | track, y_u, 0.0)
+            sched_buf[:, sched_i] = np.where(np.isfinite(y_seen), np.abs(y_seen), 0.0)
+            sched_i = (sched_i + 1) % sched_buf.shape[1]
+            slosh = slosh * stroke_scale(sched_buf.max(axis=1), ctl_ref.schedule_omega,
+                                         ctl_ref.schedule_stroke, offset)
         if nk and not track:
             xk[fire] = c_pinv[None, :] * (0.0 - D * slosh[fire])[:, None]
         y = xk @ C[0] + D * slosh if nk else D * slosh
         if track:
             ramp_phase = np.where(engaged, np.minimum(1.0, ramp_phase + dt_ctl /
                                                       ctl_ref.engage_ramp_s), 0.0)
-            y = y * (0.5 - 0.5 * np.cos(np.pi * ramp_phase))
+            ramp_gain = 0.5 - 0.5 * np.cos(np.pi * ramp_phase)
+            if split_steps:
+                split_count = np.where(engaged, split_count + 1, 0)
+                split_phase = np.where(engaged & (split_count > split_steps),
+                                       np.minimum(1.0, split_phase + dt_ctl /
+                                                  ctl_ref.engage_ramp_s),
+                                       np.where(engaged, split_phase, 0.0))
+                ramp_gain = ramp_gain * (0.5 + 0.5 * (0.5 - 0.5 * np.cos(np.pi * split_phase)))
+            y = y * ramp_gain
         out = np.where(engaged, y, 0.0)
         out = np.where(np.abs(out) > loop.output_limit, np.copysign(loop.output_limit, out), out)
         if nk:
             xk = np.where((engaged | track)[:, None], xk @ A.T + slosh[:, None] * B[:, 0], xk)
+            if sched_stroke:
+                xu = np.where((engaged | track)[:, None], xu @ A.T + slosh_raw[:, None] * B[:, 0],
+                              xu)
         # --- bridge ---
         while stroke_queue and stroke_queue[0][0] <= t + _STAMP_TOLERANCE:
             stroke_cmd = stroke_queue.popleft()[1]
@@ -1032,6 +1068,7 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
                 requested = requested + exc_scale * cmd[0]
         xo, vo, ao = shaper.step(requested)
         applied_a = ao
+        last_x, last_a = xo, ao
         if round(t / dt_ctl) % loop.stroke_every == 0:
             cmd_s = -(sw * sw * (xo - stroke.centre) + 2.0 * sz * sw * vo)
             stroke_queue.append((t + source_lag, np.maximum(-slim, np.minimum(slim, cmd_s))))

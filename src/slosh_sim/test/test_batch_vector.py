@@ -140,3 +140,21 @@ def test_vector_equals_scalar_with_amplitude_schedule_and_tracking_start(case, c
     scalar = [batch.simulate(case, p, sched, 'linear', s, loop) for p, s in zip(ps, [3, 4])]
     assert all(r.engaged for r in scalar)
     assert_same(scalar, vector)
+
+
+def test_vector_equals_scalar_with_stroke_schedule_and_split_engage(case, cf):
+    """A stroke schedule (tight enough to act, the platform's position and acceleration fed
+    back) and a tracking start split in two halves: the same runs in both simulators."""
+    doc = dict(cf.document)
+    doc['schedule'] = {'kind': 'stroke', 'stroke_m': 0.01, 'omega_rad_s': 0.9 * case.omega0,
+                       'window_s': case.period / 2, 'offset_window_s': case.period / 4}
+    doc['engage'] = {'state_init': 'track', 'ramp_s': 0.1, 'split_s': case.period / 2}
+    sched = controller_file.from_document(doc)
+    loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
+    ps = plants(case, 2)
+    vector = simulate_many(case, ps, sched, 'linear', [3, 4], loop)
+    scalar = [batch.simulate(case, p, sched, 'linear', s, loop) for p, s in zip(ps, [3, 4])]
+    assert all(r.engaged for r in scalar)
+    assert_same(scalar, vector)
+    plain = batch.simulate(case, ps[0], cf, 'linear', 3, loop)
+    assert abs(scalar[0].final_amplitude - plain.final_amplitude) > 1e-3   # it acted
