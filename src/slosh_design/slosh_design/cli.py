@@ -246,6 +246,15 @@ def _file_section_args(args):
             + (' --engage-split' if args.engage_split else ''))
 
 
+def _repo_relative(path):
+    """``path`` relative to the working directory (the checkout: src/...) when it lies below
+    it, else absolute."""
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(Path(path).resolve())
+
+
 def cmd_sections(args):
     """A copy of a controller file with other runtime sections (schedule, engage): the same
     controller, so the design need not be re-run; the recorded command is the source's with
@@ -271,11 +280,12 @@ def cmd_sections(args):
     name = args.name or cf.name
     out = Path(args.output or f'{name}.json')
     prov = {k: v for k, v in (cf.provenance or {}).items()}
+    source = _repo_relative(cf.path)
     prov.update({'command': new_command,
-                 'sections_from': {'file': str(cf.path), 'command': command,
+                 'sections_from': {'file': source, 'command': command,
                                    'created_utc': prov.get('created_utc'),
                                    'git_commit': prov.get('git_commit')},
-                 'sections_command': f'design sections {cf.name}' + _file_section_args(args)})
+                 'sections_command': f'design sections {source}' + _file_section_args(args)})
     for key in ('created_utc', 'git_commit', 'git_dirty'):   # this file's: make_document's
         prov.pop(key, None)
     prov.update(_build_provenance())
