@@ -68,3 +68,37 @@ def test_reproduce_reruns_the_recorded_command(capsys, tmp_path):
     assert rc == 0 and m, out + err
     assert float(m.group(1)) == pytest.approx(first, abs=5e-5)
     assert m.group(3) == m.group(4)
+
+
+def test_sections_keeps_the_controller_and_records_the_full_design_command(capsys, tmp_path):
+    """The same matrices, the new sections, and the command that makes the file from scratch:
+    the source's design command with its file-section options replaced."""
+    from slosh_controller import controller_file
+    from slosh_model.plant_case import load_case
+    out = tmp_path / 'm.json'
+    rc, text, err = run(capsys, 'sections', 'fixed_600L', '--schedule-stroke', '0.03',
+                        '--engage-ramp', '0.1', '--engage-split', '-o', str(out))
+    assert rc == 0, err
+    src = controller_file.load(controller_file.find('fixed_600L'))
+    new = controller_file.load(out)
+    assert (new.a == src.a).all() and (new.d == src.d).all()
+    case = load_case('600L')
+    assert new.schedule == {'kind': 'stroke', 'stroke_m': 0.03,
+                            'omega_rad_s': pytest.approx(case.omega0 * 0.8 ** 0.5),
+                            'window_s': pytest.approx(case.period / 2),
+                            'offset_window_s': pytest.approx(case.period)}
+    assert new.engage == {'state_init': 'track', 'ramp_s': 0.1,
+                          'split_s': pytest.approx(case.period / 2)}
+    cmd = src.provenance['command']
+    assert new.provenance['command'] == (cmd + ' --schedule-stroke 0.03 --engage-ramp 0.1'
+                                         ' --engage-split')
+    assert new.provenance['sections_from']['command'] == cmd
+    # and again from that file: the section options are replaced, not added
+    out2 = tmp_path / 'm2.json'
+    rc, text, err = run(capsys, 'sections', str(out), '--schedule-amplitude', '0.035', '-o',
+                        str(out2))
+    assert rc == 0, err
+    assert controller_file.load(out2).provenance['command'] == cmd + ' --schedule-amplitude 0.035'
+    assert run(capsys, 'sections', 'fixed_600L', '--engage-split', '-o', str(out2))[0] == 2
+    assert run(capsys, 'sections', 'fixed_600L', '--schedule-stroke', '0.03',
+               '--schedule-amplitude', '0.03', '-o', str(out2))[0] == 2
