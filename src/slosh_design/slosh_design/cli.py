@@ -289,7 +289,9 @@ def cmd_sections(args):
     for key in ('created_utc', 'git_commit', 'git_dirty'):   # this file's: make_document's
         prov.pop(key, None)
     prov.update(_build_provenance())
-    doc = controller_file.make_document(name, cf.structure, case, cf.sys_c(), design=cf.design,
+    # the source's verify figures were made with its sections: they do not hold for these
+    design = {k: v for k, v in (cf.design or {}).items() if k != 'verify'}
+    doc = controller_file.make_document(name, cf.structure, case, cf.sys_c(), design=design,
                                         provenance=prov, rates=cf.rates_hz,
                                         schedule=_file_schedule(case, args),
                                         engage=_engage(args.engage_ramp, args.engage_split, case))
