@@ -1,6 +1,7 @@
 """Slosh controller node: a thin shell around ``controller_core.ControllerCore``.
 
-Runs the controller file on /slosh/estimate and publishes its acceleration command on
+Runs the controller file on /slosh/estimate (and the platform position of /hexapod/setpoint for
+a file's stroke schedule) and publishes its acceleration command on
 /hexapod/acceleration_command (source CONTROLLER) for every estimate, with the estimate's stamp
 (the rig sample time travels on); 0 while disengaged. Services: /controller/engage (now, or at a
 slosh-force maximum; disengage fades out) and /controller/load (refused while engaged, armed or
@@ -48,6 +49,11 @@ class ControllerNode(Node):
         self.cmd.source = AccelerationCommand.SOURCE_CONTROLLER
         self.status_pub = qos.publisher(self, topics.CONTROLLER_STATUS)
         self.diagnostics = Diagnostics(self, 'slosh_controller: controller', self.case_name)
+        self.setpoint_sub = None     # the platform position, for a file's stroke schedule
+        ok, message = self.core.load(p['controller'] or f'first_{self.case_name}')
+        # before the estimate, as in the estimator: the setpoint answering the previous
+        # estimate is taken first
+        self._follow_setpoints()
         qos.subscription(self, topics.SLOSH_ESTIMATE, self._on_estimate)
         qos.subscription(self, topics.EMERGENCY_STOP, self._on_emergency_stop)
         try:
@@ -57,7 +63,6 @@ class ControllerNode(Node):
         qos.service(self, topics.ENGAGE, self._on_engage)
         qos.service(self, topics.LOAD_CONTROLLER, self._on_load)
 
-        ok, message = self.core.load(p['controller'] or f'first_{self.case_name}')
         self._log_load(ok, message, self.get_logger().error)
         self.create_timer(1.0 / p['status_rate_hz'], self._publish_status)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
@@ -90,6 +95,16 @@ class ControllerNode(Node):
             return                                 # duplicate or older: dropped
         self._publish_command(step.command, msg.header.stamp)
         self.monitor.record(stamp, self._now(), time.monotonic() - t_start)
+
+    def _follow_setpoints(self):
+        """Subscribes to /hexapod/setpoint once a file with a stroke schedule is loaded (the
+        others do not use it: ~200 callbacks a second saved)."""
+        ctl = self.core.ctl
+        if self.setpoint_sub is None and ctl is not None and ctl.stroke_schedule:
+            self.setpoint_sub = qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
+
+    def _on_setpoint(self, msg):
+        self.core.on_setpoint(msg.position, msg.acceleration, to_seconds(msg.source_sample_time))
 
     def _publish_command(self, out, stamp):
         cmd = self.cmd
@@ -150,6 +165,7 @@ class ControllerNode(Node):
             ok, message = False, f'refused {request.path!r}: unexpected error {err!r}'
             self.core.last_refusal = message
         if ok:
+            self._follow_setpoints()
             self._publish_status()
         response.success, response.message = ok, message
         if self.core.cf is not None:   # the controller in force (the new one if loaded)

@@ -618,14 +618,15 @@ def rig_block(step0, live, xs, acs, fl, m_struct, g, h_struct, h_bottom, cx3, of
 def control_period(fp, ip, live, force_x, amp, hm, stroke_cmd, exc_scale, arm_time,
                    est_ad, est_bd, est_lag, est_c, hist, x_est,
                    logic_c, fbuf, flags, ftimes, sched_buf,
-                   ctl_a, ctl_b, ctl_c, c_pinv, xk, ramp_phase,
+                   ctl_a, ctl_b, ctl_c, c_pinv, xk, ramp_phase, split,
                    shaper_x, shaper_v, shaper_a, shaper_par, max_brake_steps, counts,
                    st, ist, violations, stroke_out):
     """One control period of every run after its block of rig steps, in the graph's order:
     the estimator (its ZOH pieces over the applied-acceleration history ``hist``, runs x
     history, newest last), the engage logic (arm, then immediately or at the next force
     maximum: ``logic_c`` = value, slope and curvature weights over the window ``fbuf``), the
-    controller (amplitude schedule, cold start or tracking with its ramp, output limit), the
+    controller (amplitude schedule, cold start or tracking with its ramp and the split engage's
+    second ramp: ``split`` runs x 2, samples since the engage and its phase; output limit), the
     bridge (controller + stroke loop + excitation through the command shaper) and the stroke
     loop's next command (``stroke_out``, when due). ``fp`` / ``ip``: the period's scalars (see
     ``batch_vector.simulate_many``); ``flags`` (runs x 5: armed, logic armed, rising, engaged,
@@ -637,6 +638,7 @@ def control_period(fp, ip, live, force_x, amp, hm, stroke_cmd, exc_scale, arm_ti
     lim_x, lim_v, lim_a = fp[17], fp[18], fp[19]
     immediate, window_full, sched_i, track, stroke_due, step = ip[0], ip[1], ip[2], ip[3], \
         ip[4], ip[5]
+    split_steps = ip[6]
     n = live.shape[0]
     nk = xk.shape[1]
     ne = x_est.shape[1]
@@ -729,7 +731,17 @@ def control_period(fp, ip, live, force_x, amp, hm, stroke_cmd, exc_scale, arm_ti
         y = y + dd * slosh if nk > 0 else dd * slosh
         if track:
             ramp_phase[i] = min(1.0, ramp_phase[i] + dt_ctl / ramp_s) if engaged else 0.0
-            y = y * (0.5 - 0.5 * math.cos(math.pi * ramp_phase[i]))
+            gain = 0.5 - 0.5 * math.cos(math.pi * ramp_phase[i])
+            if split_steps > 0:         # half at once, half D later (linear_controller)
+                if engaged:
+                    split[i, 0] += 1.0
+                    if split[i, 0] > split_steps:
+                        split[i, 1] = min(1.0, split[i, 1] + dt_ctl / ramp_s)
+                else:
+                    split[i, 0] = 0.0
+                    split[i, 1] = 0.0
+                gain = gain * (0.5 + 0.5 * (0.5 - 0.5 * math.cos(math.pi * split[i, 1])))
+            y = y * gain
         out = y if engaged else 0.0
         if abs(out) > out_limit:
             out = math.copysign(out_limit, out)

@@ -536,8 +536,15 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
                                                    output_limit=loop.output_limit,
                                                    fade_s=loop.fade_s,
                                                    engage_ramp_s=start.get('ramp_s', 0.0),
-                                                   state_init=start.get('state_init', 'zero'))
+                                                   state_init=start.get('state_init', 'zero'),
+                                                   engage_split_s=start.get('split_s', 0.0))
     ramp_phase = np.zeros(n)
+    split = np.zeros((n, 2))          # split engage: samples since the engage, second ramp's phase
+    if ctl_ref._split_steps and ctl_ref.state_init != 'track':
+        raise ValueError('vector batch: a split engage needs the tracking start')
+    if ctl_ref.stroke_schedule:
+        raise ValueError('vector batch: the stroke schedule (schedule kind stroke) is not in '
+                         'the compiled kernels; simulate such a file with slosh_sim.batch')
     sched_f = ctl_ref.schedule_force          # amplitude schedule (inf: none)
     sched_buf = np.zeros((n, ctl_ref.schedule_window))
     sched_i = 0
@@ -565,7 +572,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
                    lim.acceleration], dtype=float)
     ip = np.array([schedule.engage_mode == MODE_IMMEDIATE, 0, 0,
                    ctl_ref.state_init == 'track',       # state runs while disengaged, ramp
-                   0, 0], dtype=np.int64)
+                   0, 0, ctl_ref._split_steps], dtype=np.int64)
 
     # run state
     stroke_cmd = np.zeros(n)
@@ -636,7 +643,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
         ip[4:6] = stroke_due, step
         if control_period(fp, ip, live, force_x, amp, hm_now, stroke_cmd, exc_scale, arm_time,
                           est_ad, est_bd, est_lag, est_c, hist, x_est, logic_c, fbuf, flags,
-                          ftimes, sched_buf, *ctl_abc, xk, ramp_phase, shaper.x, shaper.v,
+                          ftimes, sched_buf, *ctl_abc, xk, ramp_phase, split, shaper.x, shaper.v,
                           shaper.a, shaper.par, shaper.max_brake_steps, shaper.counts, st, ist,
                           violations, stroke_next):
             raise RuntimeError('vector shaper: a state left the envelope (the scalar shaper '

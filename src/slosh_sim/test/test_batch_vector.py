@@ -213,3 +213,29 @@ def test_small_lu_solves_equal_lapack():
             lu_solve(lu, piv, x, trans)
             want = scipy.linalg.solve(a.T if trans else a, b)
             assert np.allclose(x, want, rtol=1e-10, atol=1e-12)
+
+
+def test_vector_equals_scalar_with_a_split_engage(case, cf):
+    """A tracking start split in two halves (the second half of the gain half a slosh period
+    later, over the same ramp): the same runs in both simulators; and it acts."""
+    doc = dict(cf.document)
+    doc['engage'] = {'state_init': 'track', 'ramp_s': 0.1, 'split_s': case.period / 2}
+    split = controller_file.from_document(doc)
+    loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
+    ps = plants(case, 2)
+    vector = simulate_many(case, ps, split, 'linear', [3, 4], loop)
+    scalar = [batch.simulate(case, p, split, 'linear', s, loop) for p, s in zip(ps, [3, 4])]
+    assert all(r.engaged for r in scalar)
+    assert_same(scalar, vector)
+    doc['engage'] = {'state_init': 'track', 'ramp_s': 0.1}
+    plain = batch.simulate(case, ps[0], controller_file.from_document(doc), 'linear', 3, loop)
+    assert abs(scalar[0].final_amplitude - plain.final_amplitude) > 1e-6   # it acted
+
+
+def test_vector_batch_refuses_a_stroke_schedule_by_name(case, cf):
+    doc = dict(cf.document)
+    doc['schedule'] = {'kind': 'stroke', 'stroke_m': 0.01, 'omega_rad_s': 0.9 * case.omega0,
+                       'window_s': case.period / 2, 'offset_window_s': case.period / 4}
+    with pytest.raises(ValueError, match='stroke schedule'):
+        simulate_many(case, plants(case, 1), controller_file.from_document(doc), 'linear', [3],
+                      batch.LoopConfig(control_s=1.0, initial_amplitude=0.07))
