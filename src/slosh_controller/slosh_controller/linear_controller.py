@@ -44,7 +44,11 @@ State on engage (``state_init``):
   controller whose state cannot cancel its feed-through (no states, C = 0) ramps its gain
   instead (over ``engage_ramp_s``, else ``fade_s``, else COLD_RAMP_S).
 - ``'track'`` (warm start): the state keeps running on the input while disengaged, and only the
-  gain ramp makes the output start at 0.
+  gain ramp makes the output start at 0. A bad input while disengaged restarts the tracking
+  (state, schedule window and held input to zero; it runs again from the next good input): a
+  state that ran on stale data, or on the start-up's (the static load before a tare), is not
+  what an engage should see, and the state at engage then depends only on the good stream
+  since the last bad sample.
 
 Bad input (non-finite, flagged invalid, or larger than ``input_limit``): the state is held, the
 last output value is held (times the gain) and an engage ramp pauses; after ``max_invalid``
@@ -194,6 +198,14 @@ class LinearController:
         self.offset = 0.0                # its mean over the offset window
         self.predicted_stroke = 0.0      # X_u: what the unscaled command would move
 
+    def _restart_tracking(self):
+        self.x = np.zeros((self.order, 1))
+        self.x_u = np.zeros((self.order, 1))
+        self._u_last = 0.0
+        self._window[:] = 0.0
+        self._window_i = 0
+        self.schedule_gain = 1.0
+
     @property
     def engaged(self):
         """True while engaging or engaged (the command is, or is becoming, the controller's)."""
@@ -267,6 +279,8 @@ class LinearController:
         else:
             self.invalid_count += 1
             self.invalid_total += 1
+            if self.mode == DISENGAGED and self.state_init == 'track':
+                self._restart_tracking()
             u = self._u_last
             if self.invalid_count >= self.max_invalid and self.engaged:
                 self.disengage('invalid input')

@@ -296,3 +296,30 @@ def test_split_engage_leaves_the_platform_no_drift_at_the_slosh_frequency():
     # the split needs a ramp
     with pytest.raises(LinearControllerError, match='split'):
         pure_gain(engage_split_s=0.5)
+
+
+def test_a_bad_input_while_tracking_restarts_the_state_from_zero():
+    """Two tracking controllers with different histories (one saw a large static offset, as
+    before a tare) and then one bad sample: from there on both give, sample for sample, what a
+    fresh controller gives on the good stream alone, engaged at the same sample."""
+    def tracking():
+        return LinearController([[0.999, 0.01], [0.0, 0.95]], [[0.01], [0.05]], [[1.0, -0.5]],
+                                [[0.2]], DT, state_init='track', engage_ramp_s=0.1,
+                                schedule_force=300.0, schedule_window=40)
+    t = np.arange(400) * DT
+    good = 500.0 * np.sin(4.46 * t)
+    runs = []
+    for history in (np.full(300, 8000.0), np.sin(np.arange(50)), np.zeros(0)):
+        ctl = tracking()
+        for u in history:
+            ctl.step(float(u))
+        if len(history):
+            ctl.step(math.nan)                 # the bad sample
+        out = []
+        for k, u in enumerate(good):
+            if k == 150:
+                ctl.engage()
+            out.append(ctl.step(float(u)))
+        runs.append(np.array(out))
+    assert np.abs(runs[0][150:]).max() > 10.0                      # it acts after the engage
+    assert np.array_equal(runs[0], runs[2]) and np.array_equal(runs[1], runs[2])
