@@ -260,11 +260,9 @@ class LinearController:
         if self.order == 0:
             self.x = np.zeros((0, 1))
             return False
-        with np.errstate(all='ignore'):
-            x = self._c_pinv * (y0 - float(self.d[0, 0]) * u)
-        ok = bool(np.all(np.isfinite(x)))
-        self.x = x if ok else np.zeros((self.order, 1))
-        return ok
+        x = self._state_for_output(y0, u)
+        self.x = x if x is not None else np.zeros((self.order, 1))
+        return x is not None
 
     # --- one sample ----------------------------------------------------------------------------
     def step(self, u, valid=True, position=None, acceleration=0.0):
@@ -297,7 +295,8 @@ class LinearController:
                 y_u = 0.0
             else:
                 if good and self._init_pending:     # a cold start of the unscaled copy
-                    self.x_u = self._state_for_output(0.0, u)
+                    x_u = self._state_for_output(0.0, u)
+                    self.x_u = x_u if x_u is not None else np.zeros((self.order, 1))
                 y_u = (float((self.c @ self.x_u)[0, 0] + self.d[0, 0] * u) if self.order
                        else float(self.d[0, 0] * u))
             self._stroke_schedule(y_u, good, position, acceleration)
@@ -364,12 +363,11 @@ class LinearController:
             self._to_disengaged()
         return out
 
-
     def _state_for_output(self, y0, u):
-        """The minimum-norm state with C x + D u = y0; zeros if there is none."""
+        """The minimum-norm state with C x + D u = y0; None if it overflows."""
         with np.errstate(all='ignore'):
             x = self._c_pinv * (y0 - float(self.d[0, 0]) * u)
-        return x if bool(np.all(np.isfinite(x))) else np.zeros((self.order, 1))
+        return x if bool(np.all(np.isfinite(x))) else None
 
     def _gain(self):
         """The blend gain: the ramp's raised cosine, times the split engage's second half."""

@@ -224,9 +224,11 @@ def _add_file_section_options(q):
                    'slosh period later (no platform offset or drift from the switch-on)')
 
 
-_FILE_SECTION_OPTIONS = ('--schedule-amplitude', '--schedule-stroke', '--schedule-omega-ratio',
-                         '--engage-ramp')       # each with a value
-_FILE_SECTION_FLAGS = ('--engage-split',)
+def _file_section_option_arity():
+    """{option: how many words it takes on a command line} of the file-section options."""
+    q = argparse.ArgumentParser(add_help=False)
+    _add_file_section_options(q)
+    return {o: 0 if a.nargs == 0 else 1 for a in q._actions for o in a.option_strings}
 
 
 def _washout_args(args):
@@ -268,10 +270,11 @@ def cmd_sections(args):
     if argv[:1] != ['design'] or len(argv) < 2 or argv[1] not in ('mu', 'fixed'):
         raise ValueError(f'{cf.name}: recorded command {command!r} is not a design mu / fixed '
                          'command; the new file could not say how it is made')
+    arity = _file_section_option_arity()
     kept, i = [], 2
     while i < len(argv):
-        if argv[i] in _FILE_SECTION_OPTIONS or argv[i] in _FILE_SECTION_FLAGS:
-            i += 1 if argv[i] in _FILE_SECTION_FLAGS else 2
+        if argv[i] in arity:             # the source's own sections: replaced below
+            i += 1 + arity[argv[i]]
             continue
         kept.append(argv[i])
         i += 1
@@ -279,7 +282,7 @@ def cmd_sections(args):
     case = _case(cf.case_name)
     name = args.name or cf.name
     out = Path(args.output or f'{name}.json')
-    prov = {k: v for k, v in (cf.provenance or {}).items()}
+    prov = dict(cf.provenance or {})
     source = _repo_relative(cf.path)
     prov.update({'command': new_command,
                  'sections_from': {'file': source, 'command': command,

@@ -362,8 +362,11 @@ class _DriveVec:
 # --- the loop ---------------------------------------------------------------------------------
 
 def _check_controller(ctl):
+    if ctl.stroke_schedule:
+        raise ValueError('vector batch: the stroke schedule (schedule kind stroke) is not in '
+                         'the compiled kernels; simulate such a file with slosh_sim.batch')
     if ctl.state_init == 'track' and ctl.engage_ramp_s > 0:
-        return
+        return            # tracking with its ramp (a split engage, if any, needs both)
     if ctl.engage_ramp_s != 0.0 or ctl.state_init != 'zero' or not ctl._can_cancel:
         raise ValueError('vector batch: the controller must run cold-started without an engage '
                          'ramp, with a state that cancels its feed-through (the batch defaults), '
@@ -540,11 +543,6 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
                                                    engage_split_s=start.get('split_s', 0.0))
     ramp_phase = np.zeros(n)
     split = np.zeros((n, 2))          # split engage: samples since the engage, second ramp's phase
-    if ctl_ref._split_steps and ctl_ref.state_init != 'track':
-        raise ValueError('vector batch: a split engage needs the tracking start')
-    if ctl_ref.stroke_schedule:
-        raise ValueError('vector batch: the stroke schedule (schedule kind stroke) is not in '
-                         'the compiled kernels; simulate such a file with slosh_sim.batch')
     sched_f = ctl_ref.schedule_force          # amplitude schedule (inf: none)
     sched_buf = np.zeros((n, ctl_ref.schedule_window))
     sched_i = 0
