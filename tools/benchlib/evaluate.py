@@ -136,7 +136,10 @@ def validity(m, s, rig=None):
                             ('slosh_controller', 'fault_disengages', 'controller_faded_out')):
         n = counter_since(s, node, key, t0)
         if n:
-            reasons.append(f'{name}={n}')
+            per_source = [f'{src}={k}' for src in ('controller', 'stroke_loop', 'excitation')
+                          if key == 'late_commands'
+                          and (k := counter_since(s, node, f'{key}_{src}', t0))]
+            reasons.append(f'{name}={n}' + (f' ({", ".join(per_source)})' if per_source else ''))
     for _, phase, detail in s['events']:
         if phase == 'excitation' and detail.get('late_start'):
             reasons.append(f'late_start={detail["late_start"]:.3f}s')

@@ -98,6 +98,17 @@ class Sequencer(Node):
         self.phase, self.phase_start = phase, self._now()
         self._event(phase, **detail)
 
+    def _hold_source(self):
+        """Before the excitation: a zero command, so the excitation source is alive (and, in
+        simulated time, paced by the rig) before its first real command; a sequencer on a busy
+        host would otherwise send that one unpaced, and it could reach the bridge after its step.
+        Never at or after the excitation's first stamp (a source's stamps must increase)."""
+        now = self._now()
+        start = self.get_parameter('start_time').value
+        if start > 0.0 and now >= start - 0.5 / self.rate:
+            return
+        self._command(0.0, now)
+
     def _command(self, acceleration, stamp):
         msg = AccelerationCommand()
         msg.header.stamp = to_time(stamp)
@@ -241,6 +252,8 @@ class Sequencer(Node):
             self._start_excitation()
         elif self.phase == 'running':
             self._run_schedule()
+        if self.exit_code is None and self.phase in ('waiting', 'tare', 'ready'):
+            self._hold_source()
 
 
 def main(args=None):
