@@ -1,7 +1,8 @@
 """The bench recorder's file read back: every message published on the recorded topics is in the
-MCAP, per topic in publishing order, its bytes those published (CDR, never re-encoded); the file is what ros2 bag and Foxglove read (profile ros2, ros2msg schemas, cdr)
-and what the bench's evaluation decodes; messages still queued when the recorder closes are
-written; in simulated time the recorder reports the newest wrench stamp it wrote."""
+MCAP, per topic in publishing order, its bytes those published (CDR, never re-encoded); the file
+is what ros2 bag and Foxglove read (profile ros2, ros2msg schemas, cdr) and what the bench's
+evaluation decodes; messages still queued when the recorder closes are written; in simulated
+time the recorder reports the newest wrench stamp it wrote."""
 import threading
 import time
 
