@@ -17,7 +17,7 @@ import copy
 import struct
 import sys
 
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -27,6 +27,8 @@ from slosh_common.node_main import Hosted, run_nodes
 from slosh_common.msgdefs import definition
 from slosh_common.params import ParamSpec, declare_all, table
 from slosh_common import qos, topics
+
+from benchlib.mcapwriter import BatchWriter
 
 RECORD_DEPTH = 1000
 PARAMS = table(
@@ -55,7 +57,7 @@ class Recorder(Node):
         if not p['output']:
             raise ValueError('bench_recorder: parameter output (the MCAP file) is not set')
         self.file = open(p['output'], 'wb')
-        self.writer = writer = Writer(self.file, compression=CompressionType.ZSTD)
+        self.writer = writer = BatchWriter(self.file, compression=CompressionType.ZSTD)
         writer.start(profile='ros2', library='slosh-bench recorder')
         self.channels, self.schemas, self.subs, self.counts = {}, {}, {}, {}
         # (take, message type, channel, topic) per subscription, in creation order
@@ -98,26 +100,25 @@ class Recorder(Node):
         self.subs[name] = sub
         self._takes.append((sub.handle.take_message, cls, channel, name))
 
-    def poll(self):
-        """Writes everything the subscriptions have queued, then reports the newest wrench."""
-        add, counts = self.writer.add_message, self.counts
+    def poll(self, report=True):
+        """Writes everything the subscriptions have queued, then (``report``) publishes the
+        newest wrench stamp."""
+        add, counts = self.writer.add_messages, self.counts
         wrench = None
         for take, cls, channel, name in self._takes:
             taken = take(cls, True)
             if taken is None:
                 continue
-            sequence = counts[name]
+            batch = []
             while taken is not None:
                 data, info = taken
-                add(channel, info['received_timestamp'], data, info['source_timestamp'],
-                    sequence)
-                sequence += 1
-                last = data
+                batch.append((info['received_timestamp'], info['source_timestamp'], data))
                 taken = take(cls, True)
-            counts[name] = sequence
+            add(channel, counts[name], batch)
+            counts[name] += len(batch)
             if name == _WRENCH:
-                wrench = last
-        if wrench is not None:      # how far the recording has come
+                wrench = data
+        if report and wrench is not None:      # how far the recording has come
             self._report_progress(wrench)
 
     def _report_progress(self, data):
@@ -135,12 +136,16 @@ class Recorder(Node):
 
     def close(self):
         """Writes what is still queued, finishes the file (its summary and index) and says what
-        was recorded."""
-        if self.context.ok():
-            self.poll()
-        self.writer.finish()
-        self.file.close()
-        self._inbox.destroy_node()
+        was recorded. The context may be shutting down meanwhile (a signal): nothing is
+        published then, and the file is finished whatever the last take did."""
+        try:
+            self.poll(report=False)
+        except Exception as err:  # noqa: BLE001 - the file must be finished; said below
+            print(f'recorder: the last take failed: {err}', flush=True)
+        finally:
+            self.writer.finish()
+            self.file.close()
+            self._inbox.destroy_node()
         print('recorded', {k: v for k, v in self.counts.items() if v}, flush=True)
 
 
