@@ -350,15 +350,17 @@ def _arm(group, work, tries=3):
 
 
 RECORDER_VARIANTS = {
-    # before: rclpy's executor, no frozen start-up objects; after: what the recorder does now
+    # the recorder's own process spun by rclpy's executor without frozen start-up objects, and
+    # as it runs (its messages come from a timer's poll either way, so this is the executor's
+    # and the collector's share of what is left)
     'stock': ['SLOSH_EXECUTOR=stock', 'SLOSH_GC_FREEZE=0'],
     'default': ['SLOSH_EXECUTOR=waitset', 'SLOSH_GC_FREEZE=1'],
 }
 
 
 def record(group, pids, seconds, work, profile_seconds=0):
-    """The recorder (every topic to MCAP) on the running graph, once as it was (rclpy's
-    executor) and once as it is, one after the other: its CPU over ``seconds``, what the graph's
+    """The recorder (every topic to MCAP) on the running graph, once with rclpy's executor and
+    once as it runs, one after the other: its CPU over ``seconds``, what the graph's
     nodes cost meanwhile (each subscriber adds a send per message), then py-spy on the second
     for ``profile_seconds`` if > 0."""
     out = {}

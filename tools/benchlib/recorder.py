@@ -63,8 +63,9 @@ class Recorder(Node):
         # (take, message type, channel, topic) per subscription, in creation order
         self._takes = []
         # the subscriptions' node: in no executor, so an arriving message wakes nothing
-        self._inbox = Node('bench_recorder_inbox', context=self.context,
-                           start_parameter_services=False, enable_rosout=False)
+        self._inbox = Node(self.get_name() + '_inbox', namespace=self.get_namespace(),
+                           context=self.context, start_parameter_services=False,
+                           enable_rosout=False)
         # simulated time: the newest wrench stamp written, so the rig can wait for the recorder
         self.progress = qos.publisher(self, topics.RECORDER_PROGRESS)
         self.progress_msg = Clock()
