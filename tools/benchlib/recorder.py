@@ -17,7 +17,7 @@ import copy
 import struct
 import sys
 
-from mcap.writer import CompressionType
+from mcap.writer import CompressionType, Writer
 from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.node import Node
 from rclpy.qos import qos_profile_sensor_data
@@ -27,8 +27,6 @@ from slosh_common.node_main import Hosted, run_nodes
 from slosh_common.msgdefs import definition
 from slosh_common.params import ParamSpec, declare_all, table
 from slosh_common import qos, topics
-
-from benchlib.mcapwriter import BatchWriter
 
 RECORD_DEPTH = 1000
 PARAMS = table(
@@ -57,7 +55,7 @@ class Recorder(Node):
         if not p['output']:
             raise ValueError('bench_recorder: parameter output (the MCAP file) is not set')
         self.file = open(p['output'], 'wb')
-        self.writer = writer = BatchWriter(self.file, compression=CompressionType.ZSTD)
+        self.writer = writer = Writer(self.file, compression=CompressionType.ZSTD)
         writer.start(profile='ros2', library='slosh-bench recorder')
         self.channels, self.schemas, self.subs, self.counts = {}, {}, {}, {}
         # (take, message type, channel, topic) per subscription, in creation order
@@ -104,19 +102,20 @@ class Recorder(Node):
     def poll(self, report=True):
         """Writes everything the subscriptions have queued, then (``report``) publishes the
         newest wrench stamp."""
-        add, counts = self.writer.add_messages, self.counts
+        add, counts = self.writer.add_message, self.counts
         wrench = None
         for take, cls, channel, name in self._takes:
             taken = take(cls, True)
             if taken is None:
                 continue
-            batch = []
+            sequence = counts[name]
             while taken is not None:
                 data, info = taken
-                batch.append((info['received_timestamp'], info['source_timestamp'], data))
+                add(channel, info['received_timestamp'], data, info['source_timestamp'],
+                    sequence)
+                sequence += 1
                 taken = take(cls, True)
-            add(channel, counts[name], batch)
-            counts[name] += len(batch)
+            counts[name] = sequence
             if name == _WRENCH:
                 wrench = data
         if report and wrench is not None:      # how far the recording has come
