@@ -267,9 +267,10 @@ def cmd_sections(args):
     cf = controller_file.load(controller_file.find(args.file))
     command = (cf.provenance or {}).get('command', '')
     argv = shlex.split(command)
-    if argv[:1] != ['design'] or len(argv) < 2 or argv[1] not in ('mu', 'fixed'):
-        raise ValueError(f'{cf.name}: recorded command {command!r} is not a design mu / fixed '
-                         'command; the new file could not say how it is made')
+    if argv[:1] != ['design'] or len(argv) < 2 or argv[1] not in REPRODUCIBLE:
+        raise ValueError(f'{cf.name}: recorded command {command!r} is not a design '
+                         f'{" / ".join(REPRODUCIBLE)} command; the new file could not say how '
+                         'it is made')
     arity = _file_section_option_arity()
     kept, i = [], 2
     while i < len(argv):
@@ -343,6 +344,32 @@ def cmd_fixed(args):
     print(f'wrote {out}')
     print(f'RESULT worst_case_hinf={res.worst_case:.4f} mu_peak={res.mu_peak:.4f} '
           f'params={json.dumps(res.params_dict())} seconds={seconds:.1f}')
+    return 0
+
+
+def cmd_damper(args):
+    from .damper import DamperGoals, tune
+    case = _case(args.case)
+    goals = DamperGoals(pole_damping=args.pole_damping, higher_mode_ratio=args.higher_mode_ratio,
+                        max_iter=args.max_iter)
+    t0 = time.perf_counter()
+    res = tune(case, goals, say=lambda m: print(m, flush=True))
+    seconds = time.perf_counter() - t0
+    name = args.name or f'damper_{case.name}'
+    out = Path(args.output or f'{name}.json')
+    design = res.design_data()
+    design['seconds'] = seconds
+    command = (f'design damper --case {args.case} --pole-damping {args.pole_damping} '
+               f'--higher-mode-ratio {args.higher_mode_ratio} --max-iter {args.max_iter}'
+               + _file_section_args(args))
+    _write_controller(name, 'fixed', case, res.K, design, out, provenance={'command': command},
+                      schedule=_file_schedule(case, args),
+                      engage=_engage(args.engage_ramp, args.engage_split, case))
+    print(f'wrote {out}')
+    print(f'RESULT worst_damping={res.worst_damping:.4f} '
+          f'worst_other_damping={res.worst_other_damping:.4f} '
+          f'higher_mode_decay={res.higher_mode_decay:.5f} order={res.K.nstates} '
+          f'params={json.dumps(res.params)} seconds={seconds:.1f}')
     return 0
 
 
@@ -645,6 +672,10 @@ def cmd_compare_dkpy(args):
     return 0
 
 
+# design commands a file can be re-made by, and the design figure that must come out the same
+REPRODUCIBLE = {'mu': 'mu_peak', 'fixed': 'mu_peak', 'damper': 'worst_damping'}
+
+
 def cmd_reproduce(args):
     """Re-run the ``design mu`` / ``design fixed`` command a controller file records, on this
     checkout, into a temporary file; compare its mu peak (within ``--tol``) and order."""
@@ -658,14 +689,15 @@ def cmd_reproduce(args):
         raise ValueError(f'{cf.name}: the file records no design command (provenance: '
                          f'{sorted(prov)}); it cannot be reproduced')
     argv = shlex.split(command)
-    if argv[:1] != ['design'] or len(argv) < 2 or argv[1] not in ('mu', 'fixed'):
-        raise ValueError(f'{cf.name}: recorded command {command!r} is not a design mu / fixed '
-                         'command')
-    recorded = (cf.design or {}).get('mu_peak')
+    if argv[:1] != ['design'] or len(argv) < 2 or argv[1] not in REPRODUCIBLE:
+        raise ValueError(f'{cf.name}: recorded command {command!r} is not a design '
+                         f'{" / ".join(REPRODUCIBLE)} command')
+    figure = REPRODUCIBLE[argv[1]]
+    recorded = (cf.design or {}).get(figure)
     if recorded is None:
-        raise ValueError(f'{cf.name}: the file records no design.mu_peak to compare with')
+        raise ValueError(f'{cf.name}: the file records no design.{figure} to compare with')
     print(f'{cf.name}: recorded command "{command}" at commit {prov.get("git_commit", "?")}'
-          f'{" (uncommitted changes)" if prov.get("git_dirty") else ""}; recorded mu_peak '
+          f'{" (uncommitted changes)" if prov.get("git_dirty") else ""}; recorded {figure} '
           f'{recorded:.4f}, order {cf.order}')
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / f'{cf.name}.json'
@@ -673,10 +705,11 @@ def cmd_reproduce(args):
         if code:
             raise RuntimeError(f'{cf.name}: the recorded command failed (exit {code})')
         new = controller_file.load(out)
-    mu_now = float(new.design['mu_peak'])
-    ok = abs(mu_now - float(recorded)) <= args.tol and new.order == cf.order
-    print(f'RESULT reproduce={cf.name} ok={ok} mu_recorded={float(recorded):.4f} '
-          f'mu_now={mu_now:.4f} order_recorded={cf.order} order_now={new.order} '
+    now = float(new.design[figure])
+    ok = abs(now - float(recorded)) <= args.tol and new.order == cf.order
+    label = 'mu' if figure == 'mu_peak' else figure
+    print(f'RESULT reproduce={cf.name} ok={ok} {label}_recorded={float(recorded):.4f} '
+          f'{label}_now={now:.4f} order_recorded={cf.order} order_now={new.order} '
           f'commit_recorded={prov.get("git_commit", "?")} '
           f'commit_now={new.provenance.get("git_commit", "?")}')
     return 0 if ok else 1
@@ -704,6 +737,20 @@ def build_parser():
                    help='fixed notch at R omega0 (zero / pole damping) in series (repeatable)')
     _add_file_section_options(q)
     q.set_defaults(func=cmd_mu)
+    q = sub.add_parser('damper', help='fixed-structure damper tuned for the worst-case slosh '
+                       'damping over the box (slosh_design.damper)')
+    q.add_argument('--case', default='600L')
+    q.add_argument('-o', '--output')
+    q.add_argument('--name')
+    q.add_argument('--pole-damping', type=float, default=0.1,
+                   help='smallest damping ratio of the other closed-loop poles above omega0/2 '
+                   '(default 0.1)')
+    q.add_argument('--higher-mode-ratio', type=float, default=0.1,
+                   help='the modes n >= 2 decay at least at this times their own rate '
+                   '(default 0.1)')
+    q.add_argument('--max-iter', type=int, default=500, help='Nelder-Mead iterations per start')
+    _add_file_section_options(q)
+    q.set_defaults(func=cmd_damper)
     q = sub.add_parser('fixed', help='fixed-structure robust tuning')
     q.add_argument('--case', default='600L')
     q.add_argument('--reference', help='mu controller file (impulse-response goal)')
