@@ -136,14 +136,22 @@ def validity(m, s, rig=None):
                             ('slosh_controller', 'fault_disengages', 'controller_faded_out')):
         n = counter_since(s, node, key, t0)
         if n:
-            per_source = [f'{src}={k}' for src in ('controller', 'stroke_loop', 'excitation')
-                          if key == 'late_commands'
-                          and (k := counter_since(s, node, f'{key}_{src}', t0))]
-            reasons.append(f'{name}={n}' + (f' ({", ".join(per_source)})' if per_source else ''))
+            reasons.append(f'{name}={n}' + (_late_sources(s, t0) if key == 'late_commands'
+                                             else ''))
     for _, phase, detail in s['events']:
         if phase == 'excitation' and detail.get('late_start'):
             reasons.append(f'late_start={detail["late_start"]:.3f}s')
     return not reasons, reasons
+
+
+def _late_sources(s, t0):
+    """`` (excitation=1)``: which command sources were late after ``t0`` (where to look)."""
+    late = []
+    for source in ('controller', 'stroke_loop', 'excitation'):
+        n = counter_since(s, 'command_bridge', f'late_commands_{source}', t0)
+        if n:
+            late.append(f'{source}={n}')
+    return f' ({", ".join(late)})' if late else ''
 
 
 GAP_S = 0.1    # s: where the estimator calls a wrench gap (MAX_GAP_STEPS = 20 periods of 5 ms)

@@ -57,7 +57,7 @@ class Recorder(Node):
         self.file = open(p['output'], 'wb')
         self.writer = writer = Writer(self.file, compression=CompressionType.ZSTD)
         writer.start(profile='ros2', library='slosh-bench recorder')
-        self.channels, self.schemas, self.subs, self.counts = {}, {}, {}, {}
+        self.schemas, self.subs, self.counts = {}, {}, {}
         # (take, message type, channel, topic) per subscription, in creation order
         self._takes = []
         # the subscriptions' node: in no executor, so an arriving message wakes nothing
@@ -92,7 +92,6 @@ class Recorder(Node):
             return
         channel = self.writer.register_channel(topic=name, message_encoding='cdr',
                                                schema_id=self.schemas[type_name])
-        self.channels[name] = channel
         self.counts[name] = 0
         # raw=True: the serialized bytes as they arrived, never deserialised
         sub = self._inbox.create_subscription(cls, name, _never_called, profile, raw=True)

@@ -178,6 +178,16 @@ def robustness(dm: DesignModel, K, omega=None, lower_at: int = 3,
     return Robustness(omega, out[0], out[1], nomp)
 
 
+def higher_mode_band(case):
+    """``(lo, hi, open_loop_decay)``: where closed-loop poles count as the modes n >= 2' (rad/s;
+    0.85 w_2 .. 1.15 w_last sqrt(1 + k range): the modes move with k) and their slowest own
+    decay rate (1/s). The case must have a second mode."""
+    r = float(case.uncertainty['k'])
+    return (0.85 * min(m.omega for m in case.modes[1:]),
+            1.15 * max(m.omega for m in case.modes[1:]) * np.sqrt(1.0 + r),
+            float(min(m.zeta * m.omega for m in case.modes[1:])))
+
+
 def higher_mode_decay(case, K, k_points: int = 9) -> dict | None:
     """Slowest decay rate (1/s) of the closed-loop poles at the case's slosh modes n >= 2 with
     ``u = K y``, on the loop with those modes (``build_design_model(higher_modes=True)``) over a
@@ -193,22 +203,18 @@ def higher_mode_decay(case, K, k_points: int = 9) -> dict | None:
         return None
     dm = build_design_model(case, higher_modes=True)
     b = dm.blocks
-    r = float(case.uncertainty['k'])
-    lo = 0.85 * min(m.omega for m in case.modes[1:])
-    hi = 1.15 * max(m.omega for m in case.modes[1:]) * np.sqrt(1.0 + r)
+    lo, hi, open_loop = higher_mode_band(case)
     K = ct.ss(K)
     worst = (np.inf, None)
     for k in np.linspace(b['k'].lo, b['k'].hi, k_points):
         for m_r in (b['m_r'].lo, b['m_r'].nominal, b['m_r'].hi):
             for delay in (b['delay'].lo, b['delay'].nominal, b['delay'].hi):
                 vals = {'k': float(k), 'm_r': float(m_r), 'delay': float(delay)}
-                G = dm.physical.sample(vals)
-                Guy = G[G.output_labels.index('y'), G.input_labels.index('u')]
-                p = ct.poles(ct.feedback(Guy, K, sign=+1))
+                p = ct.poles(ct.feedback(dm.loop_plant(vals), K, sign=+1))
                 sel = p[(np.abs(p) >= lo) & (np.abs(p) <= hi)]
                 if len(sel) and -np.max(sel.real) < worst[0]:
                     worst = (float(-np.max(sel.real)), vals)
-    return {'open_loop_decay_1_s': float(min(m.zeta * m.omega for m in case.modes[1:])),
+    return {'open_loop_decay_1_s': open_loop,
             'closed_loop_slowest_decay_1_s': worst[0], 'at': worst[1],
             'band_rad_s': [float(lo), float(hi)]}
 

@@ -39,10 +39,10 @@ import control as ct
 import numpy as np
 import scipy.optimize
 
+from .analysis import higher_mode_band
 from .lft_model import build_design_model
 from .verify import slosh_pole
 
-PARAMETER_NAMES = ('V', 'tau_omega0', 'wz_omega0', 'zeta_z', 'wp_omega0', 'zeta_p')
 WASHOUT = 0.1           # omega0: the double washout's corner
 MIN_ZETA_P = 0.05       # the lag pair's damping stays above this (a lightly damped pole pair
                         # in the controller would ring on noise)
@@ -91,11 +91,6 @@ def controller(case, params) -> ct.StateSpace:
     return washout * washout * rate * lead_lag
 
 
-def _guy(dm, values):
-    G = dm.physical.sample(values)
-    return G[G.output_labels.index('y'), G.input_labels.index('u')]
-
-
 @dataclass
 class PlantSet:
     """The plants the objective looks at: (G_yu, slosh omega) of the first-mode grid and G_yu
@@ -113,18 +108,17 @@ class PlantSet:
         first = []
         for k, m_r, d in itertools.product(*(np.linspace(b[n].lo, b[n].hi, int(p))
                                              for n, p in zip(('k', 'm_r', 'delay'), goals.grid))):
-            first.append((_guy(dm, {'k': k, 'm_r': m_r, 'delay': d}), math.sqrt(k / case.m_s)))
+            first.append((dm.loop_plant({'k': k, 'm_r': m_r, 'delay': d}),
+                          math.sqrt(k / case.m_s)))
         out = cls(first, omega0=case.omega0)
         if len(case.modes) > 1:
             dmh = build_design_model(case, higher_modes=True)
-            r = float(case.uncertainty['k'])
-            out.band = (0.85 * min(m.omega for m in case.modes[1:]),
-                        1.15 * max(m.omega for m in case.modes[1:]) * math.sqrt(1.0 + r))
-            out.open_loop_decay = float(min(m.zeta * m.omega for m in case.modes[1:]))
+            lo, hi, out.open_loop_decay = higher_mode_band(case)
+            out.band = (lo, hi)
             for k, m_r, d in itertools.product(
                     np.linspace(b['k'].lo, b['k'].hi, goals.higher_mode_k_points),
                     (b['m_r'].lo, b['m_r'].hi), (b['delay'].lo, b['delay'].hi)):
-                out.higher.append(_guy(dmh, {'k': k, 'm_r': m_r, 'delay': d}))
+                out.higher.append(dmh.loop_plant({'k': k, 'm_r': m_r, 'delay': d}))
         return out
 
 

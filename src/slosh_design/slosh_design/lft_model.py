@@ -132,6 +132,12 @@ class DesignModel:
         """Physical plant at given uncertain values (missing: nominal)."""
         return self.physical.sample(values or {})
 
+    def loop_plant(self, values=None) -> ct.StateSpace:
+        """The SISO channel the controller closes, force estimate ``y`` <- command ``u``, of
+        the physical plant at given uncertain values (missing: nominal)."""
+        G = self.plant_sample(values)
+        return G[G.output_labels.index('y'), G.input_labels.index('u')]
+
 
 def multiplicative_weight(high: float, corner_rad_s: float,
                           low_ratio: float) -> ct.TransferFunction:

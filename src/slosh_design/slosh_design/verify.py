@@ -133,9 +133,7 @@ def slosh_damping_over_box(case, K, points=(9, 5, 5)):
                                            np.linspace(b['m_r'].lo, b['m_r'].hi, points[1]),
                                            np.linspace(b['delay'].lo, b['delay'].hi, points[2])):
         vals = {'k': float(k), 'm_r': float(m_r), 'delay': float(delay)}
-        G = dm.physical.sample(vals)
-        guy = G[G.output_labels.index('y'), G.input_labels.index('u')]
-        p = slosh_pole(guy, K, math.sqrt(k / case.m_s))
+        p = slosh_pole(dm.loop_plant(vals), K, math.sqrt(k / case.m_s))
         if p is None:
             return -math.inf, vals
         zeta = float(-p.real / abs(p))

@@ -33,6 +33,13 @@ def plants(case, n, seed=2):
     return out[:n]
 
 
+def both(case, ps, controller, fluid, seeds, loop):
+    """The same runs through the scalar batch and the vector batch: ``(scalar, vector)``."""
+    vector = simulate_many(case, ps, controller, fluid, seeds, loop)
+    scalar = [batch.simulate(case, p, controller, fluid, s, loop) for p, s in zip(ps, seeds)]
+    return scalar, vector
+
+
 def assert_same(scalar, vector):
     for s, v in zip(scalar, vector):
         assert v.engaged == s.engaged
@@ -50,8 +57,7 @@ def test_vector_equals_scalar_batch(case, cf, fluid, n, control_s):
     loop = batch.LoopConfig(control_s=control_s, initial_amplitude=0.07)
     ps = plants(case, n)
     seeds = [11 + i for i in range(n)]
-    vector = simulate_many(case, ps, cf, fluid, seeds, loop)
-    scalar = [batch.simulate(case, p, cf, fluid, s, loop) for p, s in zip(ps, seeds)]
+    scalar, vector = both(case, ps, cf, fluid, seeds, loop)
     assert all(r.engaged for r in scalar)
     assert_same(scalar, vector)
     assert vector[0].speed > 0
@@ -136,8 +142,7 @@ def test_vector_equals_scalar_with_amplitude_schedule_and_tracking_start(case, c
     sched = controller_file.from_document(doc)
     loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
     ps = plants(case, 2)
-    vector = simulate_many(case, ps, sched, 'linear', [3, 4], loop)
-    scalar = [batch.simulate(case, p, sched, 'linear', s, loop) for p, s in zip(ps, [3, 4])]
+    scalar, vector = both(case, ps, sched, 'linear', [3, 4], loop)
     assert all(r.engaged for r in scalar)
     assert_same(scalar, vector)
 
@@ -223,8 +228,7 @@ def test_vector_equals_scalar_with_a_split_engage(case, cf):
     split = controller_file.from_document(doc)
     loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
     ps = plants(case, 2)
-    vector = simulate_many(case, ps, split, 'linear', [3, 4], loop)
-    scalar = [batch.simulate(case, p, split, 'linear', s, loop) for p, s in zip(ps, [3, 4])]
+    scalar, vector = both(case, ps, split, 'linear', [3, 4], loop)
     assert all(r.engaged for r in scalar)
     assert_same(scalar, vector)
     doc['engage'] = {'state_init': 'track', 'ramp_s': 0.1}
