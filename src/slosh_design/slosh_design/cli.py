@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from slosh_model.metrics import AMPLITUDE_METRICS
+
 __all__ = ['main']
 
 
@@ -662,6 +664,23 @@ def cmd_verify(args):
         print(f'  higher modes (two_mode, multimodal; amplitude at engage > 0.1 mm): final / '
               f'engage amplitude max {hm_ratio:.3f} over {len(ratios)} runs')
         line += f' metric=first_mode higher_mode_ratio_max={hm_ratio:.3f}'
+    elif args.metric == 'x_coupled':
+        # the modes without a horizontal force: what no x motion reaches, in % of the energy
+        # amplitude at engage (the floor under the energy metric's 10 %)
+        at, final = [], []
+        for r in res.runs:
+            q = r.result
+            if q.engaged and r.fluid == 'multimodal':
+                total = np.hypot(q.amplitude_at_engage, q.higher_mode_amplitude_at_engage)
+                at.append(100 * q.higher_mode_amplitude_at_engage / total)
+                final.append(100 * q.higher_mode_amplitude_final / total)
+        if at:
+            print(f'  modes without a horizontal force (multimodal): {max(at):.1f} % of the '
+                  f'energy amplitude at engage, {max(final):.1f} % at the end (max over '
+                  f'{len(at)} runs)')
+        nan = float('nan')
+        line += (f' metric=x_coupled uncoupled_pct_at_engage_max={max(at, default=nan):.1f}'
+                 f' uncoupled_pct_final_max={max(final, default=nan):.1f}')
     print(line)
     return 0
 
@@ -826,9 +845,11 @@ def build_parser():
     q.add_argument('--figures', default='runs/verify', help="directory of the figure ('none': "
                    'no figure)')
     q.add_argument('--json', help='write statistics and every run here')
-    q.add_argument('--metric', choices=('energy', 'first_mode'), default='energy',
-                   help="amplitude of the cycles: 'energy' (all modes) or 'first_mode' (the "
-                   'first mode alone, the higher modes judged separately; docs/verification.md)')
+    q.add_argument('--metric', choices=AMPLITUDE_METRICS, default='energy',
+                   help="amplitude of the cycles: 'energy' (all modes), 'first_mode' (the "
+                   "first mode alone, the higher modes judged separately) or 'x_coupled' (the "
+                   'modes with a horizontal force, those x motion reaches); '
+                   'docs/verification.md')
     q.add_argument('--workers', type=int, help='threads sharing the runs (default: one per '
                    'core, at most 2; the results do not depend on it)')
     q.set_defaults(func=cmd_verify)

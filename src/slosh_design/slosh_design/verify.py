@@ -240,8 +240,8 @@ def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_
     simulation (one call: all runs at once, the fluids side by side). ``as_graph``: the graph's
     schedule
     (the scenario file's free motion and control time, engage at the force maximum, tare).
-    ``metric``: the amplitude of the cycles (``batch_vector.simulate_many``: 'energy' or
-    'first_mode'). ``workers``: threads sharing the runs (default: one per core, at most 2).
+    ``metric``: the amplitude of the cycles (``slosh_model.metrics.AMPLITUDE_METRICS``, see
+    ``batch_vector.simulate_many``). ``workers``: threads sharing the runs (default: one per core, at most 2).
     Returns a :class:`VerifyResult`."""
     from slosh_controller.engage_logic import MODE_AT_MAXIMUM, MODE_IMMEDIATE
     from slosh_sim import batch

@@ -17,6 +17,11 @@ from typing import NamedTuple
 import numpy as np
 
 NOT_SETTLED = math.inf
+# the amplitude cycles_to_10pct follows in the batch simulation: every mode's energy; the first
+# mode's; that of the modes with a horizontal force (the ones the platform's x motion drives and
+# the x force shows; a real tank's other modes are filled only by the nonlinear coupling with
+# the first, at twice its frequency, and no x-axis controller reaches them but through it)
+AMPLITUDE_METRICS = ('energy', 'first_mode', 'x_coupled')
 REASON_ABOVE_AT_END = 'still above the bound at the end of the record'
 REASON_NO_SAMPLES = 'no sample at or after the start'
 

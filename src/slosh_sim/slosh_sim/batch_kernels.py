@@ -330,14 +330,15 @@ def multimodal_init(y, co, mlam, gN, damp, LN, G01, m_liquid, depth, nm, ar, d, 
 
 @njit(**_JIT)
 def multimodal_block(acc, live, runs, dt, y, d, d_prev, started, co, mlam, gN, damp, LN, G01,
-                     m_liquid, depth, g, k_ref, nm, ar, mom, out):
+                     m_liquid, depth, g, k_ref, nm, ar, mom, part, out):
     """Steps of ``fluid_multimodal`` (variable-step AB2 at a fixed step dt, the explicit
     midpoint as its starter) for the live runs, in place (state ``y``, derivative caches ``d``,
     ``d_prev``, momenta ``mom`` (runs x 5)); ``acc`` (steps x runs) the held accelerations.
     ``started``: AB2 has its previous derivative (runs). ``out`` (5 x steps x runs): Fx, Fz, My
-    (step means from the momenta), the energy amplitude and the first mode's; ``runs``: the
-    group's runs among all (the columns of ``acc``, ``live``, ``out``). Returns the index of a
-    run whose state became non-finite, else -1."""
+    (step means from the momenta), the energy amplitude and that of the modes ``part`` (nm: 1
+    for a mode the metric counts, else 0); ``runs``: the group's runs among all (the columns of
+    ``acc``, ``live``, ``out``). Returns the index of a run whose state became non-finite,
+    else -1."""
     m2 = 2 * nm
     mine = live[runs]
     idx = np.flatnonzero(mine)
@@ -385,24 +386,26 @@ def multimodal_block(acc, live, runs, dt, y, d, d_prev, started, co, mlam, gN, d
             out[2, k, rp] = (0.5 * (g * (mom_prev[3] + mo[3]) - a * (mom_prev[4] + mo[4]))
                             - (mo[2] - mom_prev[2]) * inv)
             e = 0.0
-            pot = 0.0
+            e_part = 0.0
             for i in range(nm):
-                e += yp[nm + i] * ar[p, i]
-                pot += gN[p, i] * (yp[i] * yp[i])
-            out[3, k, rp] = math.sqrt(max((e + pot) / k_ref[p], 0.0))
-            out[4, k, rp] = math.sqrt(max((yp[nm] * ar[p, 0] + gN[p, 0] * yp[0] ** 2) / k_ref[p],
-                                         0.0))
+                e_i = yp[nm + i] * ar[p, i] + gN[p, i] * (yp[i] * yp[i])
+                e += e_i
+                e_part += part[i] * e_i
+            out[3, k, rp] = math.sqrt(max(e / k_ref[p], 0.0))
+            out[4, k, rp] = math.sqrt(max(e_part / k_ref[p], 0.0))
     return -1
 
 
 # --- linear modes (exact ZOH) and pendulum (RK4) ----------------------------------------------
 
 @njit(**_JIT)
-def linear_block(acc, live, runs, phi, par, m_rigid, h_rigid, m_liquid, g, k1, dd, vv, out):
+def linear_block(acc, live, runs, phi, par, m_rigid, h_rigid, m_liquid, g, k1, dd, vv, n_part,
+                 out):
     """Steps of ``fluid.LinearModes`` (per mode the exact ZOH ``phi`` = a00 a01 b0 a10 a11 b1,
     ``par`` = mass k c height; runs x modes x .) for the live runs, state ``dd``, ``vv`` (runs x
-    modes) in place. ``out`` as :func:`multimodal_block`; ``runs``: the group's runs among all
-    (the columns of ``acc``, ``live``, ``out``)."""
+    modes) in place. ``out`` as :func:`multimodal_block`, the partial amplitude that of the
+    first ``n_part`` modes; ``runs``: the group's runs among all (the columns of ``acc``,
+    ``live``, ``out``)."""
     nmod = dd.shape[1]
     for p in range(dd.shape[0]):
         rp = runs[p]
@@ -418,18 +421,21 @@ def linear_block(acc, live, runs, phi, par, m_rigid, h_rigid, m_liquid, g, k1, d
             fx = -m_rigid[p] * a
             my = -m_rigid[p] * h_rigid[p] * a
             e = 0.0
+            e_part = 0.0
             for i in range(nmod):
                 mass, kk, c, height = par[p, i, 0], par[p, i, 1], par[p, i, 2], par[p, i, 3]
                 spring = kk * dd[p, i] + c * vv[p, i]
                 fx = fx + spring
                 my = my + (height * spring + g[p] * mass * dd[p, i])
-                e = e + (0.5 * mass * vv[p, i] ** 2 + 0.5 * kk * dd[p, i] ** 2)
+                e_i = mass * vv[p, i] ** 2 + kk * dd[p, i] ** 2
+                e = e + e_i
+                if i < n_part:
+                    e_part = e_part + e_i
             out[0, k, rp] = fx
             out[1, k, rp] = -m_liquid[p] * g[p]
             out[2, k, rp] = my
-            out[3, k, rp] = math.sqrt(2.0 * e / k1[p])
-            mass, kk = par[p, 0, 0], par[p, 0, 1]
-            out[4, k, rp] = math.sqrt((mass * vv[p, 0] ** 2 + kk * dd[p, 0] ** 2) / k1[p])
+            out[3, k, rp] = math.sqrt(e / k1[p])
+            out[4, k, rp] = math.sqrt(e_part / k1[p])
 
 
 @njit(**_JIT)
@@ -553,15 +559,17 @@ def drive_block(step0, dt, live, phi, w, lim, delay, sp_time, spx, spv, spa, cou
 
 @njit(**_JIT)
 def rig_block(step0, live, xs, acs, fl, m_struct, g, h_struct, h_bottom, cx3, off_x, noise,
-              first_mode, engaged, threshold, max_steps, tare_n, st, ist, done, cell_sum,
+              partial, engaged, threshold, max_steps, tare_n, st, ist, done, cell_sum,
               amp_last, hm_last, timed_out):
     """The rig side of steps ``step0 + 1 .. step0 + steps`` for the live runs: loads at the cells
     (the Fx channel of the calibrated wrench: ``cx3`` = its gains on Fx, Fz, My, ``off_x`` the
     offsets, ``noise`` (steps x runs, or 0 x runs) its noise), their block sum ``cell_sum``, the
     force tare, and the run's figures: ``st`` (runs x 8 float: max stroke, peak acceleration,
-    amplitude above 10 %, the amplitude after it, final amplitude, final higher-mode amplitude,
-    tare sum, tare value), ``ist`` (runs x 2 int: last step above 10 %, final step). ``fl``
-    (5 x steps x runs): the fluid's loads and amplitudes (:func:`linear_block`). A run that
+    amplitude above 10 %, the amplitude after it, final amplitude, the final amplitude of the
+    modes the metric leaves out, tare sum, tare value), ``ist`` (runs x 2 int: last step above
+    10 %, final step). ``fl`` (5 x steps x runs): the fluid's loads and amplitudes
+    (:func:`linear_block`); ``partial``: the metric is the partial amplitude (``fl[4]``), not
+    the energy one. A run that
     times out before the last step is done; ``timed_out`` flags those at the last step."""
     steps = xs.shape[0]
     noisy = noise.shape[0] > 0
@@ -579,7 +587,7 @@ def rig_block(step0, live, xs, acs, fl, m_struct, g, h_struct, h_bottom, cx3, of
             cx = cx3[0] * fx + cx3[1] * fz + cx3[2] * my + off_x[i]
             if noisy:
                 cx = cx + noise[k, i]
-            if first_mode:
+            if partial:
                 amp_all, amp = fl[3, k, i], fl[4, k, i]
                 hm = math.sqrt(max(amp_all * amp_all - amp * amp, 0.0))
             else:
@@ -594,7 +602,7 @@ def rig_block(step0, live, xs, acs, fl, m_struct, g, h_struct, h_bottom, cx3, of
                 elif ist[i, 0] == step - 1:
                     st[i, 3] = amp
             st[i, 4] = amp
-            if first_mode:
+            if partial:
                 st[i, 5] = hm
             ist[i, 1] = step
             if step <= tare_n:
@@ -729,7 +737,7 @@ def control_period(fp, ip, live, force_x, amp, hm, stroke_cmd, exc_scale, arm_ti
         for r in range(nk):
             y += xk[i, r] * ctl_c[r]
         y = y + dd * slosh if nk > 0 else dd * slosh
-        if track:
+        if ramp_s > 0.0:                # gain ramp: a tracking start, or a cold one with a ramp
             ramp_phase[i] = min(1.0, ramp_phase[i] + dt_ctl / ramp_s) if engaged else 0.0
             gain = 0.5 - 0.5 * math.cos(math.pi * ramp_phase[i])
             if split_steps > 0:         # half at once, half D later (linear_controller)

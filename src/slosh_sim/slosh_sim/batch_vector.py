@@ -15,8 +15,8 @@ Fluids: ``linear`` and ``two_mode`` (exact ZOH per mode, per plant coefficients 
 restoring term and damping) are compiled; any other registered model is stepped per run (one
 scalar model each, in a loop; the rest of the loop stays compiled).
 
-Scope (checked, else ValueError): the controller runs with the batch's node defaults (no engage
-ramp, cold start, a state that can cancel the feed-through); inputs are always valid (the batch
+Scope (checked, else ValueError): the controller starts cold with a state that can cancel the
+feed-through (the node's default; the file may add a gain ramp) or tracks with a ramp; inputs are always valid (the batch
 has no faults); setpoints arrive every control period, so the drive's watchdog never acts.
 
 A run may also play an excitation as the graph's sequencer does (``Schedule.excitation``: the
@@ -41,7 +41,7 @@ from slosh_controller.engage_logic import EngageLogic, MODE_AT_MAXIMUM, MODE_IMM
 from slosh_controller.estimator import SloshEstimator
 from slosh_controller.linear_controller import LinearController
 from slosh_controller.stroke_loop import StrokeLoop
-from slosh_model.metrics import interpolated_crossing
+from slosh_model.metrics import AMPLITUDE_METRICS as METRICS, interpolated_crossing
 from slosh_sim.batch import _STAMP_TOLERANCE, LoopConfig, RunResult
 from slosh_sim.batch_kernels import (control_period, drive_block, linear_block, multimodal_block,
                                    multimodal_init, pendulum_block, rig_block, violations)
@@ -121,7 +121,7 @@ def _per_run(value, n, default, name='value'):
 # --- fluids -----------------------------------------------------------------------------------
 
 class _LinearVec:
-    def __init__(self, plants, n_modes, dt, amp):
+    def __init__(self, plants, n_modes, dt, amp, metric):
         models = [LinearModes(p, n_modes) for p in plants]
         n = len(plants)
         # per run and mode: the ZOH coefficients (the matrices of LinearModes._discretisation,
@@ -141,9 +141,11 @@ class _LinearVec:
         self.d = np.zeros((n, n_modes))
         self.v = np.zeros((n, n_modes))
         self.d[:, 0] = amp
+        self.n_part = 1 if metric == 'first_mode' else n_modes    # every mode has an x force
 
     def block(self, acc, live, runs, out):
-        linear_block(acc, live, runs, self.phi, self.par, *self.consts, self.d, self.v, out)
+        linear_block(acc, live, runs, self.phi, self.par, *self.consts, self.d, self.v,
+                     self.n_part, out)
 
 
 class _PendulumVec:
@@ -169,7 +171,7 @@ class _MultimodalVec:
     them); the restoring term (the plant's k through the wave gravity), the modal damping and
     the reference k are per run, scaled from that model's."""
 
-    def __init__(self, plants, amp, dt):
+    def __init__(self, plants, amp, dt, metric):
         geo = {(p.tank.radius, p.tank.height, p.fill_height, p.rho, p.g) for p in plants}
         if len(geo) != 1:
             raise ValueError('vector multimodal: the runs need one tank geometry')
@@ -196,6 +198,12 @@ class _MultimodalVec:
         self.g = float(ref.g)
         self.k_ref = np.array([p.k for p in plants], dtype=float)
         self.nm = nm
+        # the modes of the partial amplitude: the first, or every mode with a horizontal force
+        # (the (1, n) family; the others move no liquid along x, lam = 0 by symmetry)
+        if metric == 'first_mode':
+            self.part = np.eye(nm)[0]
+        else:
+            self.part = (np.abs(ref.lam) > 1e-9 * abs(ref.lam[0])).astype(float)
         self.dt = dt
         self.started = np.zeros(n, dtype=bool)
         self.ar = np.empty((n, nm))
@@ -207,7 +215,7 @@ class _MultimodalVec:
     def block(self, acc, live, runs, out):
         bad = multimodal_block(acc, live, runs, self.dt, self.y, self.d, self.d_prev, self.started,
                                *self.coef, *self.consts, self.g, self.k_ref, self.nm, self.ar,
-                               self.mom, out)
+                               self.mom, self.part, out)
         if bad >= 0:
             raise ValueError('multimodal state became non-finite (amplitude far outside the '
                              'model range)')
@@ -263,17 +271,18 @@ class _PerPlant:
                 out[3:, k, i] = m.truth().amplitude    # no per-mode split in the interface
 
 
-def _make_fluid(name, plants, dt, amp):
+def _make_fluid(name, plants, dt, amp, metric):
     """The vector model of fluid ``name`` for these runs: ``block(acc, live, runs, out)``
     advances its live runs by the steps of ``acc`` (steps x all runs), loads and amplitudes into
-    ``out`` (5 x steps x all runs: Fx, Fz, My, the energy amplitude, the first mode's);
-    ``runs``: the indices of its runs among all."""
+    ``out`` (5 x steps x all runs: Fx, Fz, My, the energy amplitude, the partial one of
+    ``metric``: the first mode's, or that of the modes with a horizontal force); ``runs``: the
+    indices of its runs among all."""
     if name in ('linear', 'two_mode'):
-        return _LinearVec(plants, 1 if name == 'linear' else 2, dt, amp)
+        return _LinearVec(plants, 1 if name == 'linear' else 2, dt, amp, metric)
     if name == 'pendulum':
         return _PendulumVec(plants, amp, dt)
     if name == 'multimodal' and all(p.tank.kind == 'cylinder' for p in plants):
-        return _MultimodalVec(plants, amp, dt)
+        return _MultimodalVec(plants, amp, dt, metric)
     return _PerPlant(name, plants, amp, dt)
 
 
@@ -367,9 +376,9 @@ def _check_controller(ctl):
                          'the compiled kernels; simulate such a file with slosh_sim.batch')
     if ctl.state_init == 'track' and ctl.engage_ramp_s > 0:
         return            # tracking with its ramp (a split engage, if any, needs both)
-    if ctl.engage_ramp_s != 0.0 or ctl.state_init != 'zero' or not ctl._can_cancel:
-        raise ValueError('vector batch: the controller must run cold-started without an engage '
-                         'ramp, with a state that cancels its feed-through (the batch defaults), '
+    if ctl.state_init != 'zero' or not ctl._can_cancel:
+        raise ValueError('vector batch: the controller must run cold-started with a state that '
+                         'cancels its feed-through (the batch defaults; a gain ramp may follow), '
                          'or track with a ramp (a file that says so)')
 
 
@@ -384,10 +393,11 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     simulated seconds per wall second of the time stepping, all runs together; ``.cpu_speed``:
     per CPU second of the stepping threads, which a loaded machine does not change as much;
     ``.startup_s``: wall seconds before the stepping, the models' set-up and loading (or, after
-    an install, compiling) the compiled kernels). ``metric``: the amplitude of cycles_to_10pct:
-    ``'energy'`` (all modes, energy-equivalent) or ``'first_mode'`` (the first mode's alone;
-    each result then also carries ``higher_mode_amplitude_at_engage`` and
-    ``higher_mode_amplitude_final``, the rest of the energy as an amplitude). ``workers``:
+    an install, compiling) the compiled kernels). ``metric``: the amplitude of cycles_to_10pct
+    (``slosh_model.metrics.AMPLITUDE_METRICS``): ``'energy'`` (all modes, energy-equivalent), ``'first_mode'`` (the first
+    mode's alone) or ``'x_coupled'`` (the modes with a horizontal force); with the last two each
+    result also carries ``higher_mode_amplitude_at_engage`` and ``higher_mode_amplitude_final``,
+    the rest of the energy as an amplitude. ``workers``:
     threads that share the runs (every ``workers``-th run each; the runs are independent, so
     the results are the same; the compiled kernels run without the interpreter lock, so the
     threads use as many cores); 1 when recording."""
@@ -448,8 +458,8 @@ def _set_speed(results, timings, step_wall, startup=None):
 def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, schedule, record,
               metric):
     """:func:`simulate_many` in this process; returns (results, timing)."""
-    if metric not in ('energy', 'first_mode'):
-        raise ValueError(f"metric must be 'energy' or 'first_mode', got {metric!r}")
+    if metric not in METRICS:
+        raise ValueError(f"metric must be one of {', '.join(METRICS)}, got {metric!r}")
     wall0 = _time.perf_counter()
     plants = list(plants)
     n = len(plants)
@@ -512,7 +522,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
     for i, name in enumerate(names):
         groups.setdefault(name, []).append(i)
     fluids = [(np.array(idx, dtype=np.int64), _make_fluid(name, [plants[i] for i in idx], dt,
-                                                          amp0[idx]))
+                                                          amp0[idx], metric))
               for name, idx in groups.items()]
     drive = _DriveVec(plants, cfg.limits, cfg.tracking_hz, dt)
 
@@ -588,7 +598,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
     st[:, 5] = math.nan                    # max stroke, peak acceleration, amplitude at the
     st[:, 4] = math.nan                    # last sample >= 10 % after engage and after it,
     ist = np.zeros((n, 2), dtype=np.int64)     # final amplitude, final higher-mode amplitude
-    ist[:, 0] = -1                         # (metric 'first_mode'), tare sum and value; the
+    ist[:, 0] = -1                         # (a partial metric), tare sum and value; the   
     violations = np.zeros(n, dtype=np.int64)   # rig step of that sample, the final step
     max_steps = np.round((arm_time + loop.engage_timeout_s + loop.control_s + 1.0) / dt).astype(
         np.int64)
@@ -598,7 +608,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
     cell_sum, amp, hm_now = np.zeros(n), np.zeros(n), np.zeros(n)
     timed_out = np.zeros(n, dtype=bool)
     cx3 = np.array([cx_fx, cx_fz, cx_my], dtype=float)
-    first_mode = metric == 'first_mode'
+    partial = metric != 'energy'
     step = 0
     wall1 = cpu1 = None
     while not done.all():
@@ -616,7 +626,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
         noise_index += block
         timed_out[:] = False
         rig_block(step, live, xs, acs, fl, m_struct, g, cfg.structure_cg_height,
-                  cfg.tank_bottom_height, cx3, off_x, noise, first_mode, engaged, threshold,
+                  cfg.tank_bottom_height, cx3, off_x, noise, partial, engaged, threshold,
                   max_steps, tare_n, st, ist, done, cell_sum, amp, hm_now, timed_out)
         step += block
         t = step * dt
@@ -666,7 +676,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
         r.peak_accel = float(st[i, 1])
         r.final_amplitude = float(st[i, 4])
         r.limit_violations = int(violations[i])
-        if metric == 'first_mode':
+        if partial:
             r.higher_mode_amplitude_at_engage = float(ftimes[i, 4])
             r.higher_mode_amplitude_final = float(st[i, 5])
         r.shaper_limit_counts = {str(b): int(c[i]) for b, c in shaper.limit_counts.items()}

@@ -10,7 +10,8 @@ from slosh_controller.engage_logic import MODE_IMMEDIATE
 from slosh_model.plant_case import load_case
 from slosh_model.scenario import load_scenario
 from slosh_sim import batch
-from slosh_sim.batch_vector import ExcitationSource, Schedule, simulate_many
+from slosh_sim.batch_vector import ExcitationSource, Schedule, _MultimodalVec, simulate_many
+from slosh_sim.fluid import make_fluid_model
 
 
 @pytest.fixture(scope='module')
@@ -147,6 +148,22 @@ def test_vector_equals_scalar_with_amplitude_schedule_and_tracking_start(case, c
     assert_same(scalar, vector)
 
 
+def test_vector_equals_scalar_with_a_cold_start_and_a_gain_ramp(case, cf):
+    """A cold start whose gain ramps in (raised cosine over half a period): the same runs in
+    both simulators; and the ramp acts."""
+    doc = dict(cf.document)
+    doc['engage'] = {'state_init': 'zero', 'ramp_s': case.period / 2}
+    ramped = controller_file.from_document(doc)
+    loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
+    ps = plants(case, 2)
+    scalar, vector = both(case, ps, ramped, 'two_mode', [3, 4], loop)
+    assert all(r.engaged for r in scalar)
+    assert_same(scalar, vector)
+    doc['engage'] = {'state_init': 'zero'}
+    plain = batch.simulate(case, ps[0], controller_file.from_document(doc), 'two_mode', 3, loop)
+    assert abs(scalar[0].final_amplitude - plain.final_amplitude) > 1e-6   # it acted
+
+
 def test_worker_threads_give_the_scalar_runs(case, cf):
     """Runs shared by two threads (every second run each, several fluids, an excitation and
     immediate engages at per-run instants, runs that end at different times) equal the scalar
@@ -243,3 +260,28 @@ def test_vector_batch_refuses_a_stroke_schedule_by_name(case, cf):
     with pytest.raises(ValueError, match='stroke schedule'):
         simulate_many(case, plants(case, 1), controller_file.from_document(doc), 'linear', [3],
                       batch.LoopConfig(control_s=1.0, initial_amplitude=0.07))
+
+
+def test_x_coupled_metric_counts_the_modes_with_an_x_moment(case, cf):
+    """metric 'x_coupled': in the multimodal fluid the modes it counts are the m = 1 family
+    (int x f_mn dA vanishes for m != 1 by symmetry), in the linear fluids every mode; the modes
+    left out are filled by the quadratic coupling with the first, so in free slosh before the
+    engage their share of the amplitude doubles when the amplitude doubles."""
+    ps = [case, case]
+    vec = _MultimodalVec(ps, np.zeros(2), 1e-3, 'x_coupled')
+    fluid = make_fluid_model('multimodal', case)
+    assert vec.part.tolist() == [1.0 if m.m == 1 else 0.0 for m in fluid.modes]
+    assert 0 < vec.part.sum() < len(fluid.modes)
+    shares = []
+    for amp in (0.01, 0.02):
+        loop = batch.LoopConfig(control_s=0.5, initial_amplitude=amp, settle_s=6.0)
+        r = simulate_many(case, ps[:1], cf, 'multimodal', [0], loop, metric='x_coupled')[0]
+        shares.append(r.higher_mode_amplitude_at_engage / r.amplitude_at_engage)
+    assert 0 < shares[0] < 0.05
+    assert shares[1] / shares[0] == pytest.approx(2.0, rel=0.03)
+    loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
+    energy, coupled = (simulate_many(case, plants(case, 2), cf, 'two_mode', [1, 2], loop,
+                                     metric=m) for m in ('energy', 'x_coupled'))
+    for e, c in zip(energy, coupled):
+        assert c.cycles_to_10pct == pytest.approx(e.cycles_to_10pct, abs=1e-12)
+        assert c.higher_mode_amplitude_final == 0.0
