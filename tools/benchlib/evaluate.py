@@ -138,8 +138,13 @@ def validity(m, s, rig=None):
         if n:
             reasons.append(f'{name}={n}' + (_late_sources(s, t0) if key == 'late_commands'
                                              else ''))
+    # in simulated time the rig waits for a paced source that trails by less than its window,
+    # and the excitation's commands carry the stamps of the schedule from start_time, so a
+    # sequencer that started within the window sent every command in time (late_commands says
+    # if not); beyond it, or on the wall clock, a late start is the run's fault
+    tolerated = rig.get('lockstep_source_window_s', 0.0) if rig.get('lockstep_answers') else 0.0
     for _, phase, detail in s['events']:
-        if phase == 'excitation' and detail.get('late_start'):
+        if phase == 'excitation' and detail.get('late_start', 0.0) > tolerated:
             reasons.append(f'late_start={detail["late_start"]:.3f}s')
     return not reasons, reasons
 

@@ -543,6 +543,7 @@ class RigServer:
         c = self.lockstep.counters()
         sim = self.rig.steps * self.dt
         c.update(sim_time_s=sim, sim_wall_s=self.sim_wall_s,
+                 lockstep_source_window_s=self.lockstep.window * self.dt,
                  lockstep_timeout_times_s=[self.epoch + k * self.dt
                                            for k in self.lockstep.timeout_ticks],
                  lockstep_source_timeouts_at=[[self.epoch + k * self.dt, name]
