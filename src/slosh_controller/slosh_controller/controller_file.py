@@ -399,8 +399,9 @@ def from_document(doc, expected_dt=None, source=''):
 
 def _read_engage(obj, where):
     """The optional start: None, or {'state_init': 'zero' | 'track', 'ramp_s' >= 0} ('track'
-    needs a ramp: the running state's output is switched in by the gain ramp), with 'track'
-    optionally 'split_s' > ramp_s (half the output at engage, the other half split_s later)."""
+    needs a ramp: the running state's output is switched in by the gain ramp), optionally
+    'split_s' > ramp_s (half the output at engage, the other half split_s later: the onset's
+    transient cancels at the frequency pi / split_s)."""
     if obj is None:
         return None
     if not isinstance(obj, dict) or obj.get('state_init') not in ('zero', 'track'):
@@ -417,8 +418,6 @@ def _read_engage(obj, where):
         if not _is_number(split) or not (math.isfinite(split) and split > ramp):
             raise ControllerFileError(f'{where}: engage.split_s must be a number > ramp_s, got '
                                       f'{split!r}')
-        if obj['state_init'] != 'track':
-            raise ControllerFileError(f"{where}: engage.split_s needs state_init 'track'")
         out['split_s'] = float(split)
     return out
 

@@ -61,11 +61,10 @@ class DamperGoals:
     max_iter: int = 500
 
     def __post_init__(self):
-        if not (math.isfinite(self.pole_damping) and 0.0 <= self.pole_damping < 1.0):
-            raise ValueError(f'pole_damping must be in [0, 1), got {self.pole_damping!r}')
-        # > 1 asks the loop to damp the higher modes, not only to leave them decaying
-        if not (math.isfinite(self.higher_mode_ratio) and self.higher_mode_ratio >= 0.0):
-            raise ValueError(f'higher_mode_ratio must be >= 0, got {self.higher_mode_ratio!r}')
+        for name in ('pole_damping', 'higher_mode_ratio'):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and 0.0 <= v < 1.0):
+                raise ValueError(f'{name} must be in [0, 1), got {v!r}')
         if len(self.grid) != 3 or any(int(n) != n or n < 2 for n in self.grid):
             raise ValueError(f'grid must be three integers >= 2, got {self.grid!r}')
 

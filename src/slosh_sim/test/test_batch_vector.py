@@ -148,11 +148,14 @@ def test_vector_equals_scalar_with_amplitude_schedule_and_tracking_start(case, c
     assert_same(scalar, vector)
 
 
-def test_vector_equals_scalar_with_a_cold_start_and_a_gain_ramp(case, cf):
-    """A cold start whose gain ramps in (raised cosine over half a period): the same runs in
-    both simulators; and the ramp acts."""
+@pytest.mark.parametrize('split', [False, True])
+def test_vector_equals_scalar_with_a_cold_start_and_a_gain_ramp(case, cf, split):
+    """A cold start whose gain ramps in (raised cosine over half a period; split: half of it
+    a period later): the same runs in both simulators; and the ramp acts."""
     doc = dict(cf.document)
     doc['engage'] = {'state_init': 'zero', 'ramp_s': case.period / 2}
+    if split:
+        doc['engage']['split_s'] = case.period
     ramped = controller_file.from_document(doc)
     loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
     ps = plants(case, 2)
