@@ -845,10 +845,10 @@ def build_parser():
     q.add_argument('--figures', default='runs/verify', help="directory of the figure ('none': "
                    'no figure)')
     q.add_argument('--json', help='write statistics and every run here')
-    q.add_argument('--metric', choices=AMPLITUDE_METRICS, default='energy',
-                   help="amplitude of the cycles: 'energy' (all modes), 'first_mode' (the "
-                   "first mode alone, the higher modes judged separately) or 'x_coupled' (the "
-                   'modes with a horizontal force, those x motion reaches); '
+    q.add_argument('--metric', choices=AMPLITUDE_METRICS, default='x_coupled',
+                   help="amplitude of the cycles: 'x_coupled' (default: the modes with a "
+                   "horizontal force, those x motion reaches), 'energy' (all modes) or "
+                   "'first_mode' (the first mode alone, the higher modes judged separately); "
                    'docs/verification.md')
     q.add_argument('--workers', type=int, help='threads sharing the runs (default: one per '
                    'core, at most 2; the results do not depend on it)')

@@ -175,6 +175,9 @@ class VerifyResult:
         worst = max(self.runs, key=lambda r: (r.result.cycles_to_10pct, r.result.max_stroke))
         st['worst'] = worst.label
         st['engaged'] = sum(r.result.engaged for r in self.runs)
+        # where the platform ends after the control time (the goal: back within 2 mm)
+        st['return_max'] = max((abs(r.result.final_position) for r in self.runs
+                                if r.result.engaged), default=math.nan)
         st['violations'] = sum(r.result.limit_violations for r in self.runs)
         return st
 
@@ -185,7 +188,7 @@ class VerifyResult:
             return 'inf' if x == math.inf else f'{x:.3f}'
         return (f'RESULT controller={self.controller} runs={st["runs"]} '
                 f'cycles_p95={f(st["cycles_p95"])} cycles_max={f(st["cycles_max"])} '
-                f'stroke_max_m={st["stroke_max"]:.4f} '
+                f'stroke_max_m={st["stroke_max"]:.4f} return_max_m={st["return_max"]:.4f} '
                 f'higher_mode_decay_min={self.higher_mode_decay_min:.4f} '
                 f'zeta_min={self.zeta_min:.4f} worst={st["worst"]}')
 
@@ -235,13 +238,14 @@ def check_arguments(plants, fluids, scenarios, phases, free_motion, control_s):
 
 def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_motion=1.0,
            control_s=8.0, as_graph=False, seed=0, linear_checks=True, say=print,
-           zeta_points=(5, 3, 3), metric='energy', workers=None):
+           zeta_points=(5, 3, 3), metric='x_coupled', workers=None):
     """Every plant x fluid x scenario x engage instant through the vectorised batch
     simulation (one call: all runs at once, the fluids side by side). ``as_graph``: the graph's
     schedule
     (the scenario file's free motion and control time, engage at the force maximum, tare).
     ``metric``: the amplitude of the cycles (``slosh_model.metrics.AMPLITUDE_METRICS``, see
-    ``batch_vector.simulate_many``). ``workers``: threads sharing the runs (default: one per core, at most 2).
+    ``batch_vector.simulate_many``; default the modes with a horizontal force, those an x-axis
+    controller can act on). ``workers``: threads sharing the runs (default: one per core, at most 2).
     Returns a :class:`VerifyResult`."""
     from slosh_controller.engage_logic import MODE_AT_MAXIMUM, MODE_IMMEDIATE
     from slosh_sim import batch

@@ -70,6 +70,7 @@ def test_verify_command_on_one_plant(capsys, tmp_path):
     cycles = float(fields['cycles_max'])
     assert 0.5 < cycles < 5.0
     assert 0.004 < float(fields['stroke_max_m']) < 0.046
+    assert 0.0 <= float(fields['return_max_m']) < float(fields['stroke_max_m'])
     assert fields['worst'].startswith('k=1.000,m_r=1.000,delay=0.015,fluid=linear')
     assert math.isnan(float(fields['zeta_min']))
     assert (tmp_path / 'mu_600L_verify.png').is_file()

@@ -110,6 +110,7 @@ class RunResult:
     peak_accel: float = 0.0                 # m/s^2
     period: float = math.nan                # s, open-loop period of the simulated plant
     final_amplitude: float = math.nan
+    final_position: float = math.nan        # m, platform at the end (after the control time)
     limit_violations: int = 0
     shaper_limit_counts: dict = field(default_factory=dict)
 
@@ -231,6 +232,7 @@ def simulate(case, plant, controller, fluid_model='linear', seed=0, loop=LoopCon
         if t_end is not None and t >= t_end:
             break
     result.final_amplitude = amps[-1]
+    result.final_position = float(s.position)
     result.shaper_limit_counts = {str(k): v for k, v in shaper.limit_counts.items()}
     if result.engaged:
         result.cycles_to_10pct = cycles_to_fraction(times, amps, result.engage_time, plant.period,

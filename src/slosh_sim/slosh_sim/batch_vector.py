@@ -675,6 +675,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
         r.max_stroke = float(st[i, 0])
         r.peak_accel = float(st[i, 1])
         r.final_amplitude = float(st[i, 4])
+        r.final_position = float(drive.x[i])     # a done run's drive is no longer stepped
         r.limit_violations = int(violations[i])
         if partial:
             r.higher_mode_amplitude_at_engage = float(ftimes[i, 4])

@@ -45,7 +45,8 @@ def assert_same(scalar, vector):
     for s, v in zip(scalar, vector):
         assert v.engaged == s.engaged
         assert v.engage_time == pytest.approx(s.engage_time, abs=1e-12)
-        for name in ('amplitude_at_engage', 'max_stroke', 'peak_accel', 'final_amplitude'):
+        for name in ('amplitude_at_engage', 'max_stroke', 'peak_accel', 'final_amplitude',
+                     'final_position'):
             assert getattr(v, name) == pytest.approx(getattr(s, name), rel=1e-9, abs=1e-12), name
         assert v.cycles_to_10pct == pytest.approx(s.cycles_to_10pct, abs=1e-9)
         assert v.limit_violations == s.limit_violations
