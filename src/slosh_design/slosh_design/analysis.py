@@ -14,6 +14,8 @@
 - transfer functions: disturbance ``F_d -> Delta'`` open vs closed loop for random plants,
   noise -> command, controller frequency and impulse responses.
 - :func:`run_statistics`: median / p95 / max of cycles to 10 % and stroke over runs.
+- :func:`higher_mode_floor`: what damping the first mode at a given ratio leaves in the modes
+  n >= 2, for a platform that moves as an ideal viscous damper of the first mode would.
 
 The paper-like figures drawn from these are in ``analysis_plots``.
 """
@@ -32,7 +34,8 @@ from .lft_model import DesignModel, PERF_INPUTS
 
 __all__ = ['closed_loop', 'engage_response', 'worst_case_gain', 'EngageMetrics', 'random_values',
            'robustness', 'Robustness', 'disturbance_responses', 'noise_to_command', 'impulse',
-           'batch_linear', 'run_statistics', 'higher_mode_decay', 'describe_higher_modes']
+           'batch_linear', 'run_statistics', 'higher_mode_decay', 'describe_higher_modes',
+           'higher_mode_floor']
 
 
 def _integrators():
@@ -227,6 +230,28 @@ def describe_higher_modes(hm: dict) -> str:
             f'decay {hm["closed_loop_slowest_decay_1_s"]:.4f} 1/s (open loop '
             f'{hm["open_loop_decay_1_s"]:.4f}){f" at {at}" if at else ""}'
             f'{": they grow with this controller" if grows else ""}')
+
+
+def higher_mode_floor(case, zeta: float) -> list:
+    """Energy-equivalent amplitude of each slosh mode n >= 2 (fraction of the first mode's
+    initial amplitude) that damping the first mode at ratio ``zeta`` leaves behind, when the
+    platform acceleration is that of an ideal viscous damper of the first mode,
+    ``a = 2 zeta w1 x1'`` (then ``x1'' + 2 zeta w1 x1' + w1^2 x1 = 0``) and the modes n >= 2
+    (``x_n'' + w_n^2 x_n = -a``, undamped: theirs is ~1e-3) start at rest. With ``r = w_n /
+    w1`` the Laplace transform of ``a`` at ``i w_n`` gives the free oscillation left in mode n:
+    ``sqrt(m_n / m_1) 2 zeta / |1 - r^2 + 2 i zeta r|`` (energy-equivalent: ``sqrt(k_n / k_1)``
+    times the displacement). Not a bound for every controller (one that also damps mode n, or
+    times its motion against it, does better), but what a first-mode damper that does not see
+    the modes n >= 2 leaves, however well it is tuned. Returns ``[(omega_n, fraction)]``."""
+    if not (math.isfinite(zeta) and 0.0 < zeta < 1.0):
+        raise ValueError(f'zeta must be in (0, 1), got {zeta!r}')
+    m1, w1 = case.modes[0].mass, case.modes[0].omega
+    out = []
+    for md in case.modes[1:]:
+        r = md.omega / w1
+        out.append((md.omega, math.sqrt(md.mass / m1) * 2.0 * zeta / abs(1.0 - r * r
+                                                                        + 2j * zeta * r)))
+    return out
 
 
 def worst_case_gain(dm: DesignModel, K, starts: int = 6, seed: int = 0) -> dict:

@@ -623,6 +623,12 @@ def cmd_verify(args):
                   f'{_fmt(s["cycles_p95"], 2)} max {_fmt(s["cycles_max"], 2)} | stroke max '
                   f'{s["stroke_max"]:.4f} m | engaged {sum(r.engaged for r in rs)}/{len(rs)}, '
                   f'violations {sum(r.limit_violations for r in rs)}')
+    if len(case.modes) > 1 and args.metric != 'first_mode':
+        from .analysis import higher_mode_floor
+        floor = ', '.join(f'{100 * f:.1f} % at {w / case.omega0:.2f} w0'
+                          for w, f in higher_mode_floor(case, 0.25))
+        print(f'  for reference, an ideal first-mode damper at zeta 0.25 leaves the modes n >= 2 '
+              f'at {floor} of the amplitude (analysis.higher_mode_floor)')
     if not args.no_linear:
         at = ', '.join(f'{k}={v:.4g}' for k, v in res.zeta_at.items())
         print(f'  linear loop: slosh pole damping ratio min {res.zeta_min:.4f} at {at}; '

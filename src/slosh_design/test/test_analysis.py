@@ -106,3 +106,35 @@ def test_a_controller_that_destabilises_the_second_mode_is_reported(first):
                                                                  * case.modes[1].omega / 2)
     hm = analysis.higher_mode_decay(case, ct.ss([], [], [], [[g]]), k_points=3)
     assert hm['closed_loop_slowest_decay_1_s'] < 0
+
+
+@pytest.mark.parametrize('zeta', [0.15, 0.25, 0.35])
+def test_higher_mode_floor_equals_the_integrated_dodge_modes(zeta):
+    """The closed form against the Dodge modes integrated in time (scipy's RK45): the first
+    mode released from 65 mm with the platform as its ideal viscous damper, a = 2 zeta w1 x1',
+    the modes n >= 2 at rest and undamped; their energy-equivalent amplitude after 12 s."""
+    from scipy.integrate import solve_ivp
+    case = load_case('600L')
+    m = [md.mass for md in case.modes]
+    w = [md.omega for md in case.modes]
+    c = 2 * zeta * w[0]
+
+    def rhs(t, y):
+        a = c * y[1]
+        out = [y[1], -w[0] ** 2 * y[0] - a]
+        for i in range(1, len(w)):
+            out += [y[2 * i + 1], -w[i] ** 2 * y[2 * i] - a]
+        return out
+    x0 = 0.065
+    sol = solve_ivp(rhs, (0.0, 12.0), [x0, 0.0] + [0.0] * (2 * len(w) - 2), rtol=1e-10,
+                    atol=1e-13)
+    k1 = m[0] * w[0] ** 2
+    floor = analysis.higher_mode_floor(case, zeta)
+    assert len(floor) == len(w) - 1
+    for i, (omega, frac) in enumerate(floor, start=1):
+        x, v = sol.y[2 * i, -1], sol.y[2 * i + 1, -1]
+        amp = np.sqrt(m[i] * (v ** 2 + w[i] ** 2 * x ** 2) / k1) / x0
+        assert omega == w[i]
+        assert frac == pytest.approx(amp, rel=2e-3)
+    with pytest.raises(ValueError, match='zeta'):
+        analysis.higher_mode_floor(case, 0.0)
