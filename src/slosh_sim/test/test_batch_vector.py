@@ -135,37 +135,38 @@ def test_vector_envelope_check_equals_the_bridge_shaper():
     assert 0 < np.count_nonzero(got) < n          # both outcomes occur
 
 
+def same_with_sections(case, cf, fluid, sections, plain=None):
+    """``cf`` with its file ``sections`` replaced: the same runs in both simulators; with
+    ``plain`` (the sections of the file to compare with) the sections also act on the run."""
+    doc = dict(cf.document, **sections)
+    loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
+    ps = plants(case, 2)
+    scalar, vector = both(case, ps, controller_file.from_document(doc), fluid, [3, 4], loop)
+    assert all(r.engaged for r in scalar)
+    assert_same(scalar, vector)
+    if plain is not None:
+        ref = batch.simulate(case, ps[0], controller_file.from_document(dict(doc, **plain)),
+                             fluid, 3, loop)
+        assert abs(scalar[0].final_amplitude - ref.final_amplitude) > 1e-6   # it acted
+
+
 def test_vector_equals_scalar_with_amplitude_schedule_and_tracking_start(case, cf):
     """A file with an amplitude schedule (a force reference well below the slosh force, so
     that it acts) and a tracking start with a gain ramp: the same runs in both simulators."""
-    doc = dict(cf.document)
-    doc['schedule'] = {'kind': 'amplitude', 'force_ref_N': 150.0, 'window_s': case.period / 2}
-    doc['engage'] = {'state_init': 'track', 'ramp_s': 0.1}
-    sched = controller_file.from_document(doc)
-    loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
-    ps = plants(case, 2)
-    scalar, vector = both(case, ps, sched, 'linear', [3, 4], loop)
-    assert all(r.engaged for r in scalar)
-    assert_same(scalar, vector)
+    same_with_sections(case, cf, 'linear', {
+        'schedule': {'kind': 'amplitude', 'force_ref_N': 150.0, 'window_s': case.period / 2},
+        'engage': {'state_init': 'track', 'ramp_s': 0.1}})
 
 
 @pytest.mark.parametrize('split', [False, True])
 def test_vector_equals_scalar_with_a_cold_start_and_a_gain_ramp(case, cf, split):
     """A cold start whose gain ramps in (raised cosine over half a period; split: half of it
     a period later): the same runs in both simulators; and the ramp acts."""
-    doc = dict(cf.document)
-    doc['engage'] = {'state_init': 'zero', 'ramp_s': case.period / 2}
+    engage = {'state_init': 'zero', 'ramp_s': case.period / 2}
     if split:
-        doc['engage']['split_s'] = case.period
-    ramped = controller_file.from_document(doc)
-    loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
-    ps = plants(case, 2)
-    scalar, vector = both(case, ps, ramped, 'two_mode', [3, 4], loop)
-    assert all(r.engaged for r in scalar)
-    assert_same(scalar, vector)
-    doc['engage'] = {'state_init': 'zero'}
-    plain = batch.simulate(case, ps[0], controller_file.from_document(doc), 'two_mode', 3, loop)
-    assert abs(scalar[0].final_amplitude - plain.final_amplitude) > 1e-6   # it acted
+        engage['split_s'] = case.period
+    same_with_sections(case, cf, 'two_mode', {'engage': engage},
+                       plain={'engage': {'state_init': 'zero'}})
 
 
 def test_worker_threads_give_the_scalar_runs(case, cf):
@@ -244,17 +245,10 @@ def test_small_lu_solves_equal_lapack():
 def test_vector_equals_scalar_with_a_split_engage(case, cf):
     """A tracking start split in two halves (the second half of the gain half a slosh period
     later, over the same ramp): the same runs in both simulators; and it acts."""
-    doc = dict(cf.document)
-    doc['engage'] = {'state_init': 'track', 'ramp_s': 0.1, 'split_s': case.period / 2}
-    split = controller_file.from_document(doc)
-    loop = batch.LoopConfig(control_s=2.0, initial_amplitude=0.07)
-    ps = plants(case, 2)
-    scalar, vector = both(case, ps, split, 'linear', [3, 4], loop)
-    assert all(r.engaged for r in scalar)
-    assert_same(scalar, vector)
-    doc['engage'] = {'state_init': 'track', 'ramp_s': 0.1}
-    plain = batch.simulate(case, ps[0], controller_file.from_document(doc), 'linear', 3, loop)
-    assert abs(scalar[0].final_amplitude - plain.final_amplitude) > 1e-6   # it acted
+    same_with_sections(
+        case, cf, 'linear',
+        {'engage': {'state_init': 'track', 'ramp_s': 0.1, 'split_s': case.period / 2}},
+        plain={'engage': {'state_init': 'track', 'ramp_s': 0.1}})
 
 
 def test_vector_batch_refuses_a_stroke_schedule_by_name(case, cf):
