@@ -1,21 +1,47 @@
 """The bench's ROS domain ids: two processes never hold the same one."""
+import fcntl
+from pathlib import Path
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
 from benchlib import env
 
 
+def _free_pair():
+    """Two neighbouring ids that neither this process (the suite's runs before this test keep
+    theirs) nor another one holds now."""
+    lo, hi = env.DOMAIN_RANGE
+    for a in range(hi - 2, lo - 1, -1):
+        pair = (a, a + 1)
+        if any(d in env._HELD_DOMAINS for d in pair):
+            continue
+        locks = [open(Path(tempfile.gettempdir()) / f'slosh-bench-domain-{d}.lock', 'w')
+                 for d in pair]
+        try:
+            for lock in locks:
+                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            continue
+        finally:
+            for lock in locks:
+                lock.close()
+        return pair
+    pytest.skip('no two neighbouring domain ids free on this machine')
+
+
 def test_a_held_domain_id_is_not_picked_by_another_process(monkeypatch):
-    monkeypatch.setenv('BENCH_DOMAIN_RANGE', '97-98')
+    a, b = _free_pair()
+    monkeypatch.setenv('BENCH_DOMAIN_RANGE', f'{a}-{b}')
     ids = {env.pick_domain_id(), env.pick_domain_id()}
-    assert ids == {97, 98}
+    assert ids == {a, b}
     child = subprocess.run(
         [sys.executable, '-c', 'from benchlib import env; env.pick_domain_id()'],
         capture_output=True, text=True,
         env={**env.os.environ, 'PYTHONPATH': str(env.ROOT / 'tools')})
-    assert child.returncode != 0 and 'no free ROS domain id in 97..98' in child.stderr
+    assert child.returncode != 0 and f'no free ROS domain id in {a}..{b}' in child.stderr
     with pytest.raises(RuntimeError, match='no free ROS domain id'):
         env.pick_domain_id()
     for domain in ids:

@@ -245,7 +245,8 @@ def verify(cf, case, plants, fluids=FLUIDS, scenarios=SCENARIOS, phases=4, free_
     (the scenario file's free motion and control time, engage at the force maximum, tare).
     ``metric``: the amplitude of the cycles (``slosh_model.metrics.AMPLITUDE_METRICS``, see
     ``batch_vector.simulate_many``; default the modes with a horizontal force, those an x-axis
-    controller can act on). ``workers``: threads sharing the runs (default: one per core, at most 2).
+    controller can act on). ``workers``: threads sharing the runs (default: one per core, at
+    most 2).
     Returns a :class:`VerifyResult`."""
     from slosh_controller.engage_logic import MODE_AT_MAXIMUM, MODE_IMMEDIATE
     from slosh_sim import batch

@@ -16,8 +16,9 @@ restoring term and damping) are compiled; any other registered model is stepped 
 scalar model each, in a loop; the rest of the loop stays compiled).
 
 Scope (checked, else ValueError): the controller starts cold with a state that can cancel the
-feed-through (the node's default; the file may add a gain ramp) or tracks with a ramp; inputs are always valid (the batch
-has no faults); setpoints arrive every control period, so the drive's watchdog never acts.
+feed-through (the node's default; the file may add a gain ramp) or tracks with a ramp; inputs
+are always valid (the batch has no faults); setpoints arrive every control period, so the
+drive's watchdog never acts.
 
 A run may also play an excitation as the graph's sequencer does (``Schedule.excitation``: the
 profile's value at the sequencer's ticks, held by the bridge as its excitation source) and
@@ -394,10 +395,10 @@ def simulate_many(case, plants, controller, fluid_model='linear', seeds=None, lo
     per CPU second of the stepping threads, which a loaded machine does not change as much;
     ``.startup_s``: wall seconds before the stepping, the models' set-up and loading (or, after
     an install, compiling) the compiled kernels). ``metric``: the amplitude of cycles_to_10pct
-    (``slosh_model.metrics.AMPLITUDE_METRICS``): ``'energy'`` (all modes, energy-equivalent), ``'first_mode'`` (the first
-    mode's alone) or ``'x_coupled'`` (the modes with a horizontal force); with the last two each
-    result also carries ``higher_mode_amplitude_at_engage`` and ``higher_mode_amplitude_final``,
-    the rest of the energy as an amplitude. ``workers``:
+    (``slosh_model.metrics.AMPLITUDE_METRICS``): ``'energy'`` (all modes, energy-equivalent),
+    ``'first_mode'`` (the first mode's alone) or ``'x_coupled'`` (the modes with a horizontal
+    force); with the last two each result also carries ``higher_mode_amplitude_at_engage`` and
+    ``higher_mode_amplitude_final``, the rest of the energy as an amplitude. ``workers``:
     threads that share the runs (every ``workers``-th run each; the runs are independent, so
     the results are the same; the compiled kernels run without the interpreter lock, so the
     threads use as many cores); 1 when recording."""
@@ -598,7 +599,7 @@ def _simulate(case, plants, controller, fluid_model, seeds, loop, rig_config, sc
     st[:, 5] = math.nan                    # max stroke, peak acceleration, amplitude at the
     st[:, 4] = math.nan                    # last sample >= 10 % after engage and after it,
     ist = np.zeros((n, 2), dtype=np.int64)     # final amplitude, final higher-mode amplitude
-    ist[:, 0] = -1                         # (a partial metric), tare sum and value; the   
+    ist[:, 0] = -1                         # (a partial metric), tare sum and value; the
     violations = np.zeros(n, dtype=np.int64)   # rig step of that sample, the final step
     max_steps = np.round((arm_time + loop.engage_timeout_s + loop.control_s + 1.0) / dt).astype(
         np.int64)
