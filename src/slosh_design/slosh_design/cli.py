@@ -646,7 +646,7 @@ def cmd_verify(args):
 
         def clean(v):
             return None if isinstance(v, float) and not math.isfinite(v) else v
-        doc = {'controller': cf.name, 'case': case.name, 'seed': args.seed,
+        doc = {'controller': cf.name, 'case': case.name, 'seed': args.seed, 'metric': args.metric,
                'statistics': {k: clean(v) for k, v in st.items()},
                'zeta_min': clean(res.zeta_min), 'zeta_at': res.zeta_at,
                'higher_mode_decay_min': clean(res.higher_mode_decay_min),
@@ -655,6 +655,7 @@ def cmd_verify(args):
                'runs': [{'label': r.label, 'cycles_to_10pct': clean(r.result.cycles_to_10pct),
                          'max_stroke': r.result.max_stroke, 'engaged': r.result.engaged,
                          'engage_time': clean(r.result.engage_time),
+                         'final_position_m': clean(r.result.final_position),
                          'amplitude_at_engage': clean(r.result.amplitude_at_engage)}
                         for r in res.runs]}
         Path(args.json).write_text(json.dumps(doc, indent=1))
