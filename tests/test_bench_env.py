@@ -1,9 +1,6 @@
 """The bench's ROS domain ids: two processes never hold the same one."""
-import fcntl
-from pathlib import Path
 import subprocess
 import sys
-import tempfile
 
 import pytest
 
@@ -15,20 +12,8 @@ def _free_pair():
     theirs) nor another one holds now."""
     lo, hi = env.DOMAIN_RANGE
     for a in range(hi - 2, lo - 1, -1):
-        pair = (a, a + 1)
-        if any(d in env._HELD_DOMAINS for d in pair):
-            continue
-        locks = [open(Path(tempfile.gettempdir()) / f'slosh-bench-domain-{d}.lock', 'w')
-                 for d in pair]
-        try:
-            for lock in locks:
-                fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            continue
-        finally:
-            for lock in locks:
-                lock.close()
-        return pair
+        if env.domain_id_free(a) and env.domain_id_free(a + 1):
+            return a, a + 1
     pytest.skip('no two neighbouring domain ids free on this machine')
 
 

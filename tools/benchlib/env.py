@@ -51,6 +51,29 @@ def install_env():
 _HELD_DOMAINS = {}          # domain id -> its open lock file (held until this process ends)
 
 
+def _lock(domain):
+    """The domain's lock file, opened and locked (``flock``, in the temp directory), or None
+    if another process holds it."""
+    lock = open(Path(tempfile.gettempdir()) / f'slosh-bench-domain-{domain}.lock', 'w')
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        lock.close()
+        return None
+    return lock
+
+
+def domain_id_free(domain):
+    """Whether no bench process, this one included, holds ``domain`` now."""
+    if domain in _HELD_DOMAINS:
+        return False
+    lock = _lock(domain)
+    if lock is None:
+        return False
+    lock.close()
+    return True
+
+
 def pick_domain_id(seed=None):
     """A domain id for one run that no other bench process on this machine holds: ids are tried
     in a random order and the first whose lock file (``flock``, in the temp directory) is free
@@ -63,11 +86,8 @@ def pick_domain_id(seed=None):
     for domain in ids:
         if domain in _HELD_DOMAINS:
             continue
-        lock = open(Path(tempfile.gettempdir()) / f'slosh-bench-domain-{domain}.lock', 'w')
-        try:
-            fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            lock.close()
+        lock = _lock(domain)
+        if lock is None:
             continue
         _HELD_DOMAINS[domain] = lock
         return domain
