@@ -168,9 +168,10 @@ def cmd_mu(args):
     shaping = Shaping(washout=args.washout, washout_order=args.washout_order, lead=args.lead,
                       lead_ratio=args.lead_ratio,
                       notches=tuple(Shaping.parse_notch(n) for n in args.notch or ()))
+    initial = _initial_K0(args.initial, case, shaping) if args.initial else None
     t0 = time.perf_counter()
     d = design_mu(case, weights=weights, max_iter=args.max_iter,
-                  higher_mode_zeta=args.higher_mode_zeta, shaping=shaping)
+                  higher_mode_zeta=args.higher_mode_zeta, shaping=shaping, initial=initial)
     seconds = time.perf_counter() - t0
     name = args.name or f'mu_{case.name}'
     out = Path(args.output or f'{name}.json')
@@ -188,6 +189,7 @@ def cmd_mu(args):
         _washout_args(args) + \
         (f' --lead {args.lead} --lead-ratio {args.lead_ratio}' if args.lead else '') + \
         ''.join(f' --notch {n}' for n in args.notch or ()) + \
+        (f' --initial {args.initial}' if args.initial else '') + \
         _file_section_args(args)
     _write_controller(name, 'mu', case, d.K, design, out, provenance={'command': cmd},
                       schedule=_file_schedule(case, args),
@@ -199,6 +201,33 @@ def cmd_mu(args):
             print(f'figure {p}')
     print(f'RESULT mu_peak={d.mu_peak:.4f} order={d.order} seconds={seconds:.1f}')
     return 0
+
+
+def _initial_K0(file, case, shaping):
+    """The synthesised part K0 that makes controller file ``file``'s K with the shaping
+    filter F (K = F K0), for D-K's warm start."""
+    import control as ct
+    from slosh_controller import controller_file
+    cf = controller_file.load(controller_file.find(file))
+    if cf.case_name != case.name:
+        raise ValueError(f'--initial {file}: a controller for case {cf.case_name}, the design '
+                         f'is for {case.name}')
+    K = ct.ss(cf.sys_c())
+    F = shaping.tf(case.omega0)
+    if F is None:
+        return K
+    # the file's zeros at s = 0 are spread by ~1e-6 in its balanced realisation: cancel them
+    # with F's poles up to 1e-4 rad/s, then check that F K0 is the file's K
+    K0 = ct.ss(ct.minreal(ct.tf(K) / F, 1e-4, verbose=False))
+    w = case.omega0 * np.array([0.05, 0.5, 1.0, 2.0, 10.0])
+    want = np.array([complex(ct.evalfr(K, 1j * x)) for x in w])
+    got = np.array([complex(ct.evalfr(K0, 1j * x) * ct.evalfr(F, 1j * x)) for x in w])
+    if K0.nstates and np.max(np.linalg.eigvals(K0.A).real) >= 0 or \
+            not np.allclose(got, want, rtol=1e-3, atol=1e-9 * np.abs(want).max()):
+        raise ValueError(f'--initial {file}: its controller does not contain the shaping filter '
+                         f'{shaping.as_dict()} (K / F is not a stable K0); give the shaping '
+                         'options it was designed with, or none')
+    return K0
 
 
 def _add_washout_options(q, where):
@@ -512,7 +541,7 @@ def cmd_analyze(args):
     from . import analysis
     from .lft_model import build_design_model
     case, cfs = _load_files(args.files, args.case)
-    dm = build_design_model(case)
+    dm = build_design_model(case, _weights(args.weight))
     controllers = {cf.name: cf.sys_c() for cf in cfs}
     if len(controllers) != len(cfs):
         raise ValueError('analyze: two controller files with the same name')
@@ -759,6 +788,10 @@ def build_parser():
     q.add_argument('--lead', type=float, default=0.0, metavar='R',
                    help='fixed lead section centred at R omega0 in series (0: none)')
     q.add_argument('--lead-ratio', type=float, default=4.0, help='its pole/zero ratio')
+    q.add_argument('--initial', metavar='FILE',
+                   help='start D-K from this controller file (or shipped name) instead of the '
+                   'unscaled H-infinity controller; the best controller seen is kept, so the '
+                   'result is never worse than FILE on the design weights')
     q.add_argument('--notch', action='append', metavar='R:ZZ:ZP',
                    help='fixed notch at R omega0 (zero / pole damping) in series (repeatable)')
     _add_file_section_options(q)
@@ -817,6 +850,9 @@ def build_parser():
     q.add_argument('--amplitude', type=float, default=0.06, help='initial slosh amplitude (m)')
     q.add_argument('--seed', type=int, default=1)
     q.add_argument('--no-worst-case', action='store_true', help='skip the worst-case search')
+    q.add_argument('--weight', action='append', metavar='NAME=VALUE',
+                   help='performance weight of the robust-performance mu (as design mu; '
+                   'default: weights.py), e.g. the weights a file was designed with')
     q.set_defaults(func=cmd_analyze)
     q = sub.add_parser('batch', help='batch closed-loop simulation on random uncertain plants')
     q.add_argument('files', nargs='+', metavar='FILE', help='controller files or shipped names')

@@ -144,7 +144,8 @@ class MuDesign:
 
 def design_mu(case, weights: Weights = PAPER_LIKE, max_iter: int = 6, max_rise: float = 0.10,
               progress=print, omega=None, higher_modes: bool = False,
-              higher_mode_zeta: float | None = None, shaping: Shaping = Shaping()) -> MuDesign:
+              higher_mode_zeta: float | None = None, shaping: Shaping = Shaping(),
+              initial: ct.StateSpace | None = None) -> MuDesign:
     """``higher_modes``: design over the case's slosh modes n >= 2 too (``lft_model``). With
     their own damping (5e-4, real k repeated at the peaks) D-K does not get below 1 (600 l:
     2.05 -> 1.40 at 9-11 rad/s; the K step takes k as complex, which is far off at a lightly
@@ -152,7 +153,9 @@ def design_mu(case, weights: Weights = PAPER_LIKE, max_iter: int = 6, max_rise: 
     (e.g. 0.05): the loop must still not destabilise them over the k range, the bound is not
     dominated by their peaks. ``shaping``: the fixed filter ``F`` of :class:`Shaping` in the
     synthesis plant, the controller is ``F K0``. The result reports whether the controller
-    keeps the case's higher modes (true damping) decaying (:func:`analysis.higher_mode_decay`)."""
+    keeps the case's higher modes (true damping) decaying (:func:`analysis.higher_mode_decay`).
+    ``initial``: the synthesised part ``K0`` to start D-K from (``dk_iteration``'s warm start;
+    with a shaping filter, the controller is ``F initial`` at the start)."""
     t0 = time.perf_counter()
     say = progress or (lambda s: None)
     hm_on = higher_modes or higher_mode_zeta is not None
@@ -165,7 +168,7 @@ def design_mu(case, weights: Weights = PAPER_LIKE, max_iter: int = 6, max_rise: 
         f'{P.nstates}, structure {dm.structure_rp.labels}'
         + (f', shaping {shaping.as_dict()}' if F is not None else ''))
     res = dk_iteration(P, dm.structure_rp, dm.nmeas, dm.ncon, omega, max_iter=max_iter,
-                       progress=progress)
+                       progress=progress, initial=initial)
     say(f'balanced truncation of the order-{res.K.nstates} controller (peak mu may rise by '
         f'{100 * max_rise:.0f} %{", and stay below 1" if res.sweep.peak < 1 else ""})')
     n = dm.structure.n

@@ -217,7 +217,8 @@ def _stable(sys) -> bool:
 def dk_iteration(P: ct.StateSpace, structure: MuStructure, nmeas: int, ncon: int, omega,
                  max_iter: int = 8, max_dscale_order: int = 4, min_improvement: float = 0.005,
                  dscales: str = 'complex', refine: str | bool = False,
-                 progress: Callable[[str], None] | None = print, patience: int = 0) -> DKResult:
+                 progress: Callable[[str], None] | None = print, patience: int = 0,
+                 initial: ct.StateSpace | None = None) -> DKResult:
     """D-K iteration on the partitioned plant ``P`` (inputs ``[w (structure.n), u]``,
     outputs ``[z (structure.n), y]``). Stops when the peak mu no longer falls by
     ``min_improvement`` (relative) or after ``max_iter``; returns the best controller.
@@ -233,10 +234,21 @@ def dk_iteration(P: ct.StateSpace, structure: MuStructure, nmeas: int, ncon: int
 
     ``patience``: iterations without improvement to go on with before stopping (the next K step
     uses the scalings of the worse controller; a D-K path can rise once and fall below its
-    earlier best after). The best controller seen is returned."""
+    earlier best after). The best controller seen is returned.
+
+    ``initial``: a stabilising controller to start from instead of the unscaled H-infinity one
+    (warm start; its record's gamma is nan). As the best controller seen is returned, the
+    result is never worse than it: D-K from the unscaled K step can end far from a good
+    controller (the slosh designs: peak 1.36-1.47 where a six-parameter damper has 1.12-1.25
+    on the same weights, docs/design.md round 6)."""
     omega = np.asarray(omega, dtype=float)
     t0 = time.perf_counter()
-    K, gam = hinf_synthesis(P, nmeas, ncon)
+    if initial is None:
+        K, gam = hinf_synthesis(P, nmeas, ncon)
+    else:
+        K, gam = ct.ss(initial), float('nan')
+        if not _stable(closed_loop(P, K, nmeas, ncon)):
+            raise ValueError('the initial controller does not stabilise the design plant')
     history = []
     best = None
     it = 0

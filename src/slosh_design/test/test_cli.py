@@ -19,11 +19,17 @@ def run(capsys, *argv):
     (('mu', '--weight', 'bogus=1'), "--weight 'bogus=1': expected NAME=VALUE with NAME one of"),
     (('mu', '--weight', 'zeta_target=abc'), "'abc' is not a number"),
     (('mu', '--weight', 'zeta_target=-1'), 'zeta_target must be positive'),
+    (('analyze', 'first_600L', '--weight', 'bogus=1'), "--weight 'bogus=1': expected NAME=VALUE"),
     (('batch', 'first_600L', '--fluids', 'water'), "unknown fluid models ['water']"),
     (('batch', 'first_600L', '--plants', '0'), '--plants must be >= 1'),
     (('compare-dkpy', '--iterations', '0'), 'iterations must be >= 1'),
     (('analyze', 'first_600L', 'first_1100L'), 'different cases'),
     (('reproduce', 'first_600L'), 'first_600L: the file records no design command'),
+    (('mu', '--case', '600L', '--initial', 'damper_1100L'),
+     '--initial damper_1100L: a controller for case 1100L, the design is for 600L'),
+    # fixed_600L has a DC gain: K / (s / (s + w)) keeps a pole at s = 0
+    (('mu', '--case', '600L', '--initial', 'fixed_600L', '--washout', '0.1'),
+     '--initial fixed_600L: its controller does not contain the shaping filter'),
 ])
 def test_bad_input_is_named(capsys, argv, text):
     rc, out, err = run(capsys, *argv)
@@ -102,3 +108,21 @@ def test_sections_keeps_the_controller_and_records_the_full_design_command(capsy
     assert run(capsys, 'sections', 'fixed_600L', '--engage-split', '-o', str(out2))[0] == 2
     assert run(capsys, 'sections', 'fixed_600L', '--schedule-stroke', '0.03',
                '--schedule-amplitude', '0.03', '-o', str(out2))[0] == 2
+
+
+def test_initial_controller_is_split_into_the_shaping_filter_and_the_synthesised_part():
+    import control as ct
+    import numpy as np
+    from slosh_controller import controller_file
+    from slosh_design.mu_design import Shaping
+    case = cli._case('600L')
+    shaping = Shaping(washout=0.1, washout_order=2)
+    K0 = cli._initial_K0('damper_600L', case, shaping)
+    K = controller_file.load(controller_file.find('damper_600L')).sys_c()
+    assert K0.nstates == K.nstates - 2            # the double washout moved into F
+    assert np.all(np.linalg.eigvals(K0.A).real < 0)
+    F = shaping.tf(case.omega0)
+    for w in case.omega0 * np.array([0.1, 1.0, 3.0]):
+        want = complex(ct.evalfr(K, 1j * w))
+        assert complex(ct.evalfr(K0, 1j * w) * ct.evalfr(F, 1j * w)) == \
+            pytest.approx(want, rel=1e-4)

@@ -1,4 +1,6 @@
 """mu synthesis: the H-infinity K step against a published optimum."""
+import math
+
 import control as ct
 import numpy as np
 import pytest
@@ -32,3 +34,40 @@ def test_hinf_synthesis_says_when_nothing_stabilises():
     P = ct.ss([[1.0]], [[1.0, 0.0]], [[1.0], [1.0]], [[0.0, 1.0], [1.0, 0.0]])
     with pytest.raises(RuntimeError, match='no stabilising controller'):
         mu_synthesis.hinf_synthesis(P, 1, 1)
+
+
+# --- D-K warm start ----------------------------------------------------------------------------
+def _design_plant_and_damper():
+    from slosh_model.plant_case import load_case
+    from slosh_design import damper
+    from slosh_design.lft_model import build_design_model
+    case = load_case('600L')
+    dm = build_design_model(case)
+    K = damper.controller(case, damper.parameters(damper.STARTS[0]))
+    return dm, K, dm.omega_grid(n=30, dense=6)
+
+
+def test_warm_started_dk_starts_from_the_given_controller_and_never_ends_worse():
+    from slosh_design.mu_bounds import mu_sweep
+    dm, K, omega = _design_plant_and_damper()
+    P = dm.P()
+    # dk_iteration judges progress on the split bound (refine=False)
+    start = mu_sweep(mu_synthesis.closed_loop(P, K, dm.nmeas, dm.ncon), dm.structure_rp,
+                     omega, refine=False).peak
+    res = mu_synthesis.dk_iteration(P, dm.structure_rp, dm.nmeas, dm.ncon, omega, max_iter=1,
+                                    progress=None, initial=K)
+    first = res.history[0]
+    assert first.controller_order == K.nstates and math.isnan(first.gamma)
+    assert first.mu_peak == pytest.approx(start, rel=1e-9)
+    assert res.mu_peak <= start * (1 + 1e-12)
+    assert mu_synthesis._stable(mu_synthesis.closed_loop(P, res.K, dm.nmeas, dm.ncon))
+
+
+def test_warm_start_refuses_a_controller_that_does_not_stabilise_the_design_plant():
+    dm, K, omega = _design_plant_and_damper()
+    P = dm.P()
+    bad = -30.0 * K                               # positive rate feedback: the slosh mode grows
+    assert not mu_synthesis._stable(mu_synthesis.closed_loop(P, bad, dm.nmeas, dm.ncon))
+    with pytest.raises(ValueError, match='does not stabilise'):
+        mu_synthesis.dk_iteration(P, dm.structure_rp, dm.nmeas, dm.ncon, omega, max_iter=1,
+                                  progress=None, initial=bad)
