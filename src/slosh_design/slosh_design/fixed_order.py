@@ -45,6 +45,7 @@ and there is no impulse goal.
 from __future__ import annotations
 
 import itertools
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -208,6 +209,15 @@ def _notch_poles(p):
 
 
 # ---- soft goals -------------------------------------------------------------------------------
+def _tamed(x, knee=1e3):
+    """``x`` up to ``knee``, logarithmic above it (inf: a large finite number): the optimiser's
+    trial steps can leave the stable set, where the engage response grows to 1e200 and more;
+    squared, that overflowed the objective (found tuning damper_600L's reference at 600 l)."""
+    if x <= knee:
+        return x
+    return knee * (1.0 + math.log(min(x, 1e300) / knee))
+
+
 class _Soft:
     def __init__(self, dm, reference, goals: Goals, omega):
         self.goals = goals
@@ -260,10 +270,12 @@ class _Soft:
         P = scipy.linalg.expm(A * self.eng_h)
         X = np.zeros((N + 2, 1))
         X[self.eng_iD, 0] = 1.0
-        while X.shape[1] <= self.eng_steps:
-            X = np.hstack([X, P @ X])
-            P = P @ P
-        return float(np.max(np.abs(X[-1, :self.eng_steps + 1])))
+        with np.errstate(over='ignore', invalid='ignore'):     # a growing response: inf below
+            while X.shape[1] <= self.eng_steps:
+                X = np.hstack([X, P @ X])
+                P = P @ P
+        r = float(np.max(np.abs(X[-1, :self.eng_steps + 1])))
+        return r if math.isfinite(r) else math.inf
 
     def _slope(self, L, wx):
         """d log|L| / d log omega at wx, interpolated (continuous in the parameters)."""
@@ -305,7 +317,7 @@ class _Soft:
         out['rolloff'] = float(np.mean(np.maximum(0.0, np.log(mag / bound)) ** 2))
         # hexapod stroke of the engage response
         out['stroke_ratio'] = self.stroke_ratio(p)
-        out['stroke'] = max(0.0, out['stroke_ratio'] / g.stroke_per_amplitude - 1.0) ** 2
+        out['stroke'] = _tamed(max(0.0, out['stroke_ratio'] / g.stroke_per_amplitude - 1.0)) ** 2
         # impulse response match
         if self.ref is not None:
             h = structure_impulse(p, self.t)

@@ -162,6 +162,20 @@ def test_stroke_of_the_engage_response_against_a_time_simulation():
         assert soft.stroke_ratio(np.array(p)) == pytest.approx(m.stroke, rel=5e-3)
 
 
+def test_a_growing_engage_response_gives_a_finite_stroke_penalty_that_still_ranks():
+    # positive rate feedback: the engage response grows to 1e106 .. 1e240 (an optimiser's trial
+    # step); squared, the stroke penalty overflowed and ended the tuning
+    case = load_case('600L')
+    dm = build_design_model(case)
+    soft = fo._Soft(dm, None, fo.Goals(), dm.omega_grid(40, 10))
+    pens = []
+    for V in (0.3, 3.0, 30.0):
+        p = np.array([V, 1000.0, 2.6, 1.8, 9.0, 9.0])
+        assert soft.stroke_ratio(p) > 1e100
+        pens.append(soft.penalties(p, fo.structure_response(p, soft.omega))['stroke'])
+    assert all(np.isfinite(pens)) and pens[0] < pens[1] < pens[2]
+
+
 # --- the higher slosh modes ---------------------------------------------------------------------
 def _mode_tf(m, kf=1.0):
     w = m.omega * np.sqrt(kf)
