@@ -222,7 +222,8 @@ def _initial_K0(file, case, shaping):
     w = case.omega0 * np.array([0.05, 0.5, 1.0, 2.0, 10.0])
     want = np.array([complex(ct.evalfr(K, 1j * x)) for x in w])
     got = np.array([complex(ct.evalfr(K0, 1j * x) * ct.evalfr(F, 1j * x)) for x in w])
-    if K0.nstates and np.max(np.linalg.eigvals(K0.A).real) >= 0 or \
+    # a pole of F^-1 that K did not cancel stays at s = 0 (to rounding): refuse it
+    if K0.nstates and np.max(np.linalg.eigvals(K0.A).real) >= -1e-6 * case.omega0 or \
             not np.allclose(got, want, rtol=1e-3, atol=1e-9 * np.abs(want).max()):
         raise ValueError(f'--initial {file}: its controller does not contain the shaping filter '
                          f'{shaping.as_dict()} (K / F is not a stable K0); give the shaping '

@@ -27,9 +27,6 @@ def run(capsys, *argv):
     (('reproduce', 'first_600L'), 'first_600L: the file records no design command'),
     (('mu', '--case', '600L', '--initial', 'damper_1100L'),
      '--initial damper_1100L: a controller for case 1100L, the design is for 600L'),
-    # fixed_600L has a DC gain: K / (s / (s + w)) keeps a pole at s = 0
-    (('mu', '--case', '600L', '--initial', 'fixed_600L', '--washout', '0.1'),
-     '--initial fixed_600L: its controller does not contain the shaping filter'),
 ])
 def test_bad_input_is_named(capsys, argv, text):
     rc, out, err = run(capsys, *argv)
@@ -96,7 +93,9 @@ def test_sections_keeps_the_controller_and_records_the_full_design_command(capsy
     assert new.engage == {'state_init': 'track', 'ramp_s': 0.1,
                           'split_s': pytest.approx(case.period / 2)}
     cmd = src.provenance['command']
-    assert new.provenance['command'] == (cmd + ' --schedule-stroke 0.03 --engage-ramp 0.1'
+    base = cmd.replace(' --schedule-amplitude 0.05', '')     # fixed_600L's own section option
+    assert base != cmd
+    assert new.provenance['command'] == (base + ' --schedule-stroke 0.03 --engage-ramp 0.1'
                                          ' --engage-split')
     assert new.provenance['sections_from']['command'] == cmd
     # and again from that file: the section options are replaced, not added
@@ -104,10 +103,23 @@ def test_sections_keeps_the_controller_and_records_the_full_design_command(capsy
     rc, text, err = run(capsys, 'sections', str(out), '--schedule-amplitude', '0.035', '-o',
                         str(out2))
     assert rc == 0, err
-    assert controller_file.load(out2).provenance['command'] == cmd + ' --schedule-amplitude 0.035'
+    assert controller_file.load(out2).provenance['command'] == base + ' --schedule-amplitude 0.035'
     assert run(capsys, 'sections', 'fixed_600L', '--engage-split', '-o', str(out2))[0] == 2
     assert run(capsys, 'sections', 'fixed_600L', '--schedule-stroke', '0.03',
                '--schedule-amplitude', '0.03', '-o', str(out2))[0] == 2
+
+
+def test_initial_controller_without_the_shaping_filter_is_refused(capsys, tmp_path):
+    # first_600L with a DC gain added: K / (s / (s + w)) keeps a pole at s = 0
+    import control as ct
+    from slosh_controller import controller_file
+    K = controller_file.load(controller_file.find('first_600L')).sys_c()
+    path = tmp_path / 'dc_600L.json'
+    controller_file.save(controller_file.make_document(
+        'dc_600L', 'first', cli._case('600L'), ct.ss(K.A, K.B, K.C, K.D + 1e-3)), path)
+    rc, out, err = run(capsys, 'mu', '--case', '600L', '--initial', str(path), '--washout', '0.1')
+    assert rc == 2
+    assert f'--initial {path}: its controller does not contain the shaping filter' in err
 
 
 def test_initial_controller_is_split_into_the_shaping_filter_and_the_synthesised_part():
