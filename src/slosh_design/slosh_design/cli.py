@@ -206,29 +206,17 @@ def cmd_mu(args):
 def _initial_K0(file, case, shaping):
     """The synthesised part K0 that makes controller file ``file``'s K with the shaping
     filter F (K = F K0), for D-K's warm start."""
-    import control as ct
     from slosh_controller import controller_file
     cf = controller_file.load(controller_file.find(file))
     if cf.case_name != case.name:
         raise ValueError(f'--initial {file}: a controller for case {cf.case_name}, the design '
                          f'is for {case.name}')
-    K = ct.ss(cf.sys_c())
-    F = shaping.tf(case.omega0)
-    if F is None:
-        return K
-    # the file's zeros at s = 0 are spread by ~1e-6 in its balanced realisation: cancel them
-    # with F's poles up to 1e-4 rad/s, then check that F K0 is the file's K
-    K0 = ct.ss(ct.minreal(ct.tf(K) / F, 1e-4, verbose=False))
-    w = case.omega0 * np.array([0.05, 0.5, 1.0, 2.0, 10.0])
-    want = np.array([complex(ct.evalfr(K, 1j * x)) for x in w])
-    got = np.array([complex(ct.evalfr(K0, 1j * x) * ct.evalfr(F, 1j * x)) for x in w])
-    # a pole of F^-1 that K did not cancel stays at s = 0 (to rounding): refuse it
-    if K0.nstates and np.max(np.linalg.eigvals(K0.A).real) >= -1e-6 * case.omega0 or \
-            not np.allclose(got, want, rtol=1e-3, atol=1e-9 * np.abs(want).max()):
+    try:
+        return shaping.synthesised_part(cf.sys_c(), case.omega0)
+    except ValueError:
         raise ValueError(f'--initial {file}: its controller does not contain the shaping filter '
-                         f'{shaping.as_dict()} (K / F is not a stable K0); give the shaping '
-                         'options it was designed with, or none')
-    return K0
+                         f'{shaping.as_dict()}; give the shaping options it was designed with, '
+                         'or none') from None
 
 
 def _add_washout_options(q, where):

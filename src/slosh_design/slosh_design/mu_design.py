@@ -67,6 +67,26 @@ class Shaping:
             F = N if F is None else F * N
         return F
 
+    def synthesised_part(self, K, omega0: float) -> ct.StateSpace:
+        """``K0`` with ``K = F K0`` for a controller ``K`` that contains this filter (D-K's warm
+        start from a shipped file); ValueError if ``K / F`` is not a stable K0."""
+        K = ct.ss(K)
+        F = self.tf(omega0)
+        if F is None:
+            return K
+        # a file's zeros at s = 0 are spread by ~1e-6 in its balanced realisation: cancel them
+        # with F's poles up to 1e-4 rad/s, then check that F K0 is K
+        K0 = ct.ss(ct.minreal(ct.tf(K) / F, 1e-4, verbose=False))
+        w = omega0 * np.array([0.05, 0.5, 1.0, 2.0, 10.0])
+        want = np.array([complex(ct.evalfr(K, 1j * x)) for x in w])
+        got = np.array([complex(ct.evalfr(K0, 1j * x) * ct.evalfr(F, 1j * x)) for x in w])
+        # a pole of F^-1 that K did not cancel stays at s = 0 (to rounding): refuse it
+        if K0.nstates and np.max(np.linalg.eigvals(K0.A).real) >= -1e-6 * omega0 or \
+                not np.allclose(got, want, rtol=1e-3, atol=1e-9 * np.abs(want).max()):
+            raise ValueError(f'K does not contain the shaping filter {self.as_dict()} '
+                             '(K / F is not a stable K0)')
+        return K0
+
     def as_dict(self) -> dict:
         return {'washout': self.washout, 'washout_order': self.washout_order, 'lead': self.lead,
                 'lead_ratio': self.lead_ratio,
