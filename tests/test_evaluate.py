@@ -17,3 +17,35 @@ def test_a_late_start_within_the_lockstep_window_leaves_the_run_valid():
     assert not valid and reasons == ['late_start=0.040s']
     valid, reasons = evaluate.validity({}, _run(0.010), {})
     assert not valid and reasons == ['late_start=0.010s']
+
+
+def _amplitudes(x_coupled):
+    import numpy as np
+    return {'truth_slosh_amplitude': np.array([0.10, 0.05]),
+            'truth_slosh_amplitude_x_coupled': np.array(x_coupled, dtype=float)}
+
+
+def test_the_amplitude_metric_picks_its_series_and_names_what_a_recording_lacks():
+    """x_coupled (verify's default) follows the modes with a horizontal force; energy every
+    mode; a recording made before /sim/truth had the field says so instead of giving nan."""
+    import math
+    import pytest
+    s = _amplitudes([0.09, 0.03])
+    assert evaluate.amplitude(s, 'x_coupled').tolist() == [0.09, 0.03]
+    assert evaluate.amplitude(s, 'energy').tolist() == [0.10, 0.05]
+    with pytest.raises(RuntimeError, match='no slosh_amplitude_x_coupled.*energy metric'):
+        evaluate.amplitude(_amplitudes([math.nan, math.nan]), 'x_coupled')
+    with pytest.raises(ValueError, match="'x_coupled' or 'energy', got 'first_mode'"):
+        evaluate.amplitude(s, 'first_mode')
+
+
+def test_the_result_line_names_the_metric_where_the_two_amplitudes_differ():
+    import bench
+    m = {'cycles_to_10pct': 1.4, 'max_stroke_m': 0.02, 'peak_accel_mps2': 0.7,
+         'open_loop_period_s': 1.47, 'clock': 'sim', 'sim_speed': 1.0, 'wall_s': 50.0,
+         'amplitude_metric': 'x_coupled', 'cycles_to_10pct_energy': 1.4}
+    assert 'metric=' not in bench.result_line(m, True, [])
+    m['cycles_to_10pct_energy'] = 2.1
+    assert 'metric=x_coupled cycles_to_10pct_energy=2.100' in bench.result_line(m, True, [])
+    m.update(amplitude_metric='energy', cycles_to_10pct_energy=1.4)
+    assert 'metric=energy' in bench.result_line(m, True, [])

@@ -107,3 +107,10 @@ def test_no_setpoint_left_its_limits_in_simulated_time(sim_run):
 def test_no_setpoint_left_its_limits_in_real_time(wall_run):
     # whatever the host does to the real-time loop, the limits are the bridge's
     _safe(wall_run)
+
+
+def test_sim_truth_carries_the_x_coupled_amplitude_that_the_figure_follows(sim_run):
+    """The figure follows /sim/truth's x-coupled amplitude (verify's metric); the default fluid
+    has no mode without a horizontal force, so every-mode energy gives the same figure."""
+    assert sim_run['amplitude_metric'] == 'x_coupled'
+    assert sim_run['cycles_to_10pct_energy'] == sim_run['cycles_to_10pct']

@@ -14,6 +14,7 @@
 """
 import argparse
 import json
+import math
 import os
 from pathlib import Path
 import subprocess
@@ -45,7 +46,7 @@ def cmd_demo(args):
                                rate=args.rate, clock=args.clock, extra_overrides=extra,
                                composed=args.compose)
     s = evaluate.series(evaluate.read_run(mcap_path))
-    m = evaluate.metrics(s, bridge_limits())
+    m = evaluate.metrics(s, bridge_limits(), metric=args.metric)
     rig = rig_summary(run_dir)
     valid, reasons = evaluate.validity(m, s, rig)
     m.update(case=args.case, scenario=args.scenario, controller=args.controller, seed=args.seed,
@@ -101,7 +102,6 @@ def cmd_demo(args):
 
 def _figure(value, fmt, missing):
     """A RESULT figure: formatted, or a word that says why there is none (never a bare nan)."""
-    import math
     if isinstance(value, (int, float)) and math.isfinite(value):
         return format(value, fmt)
     return missing
@@ -113,6 +113,12 @@ def result_line(m, valid, reasons):
             f'peak_accel_mps2={_figure(m["peak_accel_mps2"], ".3f", "none")} '
             f'open_loop_period_s={_figure(m["open_loop_period_s"], ".4f", "not_measured")} '
             f'valid={"true" if valid else "false"}')
+    if m.get('amplitude_metric') == 'energy' or (
+            math.isfinite(m.get('cycles_to_10pct_energy', math.nan))
+            and abs(m['cycles_to_10pct_energy'] - m['cycles_to_10pct']) > 5e-4):
+        # on a fluid with modes that move no liquid along x the two amplitudes differ: say which
+        line += (f' metric={m["amplitude_metric"]} cycles_to_10pct_energy='
+                 f'{_figure(m["cycles_to_10pct_energy"], ".3f", "not_reached")}')
     if not valid:
         line += f' reason={";".join(reasons)}'
     if m.get('clock') == 'sim':
@@ -290,6 +296,10 @@ def main(argv=None):
     q.add_argument('--clock', default='sim', choices=CLOCKS,
                    help='sim (default): simulated time, the rig in lockstep with the graph, the '
                         'same figures on any host; wall: real time (the rehearsal for the rig)')
+    q.add_argument('--metric', default='x_coupled', choices=('x_coupled', 'energy'),
+                   help="slosh amplitude of cycles_to_10pct: 'x_coupled' (default, as "
+                        "'./bench design verify': the modes with a horizontal force) or "
+                        "'energy' (every mode); they differ only on the multimodal fluid")
     q.set_defaults(func=cmd_demo)
 
     q = sub.add_parser('up', help='start the graph in simulation and leave it running')

@@ -12,7 +12,9 @@ from benchlib.runs import bridge_limits
 
 def figures(run_dir):
     s = evaluate.series(evaluate.read_run(Path(run_dir) / 'recording.mcap'))
-    m = evaluate.metrics(s, bridge_limits())
+    # a recording from before the x-coupled amplitude existed is judged by the energy one
+    have_x = np.isfinite(s['truth_slosh_amplitude_x_coupled']).all()
+    m = evaluate.metrics(s, bridge_limits(), metric='x_coupled' if have_x else 'energy')
     ev = {phase: t for t, phase, _ in s['events']}
     keep = (s['truth_t'] >= ev['excitation']) & (s['truth_t'] <= ev.get('done', math.inf))
     columns = [s['truth_t'][keep]]
@@ -43,7 +45,7 @@ def main(a, b):
                 differ.append(f'{k}: {va!r} vs {vb!r}')
         elif va != vb:
             differ.append(f'{k}: {va!r} vs {vb!r}')
-    same_truth = ta.shape == tb.shape and np.array_equal(ta, tb)
+    same_truth = ta.shape == tb.shape and np.array_equal(ta, tb, equal_nan=True)
     print(f'metrics: {len(ma)} figures, largest difference {worst:.3g}'
           + (f'; differ: {differ}' if differ else ''))
     print(f'/sim/truth: {ta.shape[0]} vs {tb.shape[0]} samples from the excitation start, '

@@ -35,6 +35,9 @@ def series(run):
     for f in ('slosh_amplitude', 'slosh_displacement', 'hexapod_position', 'hexapod_acceleration',
               'energy', 'wave_angle', 'force_x'):
         s['truth_' + f] = np.array([getattr(m, f) for m in truth])
+    # a recording made before the message had the field decodes without it (its own schema)
+    s['truth_slosh_amplitude_x_coupled'] = np.array(
+        [getattr(m, 'slosh_amplitude_x_coupled', math.nan) for m in truth])
     s['limit_violations'] = int(truth[-1].limit_violations) if truth else -1
     s['setpoints_received'] = int(truth[-1].setpoints_received) if truth else 0
     s['truth_setpoints_received'] = np.array([m.setpoints_received for m in truth], dtype=float)
@@ -196,8 +199,26 @@ def until(s, t_end):
     return out
 
 
-def metrics(s, limits=None):
-    """The run's figures. limits: dict stroke/velocity/acceleration of the bridge, for checks."""
+def amplitude(s, metric):
+    """The slosh amplitude series cycles_to_10pct follows (``slosh_model.metrics
+    .AMPLITUDE_METRICS``, the same names as ``design verify --metric``): ``'x_coupled'``, the
+    modes with a horizontal force (what verify judges by default), or ``'energy'``, every mode.
+    The two differ only on a fluid with other modes (multimodal)."""
+    if metric == 'energy':
+        return s['truth_slosh_amplitude']
+    if metric == 'x_coupled':
+        amp = s['truth_slosh_amplitude_x_coupled']
+        if amp.size and not np.isfinite(amp).all():
+            raise RuntimeError('the recording\'s /sim/truth has no slosh_amplitude_x_coupled '
+                               '(recorded before the field existed): evaluate it with the '
+                               'energy metric')
+        return amp
+    raise ValueError(f"amplitude metric must be 'x_coupled' or 'energy', got {metric!r}")
+
+
+def metrics(s, limits=None, metric='x_coupled'):
+    """The run's figures. limits: dict stroke/velocity/acceleration of the bridge, for checks;
+    metric: the amplitude of the slosh figures (:func:`amplitude`)."""
     ev = {phase: (t, d) for t, phase, d in s['events']}
     if 'failed' in ev:
         raise RuntimeError(f'the experiment failed: {ev["failed"][1].get("reason")}')
@@ -206,7 +227,7 @@ def metrics(s, limits=None):
             raise RuntimeError(f'the recording has no {needed!r} event: the run did not get there')
     if 'done' in ev:
         s = until(s, ev['done'][0])
-    t, amp, disp = s['truth_t'], s['truth_slosh_amplitude'], s['truth_slosh_displacement']
+    t, amp, disp = s['truth_t'], amplitude(s, metric), s['truth_slosh_displacement']
     t_free = ev['free_motion'][0]
     t_engage = float(ev['control'][1].get('engaged_since') or ev['control'][0])
     free = (t >= t_free + 0.5) & (t <= t_engage)
@@ -228,6 +249,10 @@ def metrics(s, limits=None):
         'slosh_amplitude_at_engage_m': a_engage,
         'free_motion_decay': 1.0 - a_engage / a_free_start if a_free_start > 0 else float('nan'),
         'cycles_to_10pct': settling.time / period,
+        'amplitude_metric': metric,
+        # every mode's energy (the figure of runs before the metric was chosen)
+        'cycles_to_10pct_energy': (settling_time(t, s['truth_slosh_amplitude'], t_engage).time
+                                   / period),
         'time_to_10pct_s': settling.time,
         'settled_to_10pct': settling.settled,
         'residual_amplitude_m': float(amp[control][-1]) if control.any() else float('nan'),
@@ -272,6 +297,9 @@ def plot(s, path, title=''):
                label='slosh displacement')
     ax[2].plot(s['truth_t'] - t0, s['truth_slosh_amplitude'] * 1e3, lw=1.2,
                label='amplitude (energy)')
+    ax_c = s['truth_slosh_amplitude_x_coupled']
+    if np.isfinite(ax_c).all() and np.any(np.abs(ax_c - s['truth_slosh_amplitude']) > 1e-6):
+        ax[2].plot(s['truth_t'] - t0, ax_c * 1e3, lw=1.2, label='amplitude (x-coupled modes)')
     ax[2].set_ylabel('slosh [mm]')
     ax[3].step(s['status_t'] - t0, s['status_state'], where='post')
     ax[3].set_yticks([0, 1, 2], ['off', 'armed', 'on'])

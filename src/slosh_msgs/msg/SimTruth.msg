@@ -4,6 +4,8 @@ string fluid_model             # linear, pendulum, two_mode, ...
 float64 slosh_displacement     # m, first-mode slosh mass relative to the tank (Delta)
 float64 slosh_velocity         # m/s, d/dt Delta
 float64 slosh_amplitude        # m, energy-equivalent first-mode amplitude sqrt(2 E / k)
+float64 slosh_amplitude_x_coupled  # m, the same of the modes with a horizontal force alone
+                                  # (= slosh_amplitude unless the fluid has other modes)
 float64 wave_angle             # rad, free-surface slope angle at the wall (first mode)
 float64 energy                 # J, slosh energy (kinetic + potential) in the tank frame
 float64 hexapod_position       # m, true platform position

@@ -200,11 +200,7 @@ class _MultimodalVec:
         self.k_ref = np.array([p.k for p in plants], dtype=float)
         self.nm = nm
         # the modes of the partial amplitude: the first, or every mode with a horizontal force
-        # (the (1, n) family; the others move no liquid along x, lam = 0 by symmetry)
-        if metric == 'first_mode':
-            self.part = np.eye(nm)[0]
-        else:
-            self.part = (np.abs(ref.lam) > 1e-9 * abs(ref.lam[0])).astype(float)
+        self.part = np.eye(nm)[0] if metric == 'first_mode' else ref.x_coupled
         self.dt = dt
         self.started = np.zeros(n, dtype=bool)
         self.ar = np.empty((n, nm))
@@ -256,7 +252,10 @@ def multimodal_coefficients(M, Qn, nm, tol=1e-12):
 class _PerPlant:
     """Fallback: one scalar fluid model per run, stepped in a loop."""
 
-    def __init__(self, name, plants, amp, dt):
+    def __init__(self, name, plants, amp, dt, metric):
+        if metric == 'first_mode':
+            raise ValueError(f"fluid {name}: the batch has no first-mode amplitude of it (its "
+                             f"truth gives the energy and the x-coupled ones)")
         self.models = [make_fluid_model(name, p) for p in plants]
         for m, a in zip(self.models, amp):
             m.reset(displacement=float(a), velocity=0.0)
@@ -269,7 +268,9 @@ class _PerPlant:
             for k in range(acc.shape[0]):
                 m.step(self.dt, float(acc[k, i]))
                 out[:3, k, i] = m.force()
-                out[3:, k, i] = m.truth().amplitude    # no per-mode split in the interface
+                truth = m.truth()
+                out[3, k, i] = truth.amplitude
+                out[4, k, i] = truth.amplitude_x_coupled
 
 
 def _make_fluid(name, plants, dt, amp, metric):
@@ -284,7 +285,7 @@ def _make_fluid(name, plants, dt, amp, metric):
         return _PendulumVec(plants, amp, dt)
     if name == 'multimodal' and all(p.tank.kind == 'cylinder' for p in plants):
         return _MultimodalVec(plants, amp, dt, metric)
-    return _PerPlant(name, plants, amp, dt)
+    return _PerPlant(name, plants, amp, dt, metric)
 
 
 # --- bridge -----------------------------------------------------------------------------------

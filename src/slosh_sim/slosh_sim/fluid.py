@@ -72,6 +72,9 @@ class FluidTruth:           # a snapshot (not frozen: built at 1 kHz, a frozen o
     amplitude: float        # m, energy-equivalent first-mode amplitude sqrt(2 E / k1)
     wave_angle: float       # rad, first-mode mean free-surface slope centre -> wall
     energy: float           # J, slosh energy in the tank frame (kinetic relative + potential)
+    # m, the same of the modes with a horizontal force alone (the ones the platform's x motion
+    # drives and the load cells see); = amplitude for a model that has no other modes
+    amplitude_x_coupled: float
 
 
 class FluidModelError(ValueError):
@@ -217,11 +220,11 @@ class LinearModes:
     def truth(self):
         energy = self.energy()
         d1, v1 = self.state[0], self.state[1]
+        amplitude = math.sqrt(2.0 * energy / self.case.k)
         return FluidTruth(
-            displacement=d1, velocity=v1,
-            amplitude=math.sqrt(2.0 * energy / self.case.k),
+            displacement=d1, velocity=v1, amplitude=amplitude,
             wave_angle=math.atan(self._eta_per_delta * d1 / self._half_width),
-            energy=energy)
+            energy=energy, amplitude_x_coupled=amplitude)   # Dodge's modes: all (1, n)
 
 
 # --- nonlinear pendulum -----------------------------------------------------------------------
@@ -308,11 +311,12 @@ class Pendulum:
     def truth(self):
         energy = self.energy()
         d = self.length * math.sin(self.theta)
+        amplitude = math.sqrt(2.0 * energy / self.case.k)
         return FluidTruth(
             displacement=d, velocity=self.length * math.cos(self.theta) * self.omega,
-            amplitude=math.sqrt(2.0 * energy / self.case.k),
+            amplitude=amplitude,
             wave_angle=math.atan(self._eta_per_delta * d / self._half_width),
-            energy=energy)
+            energy=energy, amplitude_x_coupled=amplitude)
 
 
 def _rk4(theta_ddot, theta, omega, acc, h):

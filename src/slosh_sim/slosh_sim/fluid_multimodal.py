@@ -101,6 +101,9 @@ class _Multimodal:
         self._damp = 2.0 * zeta * math.sqrt(omega[0]) * np.sqrt(omega)
         # first-mode equivalent mechanical model (exact linear theory)
         self._lam1 = float(self.lam[0])
+        # the modes with a horizontal force (the (1, n) family); the others move no liquid
+        # along x, lambda = 0 by symmetry (round-off of the quadrature aside)
+        self.x_coupled = (np.abs(self.lam) > 1e-9 * abs(self.lam[0])).astype(float)
         self.m1 = float(self.lam[0] ** 2 * self._kt[0] / (self.rho * self.nrm[0]))
         self.omega1 = float(omega[0])
         self.k1 = self.m1 * self.omega1 ** 2
@@ -340,15 +343,26 @@ class _Multimodal:
         beta = self.y[:self._nm]
         return 0.5 * float(self.y[self._nm:] @ self._cache[4] + self._gN @ (beta * beta))
 
+    def mode_energies(self):
+        """The energy split over the modes (J), summing to :meth:`energy`: mode i's potential
+        and its row of the kinetic term, R_i (A R)_i (the kinetic coupling's cross terms go half
+        to each row, as the symmetric A splits them)."""
+        nm = self._nm
+        beta = self.y[:nm]
+        return 0.5 * (self.y[nm:] * self._cache[4] + self._gN * beta * beta)
+
     def truth(self):
         bdot = self._cache[2][:self._nm]   # beta' does not depend on the acceleration
-        energy = self.energy()
+        parts = self.mode_energies()
+        energy = float(np.sum(parts))
         beta1 = float(self.y[0])
         lam1 = self._lam1
         return FluidTruth(displacement=lam1 * beta1 / self.m1,
                           velocity=lam1 * float(bdot[0]) / self.m1,
                           amplitude=math.sqrt(max(2.0 * energy / self.k_ref, 0.0)),
-                          wave_angle=math.atan(beta1 / self._half_width), energy=energy)
+                          wave_angle=math.atan(beta1 / self._half_width), energy=energy,
+                          amplitude_x_coupled=math.sqrt(max(
+                              2.0 * float(self.x_coupled @ parts) / self.k_ref, 0.0)))
 
     @property
     def state(self):

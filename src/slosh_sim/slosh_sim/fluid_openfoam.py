@@ -821,10 +821,11 @@ class OpenFOAMFluid:
         d, v = self.displacement_velocity()
         case = self.case
         energy = 0.5 * case.k * d * d + 0.5 * case.m_s * v * v
-        return FluidTruth(displacement=d, velocity=v,
-                          amplitude=math.sqrt(2.0 * energy / case.k),
+        amplitude = math.sqrt(2.0 * energy / case.k)
+        # from the liquid's first moment: every mode of a slice moves liquid along x
+        return FluidTruth(displacement=d, velocity=v, amplitude=amplitude,
                           wave_angle=math.atan(self._eta_per_delta * d / self._half_width),
-                          energy=energy)
+                          energy=energy, amplitude_x_coupled=amplitude)
 
     # ---- more of the CFD
     def wall_elevation(self):

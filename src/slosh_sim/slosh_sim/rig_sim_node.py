@@ -275,6 +275,7 @@ class RigSim(Node):
         msg.slosh_displacement = float(f.displacement)
         msg.slosh_velocity = float(f.velocity)
         msg.slosh_amplitude = float(f.amplitude)
+        msg.slosh_amplitude_x_coupled = float(f.amplitude_x_coupled)
         msg.wave_angle = float(f.wave_angle)
         msg.energy = float(f.energy)
         msg.hexapod_position = float(s.position)

@@ -267,3 +267,15 @@ def test_quasi_static_tilt_moment(case, name):
             == pytest.approx(case.m_s * math.hypot(G, a), rel=1e-6)
     h, r = case.fill_height, case.tank.radius
     assert my == pytest.approx(-case.m_liquid * a * (h / 2 + r ** 2 / (4 * h)), rel=0.02)
+
+
+@pytest.mark.parametrize('name', ['linear', 'pendulum', 'two_mode'])
+def test_every_mode_of_the_mechanical_models_has_a_horizontal_force(case, name):
+    """Dodge's modes and the pendulum are all (1, n) lateral modes: the x-coupled amplitude of
+    their truth is the energy amplitude sqrt(2 E / k1), through a driven run."""
+    model = make_fluid_model(name, case)
+    run(model, 3.0, acceleration=lambda t: 0.3 * math.sin(case.omega0 * t))
+    truth = model.truth()
+    assert truth.amplitude > 0.01
+    assert truth.amplitude_x_coupled == truth.amplitude
+    assert truth.amplitude == pytest.approx(math.sqrt(2 * truth.energy / case.k), rel=1e-12)

@@ -344,3 +344,52 @@ def test_damping_takes_energy_at_the_first_mode_rate():
     run(model, lambda t: 0.0, seconds)
     expected = math.exp(-2 * 0.01 * model.omega1 * seconds)
     assert model.energy() / e0 == pytest.approx(expected, rel=0.02)
+
+
+def test_x_coupled_amplitude_is_the_m1_family_and_the_rest_fills_quadratically():
+    """The modes with lambda = rho int x f dA != 0 are the cos-type m = 1 family (int cos(m
+    theta) cos(theta) d theta = 0 for m != 1, int sin(theta) cos(theta) d theta = 0); x motion
+    drives only them at first order (the model in 3-D: the y-modes stay out too), the other
+    modes fill through the quadratic coupling, so at twice the excitation their share of the
+    amplitude doubles. The mode energies add up to the model's energy."""
+    case = load_case('600L')
+    model = MultimodalCylinder(case, zeta=0.0, planar=False)
+    assert model.x_coupled.tolist() == [1.0 if (md.m, md.kind) == (1, 'c') else 0.0
+                                        for md in model.modes]
+    assert 0 < model.x_coupled.sum() < len(model.modes)
+    model.reset(displacement=0.03)              # the (1, 1) mode alone: nothing left out
+    truth = model.truth()
+    assert truth.amplitude_x_coupled == truth.amplitude
+    shares = []
+    w1 = model.omega1
+    for accel in (0.02, 0.04):
+        model.reset()
+        run(model, lambda t, a=accel: a * math.sin(w1 * t), 4 * case.period)
+        truth = model.truth()
+        assert float(np.sum(model.mode_energies())) == pytest.approx(truth.energy, rel=1e-12)
+        assert 0 < truth.amplitude_x_coupled < truth.amplitude
+        shares.append(math.sqrt(truth.amplitude ** 2 - truth.amplitude_x_coupled ** 2)
+                      / truth.amplitude)
+    assert 0 < shares[0] < 0.1
+    assert shares[1] / shares[0] == pytest.approx(2.0, rel=0.05)
+
+
+def test_the_vector_batch_counts_the_same_x_coupled_amplitude_as_the_scalar_model():
+    """The graph's /sim/truth (scalar model) and verify (vector batch kernel) judge by the same
+    amplitude: the two implementations agree step for step in free slosh."""
+    from slosh_sim.batch_vector import _MultimodalVec
+    case = load_case('600L')
+    dt, steps = 1e-3, 3000
+    scalar = make_fluid_model('multimodal', case)
+    scalar.reset(displacement=0.08, velocity=0.0)
+    vec = _MultimodalVec([case], np.array([0.08]), dt, 'x_coupled')
+    out = np.zeros((5, steps, 1))
+    vec.block(np.zeros((steps, 1)), np.ones(1, dtype=bool), np.arange(1), out)
+    ref = []
+    for _ in range(steps):
+        scalar.step(dt, 0.0)
+        ref.append((scalar.truth().amplitude, scalar.truth().amplitude_x_coupled))
+    ref = np.array(ref)
+    assert out[3, :, 0] == pytest.approx(ref[:, 0], rel=1e-8)
+    assert out[4, :, 0] == pytest.approx(ref[:, 1], rel=1e-8)
+    assert ref[-1, 1] < ref[-1, 0]
