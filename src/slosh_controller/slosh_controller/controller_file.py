@@ -217,6 +217,19 @@ def make_document(name, structure, case_name, sys_c, design=None, provenance=Non
     return doc
 
 
+def cold_start_realisation(sys_c):
+    """The realisation a cold-started file should hold (``engage.state_init: zero``): balanced,
+    the same transfer function. The cold start sets the minimum-norm state with a zero output
+    (``linear_controller``), and which state that is depends on the realisation: in a series
+    form it puts energy into the slow washout poles, and the platform comes back late (verify,
+    fixed_600L: 4.1 mm from the centre 8 s after engage in series form, 1.4 mm balanced;
+    damper_600L: 25-45 mm of drift against 14-17 mm). A tracking start does not depend on it.
+    Needs a stable, minimal ``sys_c`` (python-control StateSpace), as every file's is."""
+    import control
+    ss = control.ss(sys_c)
+    return control.balred(ss, ss.nstates)
+
+
 def tustin(a, b, c, d, dt):
     """Tustin (bilinear) discretisation with scipy, as a Discretisation."""
     a, b, c, d = (np.asarray(m, dtype=float) for m in (a, b, c, d))

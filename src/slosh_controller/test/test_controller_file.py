@@ -238,3 +238,21 @@ def test_the_candidate_mu_and_fixed_controllers_have_no_dc_gain():
         dc = cf.d - cf.c @ np.linalg.solve(cf.a, cf.b)
         peak = cf.discrete(0.005).peak_gain()
         assert abs(float(dc[0, 0])) < 1e-9 * peak
+
+
+def test_cold_start_realisation_is_balanced_and_keeps_the_transfer_function():
+    """Balanced (Moore): the controllability and observability Gramians, from their Lyapunov
+    equations, are equal and diagonal; the frequency response is the series form's."""
+    from scipy.linalg import solve_continuous_lyapunov
+    w0 = 4.3
+    series = control.ss(control.tf([1, 0], [1, 0.1 * w0])) ** 2 * control.ss(
+        control.tf([2e-4, 0], [0.05, 1])) * control.ss(control.tf([1, 3, 20], [1, 4, 30]))
+    bal = cfm.cold_start_realisation(series)
+    assert bal.nstates == series.nstates
+    wc = solve_continuous_lyapunov(bal.A, -bal.B @ bal.B.T)
+    wo = solve_continuous_lyapunov(bal.A.T, -bal.C.T @ bal.C)
+    scale = np.max(np.abs(wc))
+    assert np.allclose(wc, wo, atol=1e-8 * scale)
+    assert np.allclose(wc, np.diag(np.diag(wc)), atol=1e-8 * scale)
+    w = np.logspace(-2, 3, 50)
+    assert np.allclose(bal(1j * w), series(1j * w), rtol=1e-7, atol=0)

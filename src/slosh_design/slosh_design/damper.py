@@ -39,6 +39,8 @@ import control as ct
 import numpy as np
 import scipy.optimize
 
+from slosh_controller import controller_file
+
 from .analysis import higher_mode_band
 from .lft_model import build_design_model
 from .verify import slosh_pole
@@ -240,12 +242,9 @@ def tune(case, goals=DamperGoals(), starts=None, say=lambda *_: None) -> DamperD
         if best is None or r.fun < best.fun:
             best = r
     params = parameters(best.x)
-    # the file holds a balanced realisation: the controller's cold start sets the minimum-norm
-    # state that gives a zero output, and that state depends on the realisation; in the
-    # sections' series form it excites the slow poles (verify at k -20 %, m_r -15 %: platform
-    # drifts of 25-45 mm after engage), balanced it does not (14-17 mm, the same damping)
-    K = controller(case, params)
-    K = ct.balred(K, K.nstates)
+    # the sections' series form would excite the slow poles on a cold start (verify at
+    # k -20 %, m_r -15 %: platform drifts of 25-45 mm after engage against 14-17 mm)
+    K = controller_file.cold_start_realisation(controller(case, params))
     return DamperDesign(
         params=params, K=K, worst_damping=worst_slosh_damping(plant_set.first, K),
         worst_other_damping=worst_other_damping(plant_set.first, K, 0.5 * plant_set.omega0),

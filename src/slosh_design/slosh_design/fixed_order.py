@@ -54,6 +54,7 @@ import numpy as np
 import scipy.linalg
 import scipy.optimize
 import scipy.signal
+from slosh_controller import controller_file
 
 from . import mu_bounds, mu_synthesis
 from . import worstcase as wc
@@ -731,7 +732,8 @@ def design_fixed(case, reference=None, weights=PAPER_LIKE, goals: Goals = Goals(
     say(f'fixed {case.name}: {_fmt(d.params_dict())}; worst-case requirement (exact, ab13dd) '
         f'{worst_exact:.4f}; mixed mu {rp:.4f}, robust stability mu {rs:.4f}; '
         f'{d.seconds:.1f} s')
-    d.K_shaped = K if shaping is None else d_shaped
+    # what the file holds: the files start cold, and the series form comes back late
+    d.K_shaped = controller_file.cold_start_realisation(K if shaping is None else d_shaped)
     return d
 
 
