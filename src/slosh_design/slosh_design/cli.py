@@ -31,6 +31,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -52,8 +54,6 @@ def _build_provenance():
     provenance has those and the commit): the other numerical packages, whether the checkout
     had uncommitted changes, and the BLAS threads."""
     import importlib.metadata
-    import os
-    import subprocess
     out = {'versions_numerical': {}}
     for pkg in ('slycot', 'cvxpy', 'clarabel'):
         try:
@@ -68,8 +68,25 @@ def _build_provenance():
             out['git_dirty'] = bool(st.stdout.strip())
     except (OSError, subprocess.SubprocessError):
         pass
-    out['blas_threads'] = os.environ.get('OPENBLAS_NUM_THREADS', '')
+    out['blas_threads'] = str(blas_threads())
     return out
+
+
+# OpenBLAS (numpy's and scipy's) reads these, in this order; unset, it uses every CPU it may
+BLAS_THREAD_VARIABLES = ('OPENBLAS_NUM_THREADS', 'GOTO_NUM_THREADS', 'OMP_NUM_THREADS')
+
+
+def blas_threads(environ=None):
+    """The threads OpenBLAS runs with in a process started with ``environ`` (default: this
+    one's). A design's result depends on it: the threads split the sums of a matrix product, and
+    an optimiser that starts from a rounding-level difference can end elsewhere (fixed_1100L:
+    mu 1.0471 with 2 threads, 1.0521 with 1)."""
+    environ = os.environ if environ is None else environ
+    for name in BLAS_THREAD_VARIABLES:
+        value = environ.get(name, '').strip()
+        if value.isdigit() and int(value) > 0:
+            return int(value)
+    return len(os.sched_getaffinity(0))
 
 
 def _schedule(case, amplitude, stroke=0.0, omega_ratio=None):
@@ -743,9 +760,25 @@ def cmd_reproduce(args):
     print(f'{cf.name}: recorded command "{command}" at commit {prov.get("git_commit", "?")}'
           f'{" (uncommitted changes)" if prov.get("git_dirty") else ""}; recorded {figure} '
           f'{recorded:.4f}, order {cf.order}')
+    threads_recorded = str(prov.get('blas_threads', '')).strip()
+    threads = int(threads_recorded) if threads_recorded.isdigit() else None
+    if threads is None:
+        print(f'  the file does not say how many BLAS threads made it; this run uses '
+              f'{blas_threads()}, as this process')
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / f'{cf.name}.json'
-        code = main(argv[1:] + ['-o', str(out), '--name', cf.name])
+        rerun = argv[1:] + ['-o', str(out), '--name', cf.name]
+        if threads is None or threads == blas_threads():
+            code = main(rerun)
+        else:
+            # OpenBLAS takes its thread count at start-up: a process of its own
+            print(f'  re-run in a process with {threads} BLAS threads, as recorded (this one '
+                  f'has {blas_threads()})', flush=True)
+            env = {**os.environ, 'PYTHONPATH': os.pathsep.join(p for p in sys.path if p)}
+            env.update({name: str(threads) for name in BLAS_THREAD_VARIABLES})
+            code = subprocess.run([sys.executable, '-c', 'import sys; from slosh_design.cli '
+                                   'import main; sys.exit(main(sys.argv[1:]))', *rerun],
+                                  env=env).returncode
         if code:
             raise RuntimeError(f'{cf.name}: the recorded command failed (exit {code})')
         new = controller_file.load(out)
@@ -755,7 +788,9 @@ def cmd_reproduce(args):
     print(f'RESULT reproduce={cf.name} ok={ok} {label}_recorded={float(recorded):.4f} '
           f'{label}_now={now:.4f} order_recorded={cf.order} order_now={new.order} '
           f'commit_recorded={prov.get("git_commit", "?")} '
-          f'commit_now={new.provenance.get("git_commit", "?")}')
+          f'commit_now={new.provenance.get("git_commit", "?")} '
+          f'blas_threads_recorded={threads_recorded or "unknown"} '
+          f'blas_threads_now={new.provenance.get("blas_threads", "?")}')
     return 0 if ok else 1
 
 

@@ -73,6 +73,35 @@ def test_reproduce_reruns_the_recorded_command(capsys, tmp_path):
     assert m.group(3) == m.group(4)
 
 
+def test_blas_threads_follow_openblas_precedence():
+    """OpenBLAS reads OPENBLAS_NUM_THREADS, then GOTO_NUM_THREADS, then OMP_NUM_THREADS; a
+    variable that is not a positive integer is skipped; none set: every CPU of the process."""
+    import os
+    assert cli.blas_threads({'OMP_NUM_THREADS': '3', 'OPENBLAS_NUM_THREADS': '1'}) == 1
+    assert cli.blas_threads({'OMP_NUM_THREADS': '3', 'GOTO_NUM_THREADS': '2'}) == 2
+    assert cli.blas_threads({'OMP_NUM_THREADS': '3', 'OPENBLAS_NUM_THREADS': ''}) == 3
+    assert cli.blas_threads({'OPENBLAS_NUM_THREADS': '0'}) == len(os.sched_getaffinity(0))
+    assert cli.blas_threads({}) == len(os.sched_getaffinity(0))
+
+
+def test_reproduce_runs_with_the_recorded_blas_threads(capsys, tmp_path, monkeypatch):
+    """A file made with another BLAS thread count is re-made in a process with that count."""
+    import json
+    out_file = tmp_path / 'mu_short.json'
+    monkeypatch.setenv('OPENBLAS_NUM_THREADS', '1')
+    rc, out, err = run(capsys, 'mu', '--case', '600L', '--max-iter', '0', '-o', str(out_file),
+                       '--name', 'mu_short')
+    assert rc == 0, err
+    doc = json.loads(out_file.read_text())
+    assert doc['provenance']['blas_threads'] == '1'
+    doc['provenance']['blas_threads'] = '2'        # as if made on a machine with 2 threads
+    out_file.write_text(json.dumps(doc))
+    rc, out, err = run(capsys, 'reproduce', str(out_file))
+    assert 're-run in a process with 2 BLAS threads, as recorded (this one has 1)' in out
+    assert re.search(r'RESULT reproduce=mu_short ok=\S+ .* blas_threads_recorded=2 '
+                     r'blas_threads_now=2', out), out + err
+
+
 def test_sections_keeps_the_controller_and_records_the_full_design_command(capsys, tmp_path):
     """The same matrices, the new sections, and the command that makes the file from scratch:
     the source's design command with its file-section options replaced."""
