@@ -25,6 +25,9 @@ command bridge's limits the simulator is told (``setpoint_limits``) and counted 
 ``limit_violations`` if any of |x|, |v|, |a| exceeds them; its loop latency is arrival time -
 ``source_sample_time``, counted only when that is set and differs from the previous setpoint's
 (the bridge's watchdog steps repeat the last controller stamp: their age is not a loop latency).
+In simulated time the stamps are simulated, so the arrival is the rig's simulated time then:
+the latency is how far behind the simulation the answer is (the wall seconds the rig waited for
+it are the lockstep counters').
 
 Fault injection (``set_fault``, switchable at run time; the counters above stay exact, they are
 the referee of the fault campaign):
@@ -230,7 +233,8 @@ class RigServer:
         self._check_limits(sp)
         if sp.source_sample_time > 0.0:
             if sp.source_sample_time != self._last_source_time:
-                self.latencies.append([arrival_wall, arrival_wall - sp.source_sample_time])
+                now = self.sim_time if self.lockstep is not None else arrival_wall
+                self.latencies.append([arrival_wall, now - sp.source_sample_time])
             else:
                 self.repeated_source_time += 1
         self._last_source_time = sp.source_sample_time

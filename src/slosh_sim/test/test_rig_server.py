@@ -191,6 +191,24 @@ def test_latency_counted_only_for_a_new_source_sample_time(setup):
     assert server.latency_stats(since_wall=11.0) == (0, 0.0, 0.0, 0.0)
 
 
+def test_in_simulated_time_the_latency_is_counted_on_the_simulated_clock():
+    """Lockstep: the setpoint's source stamp is simulated time, so its age is taken against the
+    rig's simulated time (epoch + ticks x dt), not the wall arrival time (which gave 1.8e12 ms
+    in the fault campaign's diagnostics)."""
+    cfg = ServerConfig(setpoint_address=('127.0.0.1', 0), lockstep_period_ticks=5,
+                       sim_epoch_s=1.0)
+    server = RigServer(Rig(load_case('600L'), RigConfig(noise=0.0, cell_offset=0.0)), cfg).open()
+    try:
+        for _ in range(10):
+            server.tick_lockstep()
+        assert server.sim_time == pytest.approx(1.010)
+        wall = time.time()
+        server.receive(sp(0, source=1.005), ('127.0.0.1', 40000), wall)
+        assert server.latencies == [[wall, pytest.approx(0.005, abs=1e-12)]]
+    finally:
+        server.close()
+
+
 def _cells(lc, n):
     return [wire.decode_load_cell(lc.recvfrom(128)[0]) for _ in range(n)] if n else []
 
