@@ -76,26 +76,14 @@ def test_reports_are_judged_from_diagnostics_values_not_wording():
     assert not latency.holds({'latency_p50_ms': 'n/a'}) and not latency.holds({})
 
 
-def test_in_simulated_time_a_delayed_command_waits_for_one_stamped_the_delay_later():
-    """The delay fault in simulated time counts the commands' stamps, not the wall clock: at
-    200 Hz a 50 ms delay holds each command until the one ten periods later arrives; once the
-    fault is over the held ones go out in order before the new one."""
-    import collections
-    import threading
-    import types
-    from benchlib.fault_injector import Injector
 
-    def command(k):
-        ns = 5_000_000 * k                                 # 200 Hz stamps
-        return types.SimpleNamespace(k=k, header=types.SimpleNamespace(
-            stamp=types.SimpleNamespace(sec=ns // 10**9, nanosec=ns % 10**9)))
-
-    sent = []
-    fake = types.SimpleNamespace(_queue=collections.deque(), _cv=threading.Condition(),
-                                 relayed=0, relay_pub=types.SimpleNamespace(
-                                     publish=lambda m: sent.append(m.k)))
-    for k in range(15):
-        Injector._release_by_stamp(fake, command(k), 0.05)
-    assert sent == [0, 1, 2, 3, 4]                          # 10 held: 5 .. 14
-    Injector._release_by_stamp(fake, command(15), 0.0)      # the fault is over
-    assert sent == list(range(16)) and not fake._queue and fake.relayed == 16
+def test_a_wall_clock_only_fault_is_skipped_in_simulated_time_and_named(tmp_path, capsys):
+    """The command delay has no simulated-time meaning (the rig waits for every answer in
+    lockstep): --clock sim leaves it out, says why, and the RESULT line names it."""
+    assert faults.main(['--only', 'delay_commands_50ms', '--clock', 'sim',
+                        '--out', str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert 'skipped in simulated time: delay_commands_50ms (the rig waits' in out
+    assert 'RESULT faults_passed=0/0 limit_violations=0 skipped=delay_commands_50ms' in out
+    summary = json.loads((tmp_path / 'faults.json').read_text())
+    assert list(summary['skipped']) == ['delay_commands_50ms']

@@ -11,9 +11,7 @@ SPEC (JSON): {"fault": kind, "fault_at": s after engage, "observe": s after the 
 - ``drop``: relay RELAY_WRENCH -> the estimator's remapped input, dropping ``fraction`` of the
   wrenches from the fault on (seeded);
 - ``delay``: relay the controller's remapped output -> /hexapod/acceleration_command, each
-  command held ``delay`` s from the fault on: of the wall clock, or in simulated time until a
-  command stamped ``delay`` later has come (the stream is the simulated clock's pace; a wall
-  delay would be a different simulated delay on every host, and none while the rig waits);
+  command held ``delay`` s from the fault on;
 - ``rig_fault``: set the rig simulator's parameter ``parameter`` to ``value`` (set_parameters);
 - ``estop``: emergency stop (topic data=true and the Trigger service);
 - ``flood``: ``count`` malformed datagrams to 127.0.0.1:``port`` (``kind_of_port`` lcel, hxsp or
@@ -139,9 +137,7 @@ class Injector(Node):
             self._queue = deque()
             self._cv = threading.Condition()
             qos.subscription(self, RELAY_COMMAND, self._on_command)
-            self.sim_time = bool(spec.get('use_sim_time', False))
-            if not self.sim_time:
-                threading.Thread(target=self._delay_loop, daemon=True).start()
+            threading.Thread(target=self._delay_loop, daemon=True).start()
 
     # --- helpers -------------------------------------------------------------------------------
     def now(self):
@@ -208,29 +204,9 @@ class Injector(Node):
                     self.relay_pub.publish(msg)
                     self.relayed += 1
                     return
-        if self.sim_time:
-            self._release_by_stamp(msg, delay)
-            return
         with self._cv:
             self._queue.append((time.monotonic() + delay, msg))
             self._cv.notify()
-
-    def _release_by_stamp(self, msg, delay):
-        """Simulated time: publish the held commands stamped at least ``delay`` before ``msg``
-        (1 us of slack for the stamps' rounding), then hold ``msg`` (or publish it when no
-        delay is asked and nothing is held)."""
-        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        with self._cv:
-            out = []
-            while self._queue and self._queue[0][0] <= stamp - delay + 1e-6:
-                out.append(self._queue.popleft()[1])
-            if delay > 0.0 or self._queue:
-                self._queue.append((stamp, msg))
-            else:
-                out.append(msg)
-        for held in out:
-            self.relay_pub.publish(held)
-            self.relayed += 1
 
     def _delay_loop(self):
         while True:

@@ -26,7 +26,8 @@ from the fault until the platform is at rest for good, slosh amplitude at the fa
                    [--cycles N] [--case C] [--controller NAME] [--seed N] [--retries N]
                    [--transport graph|shm]
                    [--json PATH] [--out DIR]
-Last line: RESULT faults_passed=<n>/<m> limit_violations=<k>.
+Last line: RESULT faults_passed=<n>/<m> limit_violations=<k> [skipped=<names>] (in simulated
+time the faults that have no meaning there are skipped, by name).
 """
 import argparse
 from dataclasses import dataclass, field
@@ -108,6 +109,8 @@ class Fault:
     what: str = ''
     counters: tuple = ()          # (node, keys): their values at the end go into the table
     damped_fraction: float = 0.0  # 'damping': slosh at the end / at the fault below (0: default)
+    # why the fault has no meaning in simulated time ('' : it has): the campaign skips it there
+    wall_clock_only: str = ''
 
 
 def fault_list():
@@ -141,7 +144,12 @@ def fault_list():
         Fault('delay_commands_50ms', 'delay', 'damping', {'delay': 0.05},
               remaps={'slosh_controller': {topics.ACCELERATION_COMMAND.name: RELAY_COMMAND.name}},
               reported=(Expect('rig_sim', 'latency_p50_ms', '>=', 50.0),),
-              what='controller commands delayed 50 ms'),
+              what='controller commands delayed 50 ms',
+              # lockstep: the rig waits for each period's answer, so a wall delay is no delay
+              # of the simulation; held for 50 ms of simulated time instead, every answer is
+              # stale and the rig times out each period (758 time-outs in 8 s, 2026-12-18)
+              wall_clock_only='the rig waits for every answer in lockstep: a transport delay '
+                              'is no simulated delay there'),
         # longer than the controller's estimate watchdog (estimate_timeout_s, sim.yaml): shorter
         # bursts are ridden through (one invalid estimate for the gap)
         Fault('nan_burst', 'rig_fault', 'rest', {'parameter': 'fault.nan_burst', 'value': 0.5},
@@ -668,6 +676,13 @@ def main(argv=None):
         if unknown:
             raise ValueError(f'unknown fault(s) {unknown}; ./bench faults --list')
         faults = [f for f in faults if f.name in wanted]
+    skipped = []
+    if args.clock == 'sim':
+        skipped = [f for f in faults if f.wall_clock_only]
+        faults = [f for f in faults if not f.wall_clock_only]
+        for f in skipped:
+            print(f'skipped in simulated time: {f.name} ({f.wall_clock_only}; --clock wall '
+                  f'runs it)', flush=True)
     out_dir = (Path(args.out) if args.out
                else benv.ROOT / 'runs' / f'faults-{time.strftime("%Y%m%d-%H%M%S")}')
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -701,10 +716,12 @@ def main(argv=None):
           'rest_s: until |v| < 10 mm/s for good; slosh_mm: amplitude at the fault -> at the end; '
           '*: the first run never got to its fault and was run again\n')
     print_table(rows)
-    summary = dict(rows=rows, passed=passed, total=len(rows), limit_violations=violations)
+    summary = dict(rows=rows, passed=passed, total=len(rows), limit_violations=violations,
+                   skipped={f.name: f.wall_clock_only for f in skipped})
     text = json.dumps(_json_safe(summary), indent=1)
     (out_dir / 'faults.json').write_text(text)
     if args.json:
         Path(args.json).write_text(text)
-    print(f'\nRESULT faults_passed={passed}/{len(rows)} limit_violations={violations}')
+    print(f'\nRESULT faults_passed={passed}/{len(rows)} limit_violations={violations}'
+          + (f' skipped={",".join(f.name for f in skipped)}' if skipped else ''))
     return 0 if passed == len(rows) and violations == 0 else 1
