@@ -112,8 +112,8 @@ FAULT_START = 'fault.start_time'
 FAULT_SPECS = table(*(ParamSpec(name, 0.0, text, 0.0, MAX_FAULT_S)
                       for name, (_, text) in FAULT_PARAMETERS.items()),
                     ParamSpec(FAULT_START, 0.0, "clock 'sim': simulated time (s) from which the "
-                              'faults set with it act (set both in one call; 0 or a time passed: '
-                              'from the moment they are set)', 0.0, 2.0 ** 31))
+                              'faults set with it or after it act (0 or a time passed: from the '
+                              'moment they are set)', 0.0, 2.0 ** 31))
 
 
 def _stamp(seconds):
@@ -206,10 +206,12 @@ class RigSim(Node):
 
     def _on_set_parameters(self, params):
         """Fault parameters act at once; everything else was fixed at start (read at start only)."""
-        start = None
+        # the set_parameters service sets a request's parameters one call each, so a start set
+        # in the same request as its fault comes in the call before: the stored value counts
+        start = float(self.get_parameter(FAULT_START).value)
         for param in params:
             if param.name == FAULT_START:
-                start = float(param.value) if self.sim and param.value > 0 else None
+                start = float(param.value)
                 continue
             if param.name in FAULT_PARAMETERS:
                 continue
@@ -222,7 +224,7 @@ class RigSim(Node):
             fault, _ = FAULT_PARAMETERS[param.name]
             try:
                 self.server.set_fault(fault, param.value,
-                                      start=start)
+                                      start=start if self.sim and start > 0 else None)
             except ValueError as err:
                 return SetParametersResult(successful=False, reason=str(err))
             if param.value > 0:
