@@ -4,6 +4,7 @@ carry the same stamps however late its timer fires); publishes the phases as eve
 when the scenario is done (exit code 0), or with 1 when the graph does not answer."""
 import json
 import sys
+import time
 
 import rclpy
 from rclpy.executors import ExternalShutdownException
@@ -20,6 +21,11 @@ from slosh_common.stamps import to_time
 from slosh_controller.experiment_schedule import ExperimentSchedule
 from slosh_model.scenario import load_scenario
 from slosh_model.plant_case import load_case
+
+# s (wall) to wait for a lifecycle service's answer before asking again: a transport time-out,
+# not a property of the experiment (an answer takes milliseconds; the arming itself may take
+# many seconds and has its own limit, startup_timeout)
+ANSWER_TIMEOUT_S = 2.0
 
 PARAMETERS = table(
     CASE, CONTROL_RATE,
@@ -173,12 +179,21 @@ class Sequencer(Node):
 
     def _arm_step(self):
         """Advance each managed driver one lifecycle transition towards ACTIVE; True when all
-        are."""
+        are. A request without an answer after ANSWER_TIMEOUT_S is given up and the state asked
+        again: a service can drop a response (rmw: 'failed to send response (timeout)' while
+        the client's reader is not matched yet), and the future then never completes."""
         for name, lc in self.lifecycle.items():
             if lc['state'] == State.PRIMARY_STATE_ACTIVE:
                 continue
             future = lc['future']
             if future is not None and not future.done():
+                if time.monotonic() - lc['asked_at'] > ANSWER_TIMEOUT_S:
+                    for client in (lc['get'], lc['change']):
+                        client.remove_pending_request(future)
+                    lc['future'], lc['state'] = None, None     # a transition may have happened
+                    lc['lost_answers'] = lc.get('lost_answers', 0) + 1
+                    self.get_logger().warning(f'{name}: no answer in {ANSWER_TIMEOUT_S:g} s; '
+                                              'asking its state again')
                 continue
             if future is not None:
                 result = future.result()
@@ -196,6 +211,7 @@ class Sequencer(Node):
                 continue
             if not (lc['get'].service_is_ready() and lc['change'].service_is_ready()):
                 continue
+            lc['asked_at'] = time.monotonic()
             if lc['state'] is None:
                 lc['future'] = lc['get'].call_async(GetState.Request())
             elif lc['state'] == State.PRIMARY_STATE_UNCONFIGURED:
