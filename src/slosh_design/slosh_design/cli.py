@@ -762,18 +762,19 @@ def cmd_reproduce(args):
           f'{recorded:.4f}, order {cf.order}')
     threads_recorded = str(prov.get('blas_threads', '')).strip()
     threads = int(threads_recorded) if threads_recorded.isdigit() else None
+    threads_now = blas_threads()
     if threads is None:
         print(f'  the file does not say how many BLAS threads made it; this run uses '
-              f'{blas_threads()}, as this process')
+              f'{threads_now}, as this process')
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / f'{cf.name}.json'
         rerun = argv[1:] + ['-o', str(out), '--name', cf.name]
-        if threads is None or threads == blas_threads():
+        if threads is None or threads == threads_now:
             code = main(rerun)
         else:
             # OpenBLAS takes its thread count at start-up: a process of its own
             print(f'  re-run in a process with {threads} BLAS threads, as recorded (this one '
-                  f'has {blas_threads()})', flush=True)
+                  f'has {threads_now})', flush=True)
             env = {**os.environ, 'PYTHONPATH': os.pathsep.join(p for p in sys.path if p)}
             env.update({name: str(threads) for name in BLAS_THREAD_VARIABLES})
             code = subprocess.run([sys.executable, '-c', 'import sys; from slosh_design.cli '
