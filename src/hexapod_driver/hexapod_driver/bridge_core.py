@@ -595,7 +595,7 @@ class BridgeCore:
             self._pending_stamp = None
             self.fresh_steps += 1
         mode = self.shaper.mode
-        out = self.shaper.step(step.stamp)
+        out = self.shaper.step(step.stamp, decay=step.send)
         if out.mode != mode:
             self._update(now, {MODE_STOPPED: 'at rest',
                                MODE_RETURNING: 'at rest: returning to centre'}

@@ -4,7 +4,7 @@ The bridge's limits are the one source of the stroke envelope: the shaper's defa
 simulator's ``setpoint_limits`` and the batch simulator read them from here (``LIMITS``).
 """
 from slosh_common import topics
-from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, table
+from slosh_common.params import CASE, CONTROL_RATE, HOLD_DECAY, ParamSpec, table
 
 PARAMETERS = table(
     CONTROL_RATE, CASE,
@@ -29,6 +29,7 @@ PARAMETERS = table(
               100000.0, read_only=True),
     ParamSpec('source_timeout', 0.5, 's, a source whose latest command is older counts as zero',
               0.001, 60.0, read_only=True),
+    HOLD_DECAY,
     ParamSpec('return_velocity', 0.01, 'm/s, speed of the slow return to centre', 0.0001, 1.0,
               read_only=True),
     ParamSpec('return_acceleration', 0.05, 'm/s^2, acceleration bound of the return to centre',

@@ -75,7 +75,8 @@ class CommandBridgeNode(LifecycleNode):
         self.rig_source_port = p['rig_source_port']
         limits = dict(stroke=p['stroke_limit'], velocity=p['velocity_limit'],
                       acceleration=p['acceleration_limit'], jerk=p['jerk_limit'],
-                      source_timeout=p['source_timeout'], return_velocity=p['return_velocity'],
+                      source_timeout=p['source_timeout'], hold_decay=p['hold_decay_s'],
+                      return_velocity=p['return_velocity'],
                       return_acceleration=p['return_acceleration'])
         self.watchdog_periods = p['watchdog_periods']
         max_catch_up_s, max_stall_s = p['max_catch_up_s'], p['max_stall_s']

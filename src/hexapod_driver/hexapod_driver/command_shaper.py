@@ -4,7 +4,10 @@ Each ``step()`` (fixed ``dt``):
 
 1. sums the latest finite acceleration command of every source (controller, stroke loop,
    excitation); commands older than ``source_timeout`` count as zero; non-finite commands are
-   dropped and counted;
+   dropped and counted. The controller's command, which comes once per step, decays from the
+   second step that got no newer one on (``exp(-dt / hold_decay)`` per step): held, an
+   acceleration is a velocity ramp the platform keeps after the gap. The stroke loop's and the
+   excitation's come slower and act a lag after their stamps; they are held as they are;
 2. the paper's NL block: magnitude limit ``|a| <= acceleration`` and rate limit
    ``|a_k - a_(k-1)| <= jerk dt``;
 3. the safety envelope: the acceleration is reduced (within the same magnitude and rate limits)
@@ -65,6 +68,7 @@ class ShaperParameters:
     acceleration: float = LIMITS['acceleration']    # m/s^2 (magnitude limit of the NL block)
     jerk: float = LIMITS['jerk']        # m/s^3 (rate limit of the NL block)
     source_timeout: float = 0.5         # s; a source's latest command older than this counts as 0
+    hold_decay: float = 0.05            # s; the controller's command decays so over missed steps
     return_velocity: float = 0.01       # m/s, peak speed of the slow return to centre
     return_acceleration: float = 0.05   # m/s^2, acceleration bound of the return to centre
     return_time_constant: float = 1.0   # s, position time constant of the return law
@@ -166,6 +170,7 @@ class CommandShaper:
         self.a = 0.0
         self.mode = MODE_RUN
         self._commands = {}           # source -> (acceleration, time)
+        self._held_steps = 0          # steps since the controller's command was last set
         self.dropped_non_finite = 0   # commands refused
         self.expired_commands = 0     # source commands that timed out
         self.envelope_fallbacks = 0   # states found unsafe (never expected); braking applied
@@ -188,19 +193,29 @@ class CommandShaper:
             self.dropped_non_finite += 1
             return False
         self._commands[source] = (max(-MAX_COMMAND, min(MAX_COMMAND, acceleration)), time)
+        if source == SOURCE_CONTROLLER:
+            self._held_steps = 0
         return True
 
     def clear_commands(self):
         self._commands.clear()
 
-    def requested(self, now):
-        """Sum of the fresh source commands at ``now``."""
+    def requested(self, now, advance=False):
+        """Sum of the fresh source commands at ``now``; ``advance``: for the step about to run
+        (counts it as one more step on the controller's latest command)."""
         total = 0.0
+        if advance and SOURCE_CONTROLLER in self._commands:
+            self._held_steps += 1
         for source, (acceleration, time) in list(self._commands.items()):
             if now - time > self.params.source_timeout:
                 del self._commands[source]
                 self.expired_commands += 1
                 continue
+            if source == SOURCE_CONTROLLER and self._held_steps > 2:
+                # the step it came for, one more at full value (a command one period late), then
+                # the decay
+                acceleration *= math.exp(-(self._held_steps - 2) * self.params.dt
+                                         / self.params.hold_decay)
             total += acceleration
         return total
 
@@ -297,11 +312,14 @@ class CommandShaper:
         return max(-p.return_acceleration, min(p.return_acceleration, a_des))
 
     # ---- the step -------------------------------------------------------------------------
-    def step(self, now):
-        """Advance one ``dt``; ``now`` (s) ages the source commands. Returns a ShaperOutput."""
+    def step(self, now, decay=True):
+        """Advance one ``dt``; ``now`` (s) ages the source commands. Returns a ShaperOutput.
+        ``decay`` False: the step does not age the controller's held command (a step of a
+        catch-up that is not sent: the rig extrapolated the last setpoint meanwhile, and the
+        state must follow what it did)."""
         p = self.params
         d = p.max_delta
-        requested = self.requested(now)
+        requested = self.requested(now, advance=decay)
         limits = LIMIT_NONE
 
         if self.mode == MODE_RUN:

@@ -121,6 +121,29 @@ def test_sources_add_up_and_time_out():
     assert sh.expired_commands == 3
 
 
+def test_a_held_controller_command_decays_from_the_second_missed_step():
+    # an acceleration held over missed steps is a velocity ramp: the controller's command
+    # counts in full for its own step and one more (one period late), then decays with
+    # hold_decay per step, so a silent controller leaves a velocity of a (2 dt + tau) however
+    # long it stays silent (until source_timeout) instead of a times the silence
+    tau, a = 0.05, 0.1
+    p = ShaperParameters(hold_decay=tau, source_timeout=1.0)
+    sh = CommandShaper(p)
+    sh.set_command(cs.SOURCE_CONTROLLER, a, 0.0)
+    sh.set_command(cs.SOURCE_STROKE_LOOP, 0.01, 0.0)           # paced: held as it is
+    out = [sh.step(k * p.dt) for k in range(180)]
+    req = np.array([o.requested_acceleration for o in out]) - 0.01
+    k = np.arange(180)
+    np.testing.assert_allclose(req, a * np.exp(-np.maximum(k - 1, 0) * p.dt / tau), rtol=0,
+                               atol=1e-15)
+    v_controller = out[-1].velocity - 0.01 * 180 * p.dt
+    assert v_controller == pytest.approx(a * (2 * p.dt + tau), abs=a * p.dt)
+    # a newer command restores the full value; steps not sent (a catch-up) do not age it
+    sh.set_command(cs.SOURCE_CONTROLLER, a, 1.5)
+    req = [sh.step(1.5 + j * p.dt, decay=False).requested_acceleration for j in range(5)]
+    assert req == pytest.approx([a] * 5)      # (the stroke loop's command has timed out)
+
+
 def test_non_finite_commands_are_dropped_and_counted():
     sh = CommandShaper(P)
     assert sh.set_command(0, 0.2, 0.0)

@@ -59,6 +59,12 @@ CONTROL_RATE = ParamSpec('control_rate_hz', 200.0, 'Hz, rate of the control loop
                          '1 / rate)', 10.0, 2000.0, read_only=True)
 CASE = ParamSpec('case', '600L', 'plant case of the run: a name of slosh_model/cases or a YAML '
                  'path', read_only=True)
+# one time constant for both places that hold an acceleration command: a held acceleration is a
+# velocity ramp, which the slow stroke loop (omega0 / 10) takes back only after a long swing
+HOLD_DECAY = ParamSpec('hold_decay_s', 0.05, 's, time constant with which a held acceleration '
+                       'command decays to 0 (controller: its output over bad input; bridge: the '
+                       "controller's command over steps that got no newer one, from the second)",
+                       0.001, 10.0, read_only=True)
 SHARED = (CONTROL_RATE, CASE)
 
 

@@ -25,7 +25,7 @@ What the node should log is queued in ``log`` as (level, text), level 'info' or 
 from dataclasses import dataclass
 import math
 
-from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, defaults, table
+from slosh_common.params import CASE, CONTROL_RATE, HOLD_DECAY, ParamSpec, defaults, table
 from slosh_controller import controller_file
 from slosh_controller.controller_file import ControllerFileError
 from slosh_controller.engage_logic import MODE_AT_MAXIMUM, MODE_IMMEDIATE, EngageLogic
@@ -49,6 +49,7 @@ PARAMETERS = table(
     ParamSpec('engage_ramp_s', 0.0, 's, raised-cosine gain ramp on engage (0: the cold-started '
               'controller ramps up by itself)', 0.0, 10.0, read_only=True),
     ParamSpec('fade_s', 0.3, 's, raised-cosine fade-out on disengage', 0.0, 10.0, read_only=True),
+    HOLD_DECAY,
     ParamSpec('max_invalid', 3, 'consecutive invalid estimates before the controller disengages '
               '(held meanwhile)', 1, 10000, read_only=True),
     ParamSpec('state_init', 'zero', "state on engage: 'zero' (cold start, output starts at 0) "
@@ -188,7 +189,7 @@ class ControllerCore:
                 fade_s=p['fade_s'], max_invalid=p['max_invalid'],
                 state_init=start.get('state_init', p['state_init']),
                 engage_split_s=start.get('split_s', 0.0),
-                input_limit=p['input_limit'])
+                input_limit=p['input_limit'], hold_decay_s=p['hold_decay_s'])
         except (ControllerFileError, LinearControllerError) as err:
             return self._refuse(name, err)
         self.cf, self.ctl = cf, ctl

@@ -51,9 +51,13 @@ State on engage (``state_init``):
   since the last bad sample.
 
 Bad input (non-finite, flagged invalid, or larger than ``input_limit``): the state is held, the
-last output value is held (times the gain) and an engage ramp pauses; after ``max_invalid``
-consecutive bad samples the controller disengages (fades out from the held value). The output is
-never NaN: a non-finite result resets the controller to 0 and flags a fault.
+last output value is held (times the gain), decaying with ``hold_decay_s`` (each bad sample
+multiplies it by ``exp(-dt / hold_decay_s)``), and an engage ramp pauses; after ``max_invalid``
+consecutive bad samples the controller disengages (fades out from the held value). Why the hold
+decays: the output is an acceleration, so a value held over a gap is a velocity ramp the platform
+keeps after the gap (a 0.5 s gap at 9 mm of slosh held 0.12 m/s^2 and left 60 mm/s, which took
+the platform to the stroke envelope). The output is never NaN: a non-finite result resets the
+controller to 0 and flags a fault.
 """
 import math
 
@@ -75,7 +79,8 @@ class LinearController:
     def __init__(self, a, b, c, d, dt, output_limit=math.inf, engage_ramp_s=0.0, fade_s=0.2,
                  max_invalid=3, state_init='zero', input_limit=math.inf,
                  schedule_force=math.inf, schedule_window=1, schedule_stroke=math.inf,
-                 schedule_omega=math.nan, schedule_offset_window=1, engage_split_s=0.0):
+                 schedule_omega=math.nan, schedule_offset_window=1, engage_split_s=0.0,
+                 hold_decay_s=math.inf):
         a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (a, b, c, d))
         n = a.shape[0] if a.size else 0
         a = a.reshape(n, n)
@@ -124,12 +129,15 @@ class LinearController:
             raise LinearControllerError('engage_split_s needs engage_ramp_s > 0')
         if int(max_invalid) < 1:
             raise LinearControllerError(f'max_invalid must be >= 1, got {max_invalid!r}')
+        if not (hold_decay_s > 0):
+            raise LinearControllerError(f'hold_decay_s must be positive, got {hold_decay_s!r}')
         self.a, self.b, self.c, self.d = a, b, c, d
         self.dt = float(dt)
         self.output_limit = float(output_limit)
         self.engage_ramp_s = float(engage_ramp_s)
         self.fade_s = float(fade_s)
         self.max_invalid = int(max_invalid)
+        self.hold_factor = math.exp(-self.dt / float(hold_decay_s))   # per bad sample (inf: 1)
         self.state_init = state_init
         self.input_limit = float(input_limit)
         self.schedule_force = float(schedule_force)
@@ -318,7 +326,7 @@ class LinearController:
             y = (float((self.c @ self.x)[0, 0] + self.d[0, 0] * u) if self.order
                  else float(self.d[0, 0] * u))
         else:
-            y = self.raw_output          # hold the last output while the input is bad
+            y = self.raw_output * self.hold_factor   # the last output, decaying, over bad input
         # gain ramp; it does not ramp up on bad input (the output the gain would switch in is
         # not known then: ramping on a held value and jumping to the real one would be a bump)
         if self.mode == ENGAGING and good:

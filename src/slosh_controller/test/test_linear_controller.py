@@ -98,7 +98,7 @@ def test_reengage_during_fade_continues_from_current_value():
 
 
 def test_bad_input_holds_then_disengages_never_nan():
-    ctl = first_order(0.5, max_invalid=3, fade_s=0.05)
+    ctl = first_order(0.5, max_invalid=3, fade_s=0.05)    # no hold decay: held as it is
     ctl.engage()
     for _ in range(50):
         y_good = ctl.step(1.0)
@@ -113,6 +113,25 @@ def test_bad_input_holds_then_disengages_never_nan():
     assert all(math.isfinite(o) for o in outs)
     assert outs[-1] == 0.0 and ctl.mode == DISENGAGED
     assert np.max(np.abs(np.diff(outs))) < y_good           # faded, no jump
+
+
+def test_output_held_over_bad_input_decays_and_leaves_a_velocity_of_a0_tau():
+    # the output is an acceleration: over a gap of bad input its integral is the velocity the
+    # platform keeps. With the decaying hold it is a0 tau (the continuous exponential's integral)
+    # however long the gap; a plain hold would leave a0 times the gap.
+    tau, n_gap = 0.05, 200                         # 1 s gap, 20 time constants
+    ctl = first_order(0.5, max_invalid=10_000, hold_decay_s=tau)
+    ctl.engage()
+    for _ in range(50):
+        a0 = ctl.step(1.0)
+    held = [ctl.step(math.nan) for _ in range(n_gap)]
+    assert ctl.engaged
+    k = np.arange(1, n_gap + 1)
+    np.testing.assert_allclose(held, a0 * np.exp(-k * DT / tau), rtol=1e-12)
+    # the sampled sum against the continuous integral: within half a sample (rectangle rule)
+    assert sum(held) * DT == pytest.approx(a0 * tau, abs=a0 * DT / 2 + 1e-12)
+    # good input again: the live output at once (the state was held, so it is the same law)
+    assert ctl.step(1.0) == pytest.approx(a0)
 
 
 def test_output_saturation():
