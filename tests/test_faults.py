@@ -87,3 +87,15 @@ def test_a_wall_clock_only_fault_is_skipped_in_simulated_time_and_named(tmp_path
     assert 'RESULT faults_passed=0/0 limit_violations=0 skipped=delay_commands_50ms' in out
     summary = json.loads((tmp_path / 'faults.json').read_text())
     assert list(summary['skipped']) == ['delay_commands_50ms']
+
+
+def test_the_large_scenario_excites_to_the_issue_amplitudes(tmp_path):
+    """--scenario large: the campaign's excitation is the large scenario's (0.12 m of slosh at
+    600 l, 0.15 m at 1100 l), with the campaign's own free motion and control time."""
+    import yaml
+    path = faults.scenario_file(tmp_path / 'scenario.yaml', 3.0, 11.0, scenario='large')
+    sc = yaml.safe_load(path.read_text())
+    assert sc['excitation']['target_slosh_amplitude'] == {'600L': 0.12, '1100L': 0.15}
+    assert (sc['free_motion'], sc['control'], sc['name']) == (3.0, 11.0, 'faults')
+    standard = yaml.safe_load(faults.scenario_file(tmp_path / 's.yaml', 3.0, 11.0).read_text())
+    assert standard['excitation']['target_slosh_amplitude'] == 0.066

@@ -229,9 +229,9 @@ def bad_controller_files(directory, controller):
 
 # --- one run -------------------------------------------------------------------------------------
 
-def scenario_file(path, free_motion, control, cycles=None):
+def scenario_file(path, free_motion, control, cycles=None, scenario='standard'):
     from slosh_model.scenario import SCENARIO_DIR
-    sc = yaml.safe_load((SCENARIO_DIR / 'standard.yaml').read_text())
+    sc = yaml.safe_load((SCENARIO_DIR / f'{scenario}.yaml').read_text())
     sc.update(name='faults', free_motion=float(free_motion), control=float(control))
     if cycles:
         sc['excitation']['cycles'] = int(cycles)
@@ -244,7 +244,8 @@ def run_fault(fault, run_dir, opts, say):
     domain = benv.pick_domain_id()
     ports = free_udp_ports(3)
     control = opts.fault_at + opts.observe + (3.0 if fault.kind == 'bad_file' else 1.0)
-    scenario = scenario_file(run_dir / 'scenario.yaml', opts.free_motion, control, opts.cycles)
+    scenario = scenario_file(run_dir / 'scenario.yaml', opts.free_motion, control, opts.cycles,
+                             getattr(opts, 'scenario', 'standard'))
     controller = opts.controller or default_controller(opts.case)
     sim = getattr(opts, 'clock', 'wall') == 'sim'
     overrides = merge_overrides(
@@ -649,7 +650,11 @@ def main(argv=None):
     p.add_argument('--free-motion', type=float, default=5.0,
                    help='s of free motion before engage (default 5; standard: 10)')
     p.add_argument('--cycles', type=int, default=None,
-                   help='excitation cycles (default: the standard scenario\'s)')
+                   help='excitation cycles (default: the scenario\'s)')
+    p.add_argument('--scenario', choices=('standard', 'large'), default='standard',
+                   help='the excitation before engage: standard (0.066 m of slosh) or large '
+                        '(0.12 m at 600 l, 0.15 m at 1100 l: the damping motion, and what a '
+                        'fault strands of it, is largest there)')
     p.add_argument('--transport', choices=('graph', 'shm'), default='graph',
                    help="DDS transport: the graph's (graph.yaml environment: UDPv4 only) or "
                         "Fast DDS's default with shared memory, to reproduce the stall a "
@@ -710,14 +715,15 @@ def main(argv=None):
               + (f': {"; ".join(row["problems"])[:300]}' if row['problems'] else ''), flush=True)
     passed = sum(1 for r in rows if r['passed'])
     violations = sum(int(r.get('limit_violations', 0) or 0) for r in rows)
-    print(f'\nfault campaign: {len(rows)} runs in {time.monotonic() - started:.0f} s, fault '
-          f'{args.fault_at:g} s after engage, watched {args.observe:g} s; runs in {out_dir}')
+    print(f'\nfault campaign: {len(rows)} runs in {time.monotonic() - started:.0f} s, '
+          f'{args.scenario} scenario, fault {args.fault_at:g} s after engage, watched '
+          f'{args.observe:g} s; runs in {out_dir}')
     print('  stroke_mm/accel: peak |x| (mm) and |a| (m/s^2) of the platform from the fault on; '
           'rest_s: until |v| < 10 mm/s for good; slosh_mm: amplitude at the fault -> at the end; '
           '*: the first run never got to its fault and was run again\n')
     print_table(rows)
     summary = dict(rows=rows, passed=passed, total=len(rows), limit_violations=violations,
-                   skipped={f.name: f.wall_clock_only for f in skipped})
+                   skipped={f.name: f.wall_clock_only for f in skipped}, scenario=args.scenario)
     text = json.dumps(_json_safe(summary), indent=1)
     (out_dir / 'faults.json').write_text(text)
     if args.json:
