@@ -50,6 +50,10 @@ PARAMETERS = table(
               'controller ramps up by itself)', 0.0, 10.0, read_only=True),
     ParamSpec('fade_s', 0.3, 's, raised-cosine fade-out on disengage', 0.0, 10.0, read_only=True),
     HOLD_DECAY,
+    ParamSpec('exit_brake_s', 0.3, 's, a fade-out also brakes the platform velocity with this time '
+              'constant, then a tail of 3 x it (the damping motion\'s velocity at the cut would '
+              'swing the platform against the slow stroke loop; 0 = off)', 0.0, 10.0,
+              read_only=True),
     ParamSpec('max_invalid', 3, 'consecutive invalid estimates before the controller disengages '
               '(held meanwhile)', 1, 10000, read_only=True),
     ParamSpec('state_init', 'zero', "state on engage: 'zero' (cold start, output starts at 0) "
@@ -122,6 +126,7 @@ class ControllerCore:
                            refused_loads=0, stale_positions=0)
         self.position = None               # newest platform (position m, acceleration m/s^2)
         self.position_source = None        # and the sample time of the estimate behind it
+        self.velocity = None               # newest platform velocity (m/s), for the exit brake
         self.last_disengage_reason = ''
         self.last_refusal = ''
         self.hexapod_armed = None          # latest bridge state: None (unknown), True, False
@@ -189,7 +194,8 @@ class ControllerCore:
                 fade_s=p['fade_s'], max_invalid=p['max_invalid'],
                 state_init=start.get('state_init', p['state_init']),
                 engage_split_s=start.get('split_s', 0.0),
-                input_limit=p['input_limit'], hold_decay_s=p['hold_decay_s'])
+                input_limit=p['input_limit'], hold_decay_s=p['hold_decay_s'],
+                exit_brake_s=p['exit_brake_s'])
         except (ControllerFileError, LinearControllerError) as err:
             return self._refuse(name, err)
         self.cf, self.ctl = cf, ctl
@@ -213,13 +219,15 @@ class ControllerCore:
         return False, self.last_refusal
 
     # --- the loop ------------------------------------------------------------------------------
-    def on_setpoint(self, position, acceleration, source_stamp=None):
-        """The bridge's applied setpoint: ``position`` (m), ``acceleration`` (m/s^2) and the
-        sample time of the estimate it answers; the stroke schedule's platform state from the
-        next estimate on."""
+    def on_setpoint(self, position, acceleration, source_stamp=None, velocity=None):
+        """The bridge's applied setpoint: ``position`` (m), ``acceleration`` (m/s^2), the
+        sample time of the estimate it answers and ``velocity`` (m/s); the stroke schedule's
+        platform state and the exit brake's velocity from the next step on."""
         if _finite(position) and _finite(acceleration):
             self.position = (float(position), float(acceleration))
             self.position_source = source_stamp
+        if _finite(velocity):
+            self.velocity = float(velocity)
 
     def on_estimate(self, stamp, force, valid, now):
         """One estimate (sample time ``stamp``) arrived at ``now``. Returns a ``Step``, or None
@@ -273,7 +281,8 @@ class ControllerCore:
             self._say('info', f'engaged ({self.logic.reason})')
             fired = True
         was_engaged = self.ctl is not None and self.ctl.engaged
-        out = (self.ctl.step(force, valid, *(self.position or (None, None)))
+        out = (self.ctl.step(force, valid, *(self.position or (None, None)),
+                             velocity=self.velocity)
                if self.ctl is not None else 0.0)
         if was_engaged and not self.ctl.engaged:
             self._note_disengage(self.ctl.disengage_reason)
@@ -307,7 +316,7 @@ class ControllerCore:
         was_engaged = self.ctl.engaged
         out = 0.0
         for _ in range(steps):
-            out = self.ctl.step(math.nan, False)
+            out = self.ctl.step(math.nan, False)    # no velocity: its commands cannot brake
             self.counts['watchdog_steps'] += 1
             if not self.ctl.active:
                 break
@@ -343,7 +352,9 @@ class ControllerCore:
         if self.ctl.engaged:
             self.ctl.disengage(why)
             self._note_disengage(why)
-        elif before is None or before:
+        elif (before is None or before) and self.last_disengage_reason in ('', 'requested'):
+            # fading already: a fault's cause stays the cause (the bridge stopping during the
+            # fade-out, e.g. on the command time-out after the estimates were lost, follows it)
             self.last_disengage_reason = why
 
     def not_armed(self):

@@ -97,14 +97,17 @@ class ControllerNode(Node):
         self.monitor.record(stamp, self._now(), time.monotonic() - t_start)
 
     def _follow_setpoints(self):
-        """Subscribes to /hexapod/setpoint once a file with a stroke schedule is loaded (the
-        others do not use it: ~200 callbacks a second saved)."""
+        """Subscribes to /hexapod/setpoint once a file with a stroke schedule is loaded, or
+        with the exit brake on (its platform velocity); else not (~200 callbacks a second
+        saved)."""
         ctl = self.core.ctl
-        if self.setpoint_sub is None and ctl is not None and ctl.stroke_schedule:
+        if self.setpoint_sub is None and ctl is not None and (ctl.stroke_schedule
+                                                              or ctl.exit_brake_s > 0):
             self.setpoint_sub = qos.subscription(self, topics.HEXAPOD_SETPOINT, self._on_setpoint)
 
     def _on_setpoint(self, msg):
-        self.core.on_setpoint(msg.position, msg.acceleration, to_seconds(msg.source_sample_time))
+        self.core.on_setpoint(msg.position, msg.acceleration, to_seconds(msg.source_sample_time),
+                              msg.velocity)
 
     def _publish_command(self, out, stamp):
         cmd = self.cmd

@@ -58,6 +58,17 @@ decays: the output is an acceleration, so a value held over a gap is a velocity 
 keeps after the gap (a 0.5 s gap at 9 mm of slosh held 0.12 m/s^2 and left 60 mm/s, which took
 the platform to the stroke envelope). The output is never NaN: a non-finite result resets the
 controller to 0 and flags a fault.
+
+Exit brake (``exit_brake_s`` > 0, a platform velocity known, and given to each step that is to
+brake): a fade-out also
+brakes the platform, ``b = -v / exit_brake_s`` blended in as the gain goes (``(1 - gain) b``),
+then alone for a tail of ``EXIT_TAIL`` x ``exit_brake_s`` tapered to 0 by a raised cosine. Why:
+the command is an acceleration, so cutting it at any phase of the damping motion leaves that
+motion's velocity on the platform, and the stroke loop (omega0 / 10) takes it back only after a
+swing of about ``v / (omega e)`` (40-45 mm at 1100 l after 67 mm of slosh). The price is a
+slosh excitation of about ``v / omega0 / sqrt(1 + (omega0 exit_brake_s)^2)``. A re-engage
+during the fade or the tail keeps the brake's weight where it was and lets the gain ramp take it
+out (bumpless).
 """
 import math
 
@@ -68,6 +79,7 @@ ENGAGING = 'engaging'      # gain ramping up
 ENGAGED = 'engaged'
 FADING = 'fading'          # gain ramping down (disengage in progress)
 STATE_INITS = ('zero', 'track')
+EXIT_TAIL = 3.0            # exit brake: the tail after the fade lasts this many exit_brake_s
 COLD_RAMP_S = 0.1          # s, gain ramp of a cold start that cannot start at 0 by its state
 
 
@@ -80,7 +92,7 @@ class LinearController:
                  max_invalid=3, state_init='zero', input_limit=math.inf,
                  schedule_force=math.inf, schedule_window=1, schedule_stroke=math.inf,
                  schedule_omega=math.nan, schedule_offset_window=1, engage_split_s=0.0,
-                 hold_decay_s=math.inf):
+                 hold_decay_s=math.inf, exit_brake_s=0.0):
         a, b, c, d = (np.atleast_2d(np.asarray(m, dtype=float)) for m in (a, b, c, d))
         n = a.shape[0] if a.size else 0
         a = a.reshape(n, n)
@@ -131,6 +143,9 @@ class LinearController:
             raise LinearControllerError(f'max_invalid must be >= 1, got {max_invalid!r}')
         if not (hold_decay_s > 0):
             raise LinearControllerError(f'hold_decay_s must be positive, got {hold_decay_s!r}')
+        if not (math.isfinite(exit_brake_s) and exit_brake_s >= 0):
+            raise LinearControllerError(f'exit_brake_s must be >= 0 and finite, got '
+                                        f'{exit_brake_s!r}')
         self.a, self.b, self.c, self.d = a, b, c, d
         self.dt = float(dt)
         self.output_limit = float(output_limit)
@@ -138,6 +153,7 @@ class LinearController:
         self.fade_s = float(fade_s)
         self.max_invalid = int(max_invalid)
         self.hold_factor = math.exp(-self.dt / float(hold_decay_s))   # per bad sample (inf: 1)
+        self.exit_brake_s = float(exit_brake_s)
         self.state_init = state_init
         self.input_limit = float(input_limit)
         self.schedule_force = float(schedule_force)
@@ -205,6 +221,11 @@ class LinearController:
         self._positions_i = 0
         self.offset = 0.0                # its mean over the offset window
         self.predicted_stroke = 0.0      # X_u: what the unscaled command would move
+        self.velocity = None             # newest platform velocity (m/s), for the exit brake
+        self._velocity_fresh = False     # the velocity came with the latest step
+        self._braking = False            # a fade with the exit brake is under way
+        self._tail = 1.0                 # its tail's phase, 1 -> 0 once the gain is 0
+        self.brake = 0.0                 # the exit brake's share of the output (m/s^2)
 
     def _restart_tracking(self):
         self.x = np.zeros((self.order, 1))
@@ -251,7 +272,10 @@ class LinearController:
         if self.mode == DISENGAGED:
             return
         self.disengage_reason = reason
-        if self.fade_s <= 0.0 or self._phase <= 0.0:
+        brake = self.exit_brake_s > 0 and self.velocity is not None
+        if not self._braking and brake:
+            self._braking, self._tail = True, 1.0
+        if (self.fade_s <= 0.0 or self._phase <= 0.0) and not self._braking:
             self._to_disengaged()
             return
         self.mode = FADING
@@ -260,6 +284,8 @@ class LinearController:
         self.mode = DISENGAGED
         self._phase = 0.0
         self.gain = 0.0
+        self._braking = False
+        self.brake = 0.0
         self.output = 0.0
 
     def _init_state_for_output(self, y0, u):
@@ -273,10 +299,14 @@ class LinearController:
         return x is not None
 
     # --- one sample ----------------------------------------------------------------------------
-    def step(self, u, valid=True, position=None, acceleration=0.0):
+    def step(self, u, valid=True, position=None, acceleration=0.0, velocity=None):
         """Advance one sample with input ``u`` (N); returns the output (m/s^2), always finite.
         ``position``, ``acceleration``: the newest platform position (m) and acceleration
-        (m/s^2), for the stroke schedule (None or not finite: the last ones are kept)."""
+        (m/s^2), for the stroke schedule (None or not finite: the last ones are kept);
+        ``velocity`` (m/s): the newest platform velocity, for the exit brake (likewise)."""
+        self._velocity_fresh = _finite(velocity)
+        if self._velocity_fresh:
+            self.velocity = float(velocity)
         good = (bool(valid) and isinstance(u, (int, float, np.floating)) and math.isfinite(u)
                 and abs(u) <= self.input_limit)
         if good:
@@ -334,13 +364,26 @@ class LinearController:
             if self._phase >= 1.0:
                 self.mode = ENGAGED
         elif self.mode == FADING:
-            self._phase = max(0.0, self._phase - self.dt / self.fade_s)
+            if self._phase > 0.0 and self.fade_s > 0.0:
+                self._phase = max(0.0, self._phase - self.dt / self.fade_s)
+            elif self._braking:
+                self._tail = max(0.0, self._tail - self.dt / (EXIT_TAIL * self.exit_brake_s))
         if self._split_phase < 1.0 and good and self.mode in (ENGAGING, ENGAGED):
             self._split_count += 1
             if self._split_count > self._split_steps:
                 self._split_phase = min(1.0, self._split_phase + self.dt / self.engage_ramp_s)
         gain = self._gain() if self.mode != DISENGAGED else 0.0
         out = gain * y
+        if self._braking:
+            if self.mode == ENGAGED:           # a re-engage has ramped the brake out
+                self._braking, self.brake = False, 0.0
+            else:
+                # a step without a velocity (the node's watchdog, no estimate: its commands
+                # carry an old stamp, which the bridge refuses) brakes nothing
+                b = -self.velocity / self.exit_brake_s if self._velocity_fresh else 0.0
+                b = max(-self.output_limit, min(self.output_limit, b))
+                self.brake = (1.0 - gain) * _shape(self._tail) * b
+                out += self.brake
         if not (math.isfinite(y) and math.isfinite(out)):
             self.fault = 'non-finite controller output'
             self.x = np.zeros((self.order, 1))
@@ -367,7 +410,8 @@ class LinearController:
         self.raw_output = y
         self.gain = gain
         self.output = out
-        if self.mode == FADING and self._phase <= 0.0:
+        if self.mode == FADING and self._phase <= 0.0 and (not self._braking
+                                                            or self._tail <= 0.0):
             self._to_disengaged()
         return out
 

@@ -206,6 +206,21 @@ def test_hexapod_not_armed_refuses_engage_and_fades_an_engaged_controller(case):
     assert disengage_cause('hexapod emergency_stop: estop topic') == 'emergency_stop'
 
 
+def test_a_fault_stays_the_cause_when_the_bridge_stops_during_the_fade(case):
+    """Estimates lost, the watchdog fades out (with the exit brake's tail, the platform velocity
+    known from the setpoints); the bridge then stops on its command time-out: the cause
+    reported is still the lost estimates, not the stop that followed from them."""
+    core = core_with(case, estimate_timeout_s=0.05, fade_s=0.3, exit_brake_s=0.3)
+    engage_now(core)
+    for k in range(1, 100):
+        core.on_setpoint(0.0, 0.0, k * DT, velocity=0.05)
+        core.on_estimate(k * DT, 100.0, True, k * DT)
+    core.watchdog(99 * DT + 0.1)
+    assert core.ctl.mode == 'fading'                    # the tail of the exit brake
+    core.hexapod(False, 'stopping', 'no controller command for 1.010 s')
+    assert disengage_cause(core.last_disengage_reason) == 'estimate_timeout'
+
+
 def test_unknown_mode_and_no_controller():
     core = ControllerCore(dict(control_rate_hz=RATE))
     assert core.request(True, MODE_IMMEDIATE)[0] is False

@@ -134,6 +134,63 @@ def test_output_held_over_bad_input_decays_and_leaves_a_velocity_of_a0_tau():
     assert ctl.step(1.0) == pytest.approx(a0)
 
 
+def _platform_run(exit_brake_s, n_before=200, n_after=400, u_amp=1.0, w=4.3):
+    """A controller on a sine input driving a platform (double integrator of its output), the
+    platform velocity fed back as the exit brake's; disengaged after ``n_before`` samples."""
+    ctl = first_order(0.9, fade_s=0.3, exit_brake_s=exit_brake_s)
+    ctl.engage()
+    v, outs, vs = 0.0, [], []
+    for k in range(n_before + n_after):
+        if k == n_before:
+            v_cut = v
+            ctl.disengage('test')
+        a = ctl.step(u_amp * math.sin(w * k * DT), velocity=v)
+        v += a * DT
+        outs.append(a)
+        vs.append(v)
+    return ctl, np.array(outs), np.array(vs), v_cut
+
+
+def test_exit_brake_takes_the_platform_velocity_out_over_the_fade_and_its_tail():
+    # the output is an acceleration: a fade-out at any phase leaves the platform the velocity
+    # it had (plus the fade's share); the exit brake (-v / tau, tapered) takes it out
+    tau = 0.2
+    ctl_off, outs_off, v_off, cut_off = _platform_run(0.0)
+    ctl, outs, v, cut = _platform_run(tau)
+    assert cut == pytest.approx(cut_off) and abs(cut) > 0.05            # same motion until then
+    assert abs(v_off[-1]) > 0.5 * abs(cut)                              # no brake: it stays
+    # braked: over the fade (mean weight 1/2) and the tail (raised cosine, mean 1/2) the brake
+    # removes about exp(-(0.3 / 2 + 3 tau / 2) / tau) = 0.10 of it
+    assert abs(v[-1]) < 0.15 * abs(cut)
+    # done after the fade and the tail (3 tau), at 0, without a jump on the way
+    n_done = int(math.ceil((0.3 + 3.0 * tau) / DT)) + 2
+    assert ctl.mode == DISENGAGED and outs[-1] == 0.0
+    assert np.all(outs[200 + n_done:] == 0.0)
+    step_max = np.max(np.abs(np.diff(outs_off[150:200])))                # the sine's own steps
+    assert np.max(np.abs(np.diff(outs[195:]))) < 2.0 * step_max + abs(cut) / tau * DT * 3
+
+
+def test_exit_brake_needs_a_velocity_and_a_re_engage_ramps_it_out():
+    ctl = first_order(0.9, fade_s=0.3, exit_brake_s=0.2)
+    ctl.engage()
+    for _ in range(50):
+        ctl.step(1.0)                                   # no velocity given: no brake
+    ctl.disengage()
+    assert [ctl.step(1.0) for _ in range(200)][-1] == 0.0 and ctl.mode == DISENGAGED
+    ctl.engage()
+    for _ in range(50):
+        ctl.step(1.0, velocity=0.1)
+    ctl.disengage()
+    outs = [ctl.step(1.0, velocity=0.1) for _ in range(80)]      # fade done, in the tail
+    assert ctl.mode == FADING and -0.1 / 0.2 < ctl.brake < -0.1     # -v / tau, tapering
+    ctl.engage()
+    outs += [ctl.step(1.0, velocity=0.1) for _ in range(100)]
+    assert ctl.mode == ENGAGED and ctl.brake == 0.0
+    # bumpless both ways: no step beyond the re-engage ramp's own steepest, pi/2 y / (0.3 s / dt)
+    # with y = 10 (the filter's DC gain)
+    assert np.max(np.abs(np.diff(outs))) < 1.1 * math.pi / 2 * 10.0 / (0.3 / DT)
+
+
 def test_output_saturation():
     ctl = LinearController([], [], [[]], [[1.0]], DT, output_limit=2.0, engage_ramp_s=DT)
     ctl.engage()
