@@ -200,12 +200,9 @@ class CommandShaper:
     def clear_commands(self):
         self._commands.clear()
 
-    def requested(self, now, advance=False):
-        """Sum of the fresh source commands at ``now``; ``advance``: for the step about to run
-        (counts it as one more step on the controller's latest command)."""
+    def requested(self, now):
+        """Sum of the fresh source commands at ``now``."""
         total = 0.0
-        if advance and SOURCE_CONTROLLER in self._commands:
-            self._held_steps += 1
         for source, (acceleration, time) in list(self._commands.items()):
             if now - time > self.params.source_timeout:
                 del self._commands[source]
@@ -319,7 +316,9 @@ class CommandShaper:
         state must follow what it did)."""
         p = self.params
         d = p.max_delta
-        requested = self.requested(now, advance=decay)
+        if decay and SOURCE_CONTROLLER in self._commands:
+            self._held_steps += 1            # one more step on the controller's latest command
+        requested = self.requested(now)
         limits = LIMIT_NONE
 
         if self.mode == MODE_RUN:

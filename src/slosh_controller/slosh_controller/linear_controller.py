@@ -60,15 +60,14 @@ the platform to the stroke envelope). The output is never NaN: a non-finite resu
 controller to 0 and flags a fault.
 
 Exit brake (``exit_brake_s`` > 0, a platform velocity known, and given to each step that is to
-brake): a fade-out also
-brakes the platform, ``b = -v / exit_brake_s`` blended in as the gain goes (``(1 - gain) b``),
-then alone for a tail of ``EXIT_TAIL`` x ``exit_brake_s`` tapered to 0 by a raised cosine. Why:
-the command is an acceleration, so cutting it at any phase of the damping motion leaves that
-motion's velocity on the platform, and the stroke loop (omega0 / 10) takes it back only after a
-swing of about ``v / (omega e)`` (40-45 mm at 1100 l after 67 mm of slosh). The price is a
-slosh excitation of about ``v / omega0 / sqrt(1 + (omega0 exit_brake_s)^2)``. A re-engage
-during the fade or the tail keeps the brake's weight where it was and lets the gain ramp take it
-out (bumpless).
+brake): a fade-out also brakes the platform, ``b = -v / exit_brake_s`` blended in as the gain goes
+(``(1 - gain) b``), then alone for a tail of ``EXIT_TAIL`` x ``exit_brake_s`` tapered to 0 by a
+raised cosine. Why: the command is an acceleration, so cutting it at any phase of the damping motion
+leaves that motion's velocity on the platform, and the stroke loop (omega0 / 10) takes it back only
+after a swing of about ``v / (omega e)`` (40-45 mm at 1100 l after 67 mm of slosh). The price is a
+slosh excitation of about ``v / omega0 / sqrt(1 + (omega0 exit_brake_s)^2)``. A re-engage during the
+fade or the tail keeps the brake's weight where it was and lets the gain ramp take it out
+(bumpless).
 """
 import math
 
