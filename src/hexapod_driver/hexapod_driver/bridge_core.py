@@ -10,7 +10,9 @@ armed bridge makes a controlled stop (the rig has braked by itself by then).
 - ``command(source, a, now, stamp, frame_id)``: validates and stores the latest command of its
   source; a *controller* command also runs every step due at ``now`` (at most one step ahead) and
   its ``stamp`` (sample time of the force data behind it) becomes the ``source_sample_time`` of
-  the next step run (only that one advances it: ``fresh``);
+  the next step run (only that one advances it: ``fresh``). A controller command without a new
+  sample behind it (``new_sample`` False: the controller's estimate watchdog holding or fading
+  out) acts from the next step, runs no step and leaves ``source_sample_time`` alone;
 - ``watchdog(now)``: the steps whose deadline passed without a controller command; they repeat
   the latest controller stamp (``fresh`` False);
 - every step uses the latest command of every source; each returns a ``Setpoint`` stamped with
@@ -186,6 +188,7 @@ class BridgeCore:
         self.feedback_accepted = 0
         self.feedback_unknown_sequence = 0
         self.ignored_commands = 0      # accepted while not armed (no effect on the motion)
+        self.computed_commands = 0     # controller commands without a new sample (its watchdog)
         self.controlled_stops = 0
         self.watchdog_stops = 0
         self.estops = 0
@@ -405,8 +408,13 @@ class BridgeCore:
             return None
         return now - since
 
-    def command(self, source, acceleration, now, stamp=None, frame_id=None):
-        """A command received at ``now``; returns the Setpoints to send (maybe none)."""
+    def command(self, source, acceleration, now, stamp=None, frame_id=None, new_sample=True):
+        """A command received at ``now``; returns the Setpoints to send (maybe none).
+        ``new_sample`` False: a controller command computed without a new force sample (the
+        controller's estimate watchdog), stamped with its computation time. It keeps the
+        command watchdog fed and acts from the next step, but runs no step and is not a sample
+        time (its stamps are ordered among themselves: the samples behind the others are
+        older than its computation)."""
         s = self.safety
         if source not in SOURCES:
             return self._drop('source', f'command of unknown source {source!r}')
@@ -426,7 +434,8 @@ class BridgeCore:
                 return self._drop('stale', f'command {now - stamp:.3f} s old (source {source})')
             if stamp - now > s.max_command_lead:
                 return self._drop('future', f'command stamped {stamp - now:.3f} s in the future')
-            last = self._last_stamp.get(source)
+            key = source if new_sample else (source, 'computed')
+            last = self._last_stamp.get(key)
             if last is not None and stamp <= last:
                 return self._drop('sequence', f'command stamp {stamp!r} not after {last!r} '
                                               f'(source {source}: duplicate or out of order)')
@@ -434,10 +443,13 @@ class BridgeCore:
             self.shaper.set_command(source, value, now)     # refused and counted by the shaper
             self.last_problem = f'non-finite command {acceleration!r} (source {source})'
             return []
-        if stamp is None:
-            self.shaper.set_command(source, value, now)     # unstamped: acts from the next step
+        if stamp is None or not new_sample:
+            self.shaper.set_command(source, value, now)     # acts from the next step
+            if stamp is not None:
+                self._last_stamp[key] = stamp
+                self.computed_commands += 1
         else:
-            self._last_stamp[source] = stamp
+            self._last_stamp[key] = stamp
             self._queue_command(source, value, stamp)
         self.last_source_rx[source] = now
         if not self.armed:
@@ -447,6 +459,8 @@ class BridgeCore:
         if self.armed and self.last_controller_rx is not None:
             self.max_command_gap = max(self.max_command_gap, now - self.last_controller_rx)
         self.last_controller_rx = now
+        if not new_sample:
+            return []        # the step clock's deadlines run the steps, as without commands
         if stamp is not None:
             self._pending_stamp = stamp
         if not (self.configured and self.synced) or self.finalized or not math.isfinite(now):
@@ -625,6 +639,7 @@ class BridgeCore:
         c = dict(state=self.state_name, armed=self.armed, estop_latched=self.estop,
                  reason=self.reason, sequence=self.sequence, fresh_steps=self.fresh_steps,
                  dropped_commands=self.dropped_commands, ignored_commands=self.ignored_commands,
+                 computed_commands=self.computed_commands,
                  controlled_stops=self.controlled_stops, watchdog_stops=self.watchdog_stops,
                  emergency_stops=self.estops, feedback_accepted=self.feedback_accepted,
                  feedback_dropped_range=self.feedback_drops['range'],

@@ -266,7 +266,8 @@ class CommandBridgeNode(LifecycleNode):
         with self._lock:
             now = self._now()                 # read under the lock: stamps stay monotonic
             self._send(self.core.command(msg.source, msg.acceleration, now,
-                                         to_seconds(msg.header.stamp), msg.header.frame_id))
+                                         to_seconds(msg.header.stamp), msg.header.frame_id,
+                                         new_sample=not msg.no_new_sample))
         self._after()
 
     def _estop(self, reason):

@@ -184,6 +184,30 @@ def test_source_sample_time_advances_only_on_fresh_steps():
     assert core.command(7, 0.1, 11.0) == [] and core.drops['source'] == 1
 
 
+def test_a_command_without_a_new_sample_acts_but_is_no_sample_time():
+    """The controller's estimate watchdog (no estimates: holding, fading out) stamps its
+    commands with their computation time: they act from the next step and keep the command
+    watchdog fed, but run no step and are not passed on as the sample time; they are ordered
+    among themselves, and a sample-stamped command may follow with an older stamp."""
+    core = BridgeCoreArmed(now=10.0)
+    assert core.command(cs.SOURCE_CONTROLLER, 0.1, 10.000, stamp=9.997)[0].fresh
+    while core.deadline() < 10.3:                       # the estimates stop: watchdog steps
+        core.watchdog(core.deadline() + 1e-6)
+    drops = core.dropped_commands
+    assert core.command(cs.SOURCE_CONTROLLER, -0.2, 10.3, stamp=10.3, new_sample=False) == []
+    assert core.dropped_commands == drops and core.computed_commands == 1
+    assert core.last_controller_rx == 10.3
+    step = core.watchdog(core.deadline() + 1e-6)[0]
+    assert step.requested_acceleration == pytest.approx(-0.2)
+    assert not step.fresh and step.source_sample_time == 9.997
+    assert core.command(cs.SOURCE_CONTROLLER, -0.1, 10.31, stamp=10.3, new_sample=False) == []
+    assert core.drops['sequence'] == 1                  # the same computation time twice
+    # the estimates are back: a sample a little older than the last computed command acts
+    back = core.command(cs.SOURCE_CONTROLLER, 0.05, core.deadline(), stamp=10.299)
+    assert back[0].fresh and back[0].source_sample_time == 10.299
+    assert back[0].requested_acceleration == pytest.approx(0.05)
+
+
 def test_after_a_stall_the_newest_setpoint_continues_the_trajectory():
     # what the rig's drive does while no setpoint comes: extrapolate the last one (a held)
     core = BridgeCoreArmed(now=20.0)

@@ -117,6 +117,7 @@ class ControllerCore:
         self.scheduled = None     # (mode, not_before): an engage armed from a sample time on
         self.last_estimate_rx = None
         self.last_estimate_stamp = None    # sample time of the newest estimate
+        self.last_watchdog_stamp = None    # computation time of the newest watchdog command
         self.last_input = None             # newest good input (for filling lost estimates)
         self.last_step_time = None         # caller time of the newest controller step
         self.watchdog_active = False       # the watchdog stepped since the newest estimate
@@ -298,12 +299,16 @@ class ControllerCore:
     def watchdog(self, now):
         """Called every so often. While active and without an estimate for
         ``estimate_timeout_s``: steps the controller with bad input for the periods elapsed
-        and returns (command, stamp of the newest estimate or None); else None."""
+        and returns (command, its stamp: ``now``, the time of computation, for there is no new
+        sample behind it); else None. Its steps brake with the newest platform velocity (the
+        bridge goes on sending setpoints)."""
         if self.ctl is None or not self.ctl.active:
             return None
         if (self.last_estimate_rx is not None
                 and now - self.last_estimate_rx <= self.estimate_timeout):
             return None
+        if self.last_watchdog_stamp is not None and now <= self.last_watchdog_stamp:
+            return None                               # no time has passed: nothing new to say
         if not self.watchdog_active:
             self.counts['watchdog_events'] += 1
             self.watchdog_active = True
@@ -316,7 +321,7 @@ class ControllerCore:
         was_engaged = self.ctl.engaged
         out = 0.0
         for _ in range(steps):
-            out = self.ctl.step(math.nan, False)    # no velocity: its commands cannot brake
+            out = self.ctl.step(math.nan, False, velocity=self.velocity)
             self.counts['watchdog_steps'] += 1
             if not self.ctl.active:
                 break
@@ -324,8 +329,9 @@ class ControllerCore:
             self._note_disengage(f'no estimate for {now - (self.last_estimate_rx or now):.3f} s '
                                  '(estimator or force data lost)')
         self.last_step_time = now
+        self.last_watchdog_stamp = now
         self.counts['commands'] += 1
-        return _finite_or_zero(out), self.last_estimate_stamp
+        return _finite_or_zero(out), now
 
     # --- requests and safety -------------------------------------------------------------------
     def emergency_stop(self):

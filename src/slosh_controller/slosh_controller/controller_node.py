@@ -3,10 +3,12 @@
 Runs the controller file on /slosh/estimate (and the platform position of /hexapod/setpoint for
 a file's stroke schedule) and publishes its acceleration command on
 /hexapod/acceleration_command (source CONTROLLER) for every estimate, with the estimate's stamp
-(the rig sample time travels on); 0 while disengaged. Services: /controller/engage (now, or at a
-slosh-force maximum; disengage fades out) and /controller/load (refused while engaged, armed or
-fading; atomic). Follows /hexapod/emergency_stop and /hexapod/state (a bridge that is not armed
-any more makes the controller fade out). /controller/status on every change and at
+(the rig sample time travels on); 0 while disengaged. Without estimates its watchdog holds, then
+fades out (and brakes), in commands stamped with their computation time and flagged
+``no_new_sample``. Services: /controller/engage (now, or at a slosh-force maximum; disengage
+fades out) and /controller/load (refused while engaged, armed or fading; atomic). Follows
+/hexapod/emergency_stop and /hexapod/state (a bridge that is not armed any more makes the
+controller fade out). /controller/status on every change and at
 ``status_rate_hz``; /diagnostics with the state, why the controller last disengaged
 (``last_disengage_reason``, ``disengage_cause``), rates, ages, deadline misses.
 """
@@ -20,9 +22,9 @@ from slosh_msgs.srv import Engage
 from slosh_common import qos, topics
 from slosh_common.node_main import Hosted, run_nodes
 from slosh_common.diagnostics import Diagnostics
-from slosh_common.node_clock import NodeClock, set_stamp, time_msg
+from slosh_common.node_clock import NodeClock, set_stamp
 from slosh_common.params import declare_all
-from slosh_common.stamps import to_seconds
+from slosh_common.stamps import to_seconds, to_time
 from slosh_controller.controller_core import ARMED, ENGAGED, PARAMETERS, ControllerCore
 from slosh_controller.engage_logic import MODE_AT_MAXIMUM, MODE_IMMEDIATE
 from slosh_controller.loop_monitor import LoopMonitor
@@ -93,7 +95,7 @@ class ControllerNode(Node):
         self._flush_log()
         if step is None:
             return                                 # duplicate or older: dropped
-        self._publish_command(step.command, msg.header.stamp)
+        self._publish_command(step.command, msg.header.stamp, new_sample=True)
         self.monitor.record(stamp, self._now(), time.monotonic() - t_start)
 
     def _follow_setpoints(self):
@@ -109,9 +111,10 @@ class ControllerNode(Node):
         self.core.on_setpoint(msg.position, msg.acceleration, to_seconds(msg.source_sample_time),
                               msg.velocity)
 
-    def _publish_command(self, out, stamp):
+    def _publish_command(self, out, stamp, new_sample):
         cmd = self.cmd
         cmd.header.stamp = stamp
+        cmd.no_new_sample = not new_sample
         cmd.acceleration = float(out) if math.isfinite(out) else 0.0
         self.cmd_pub.publish(cmd)
         if self._state() != self.last_state:
@@ -122,14 +125,10 @@ class ControllerNode(Node):
         self._flush_log()
         if result is None:
             return
-        out, newest = result
-        # no new sample behind this command: it carries the newest estimate's stamp (the rig's
-        # latency meter does not count a repeated stamp)
-        stamp = time_msg(self.clock.now_ns())
-        if newest is not None:
-            stamp.sec = int(newest)
-            stamp.nanosec = int(round((newest - int(newest)) * 1e9)) % 1000000000
-        self._publish_command(out, stamp)
+        out, computed = result
+        # no new sample behind this command: stamped with its computation time and flagged, so
+        # the bridge takes it (a repeated sample stamp it would refuse) but not as a sample time
+        self._publish_command(out, to_time(computed), new_sample=False)
 
     def _on_emergency_stop(self, msg):
         if not msg.data:

@@ -377,8 +377,8 @@ class LinearController:
             if self.mode == ENGAGED:           # a re-engage has ramped the brake out
                 self._braking, self.brake = False, 0.0
             else:
-                # a step without a velocity (the node's watchdog, no estimate: its commands
-                # carry an old stamp, which the bridge refuses) brakes nothing
+                # a step without a velocity brakes nothing: a stale one would push the
+                # platform on after it stopped
                 b = -self.velocity / self.exit_brake_s if self._velocity_fresh else 0.0
                 b = max(-self.output_limit, min(self.output_limit, b))
                 self.brake = (1.0 - gain) * _shape(self._tail) * b

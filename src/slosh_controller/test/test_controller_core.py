@@ -118,7 +118,7 @@ def test_watchdog_holds_then_fades_out_within_max_invalid_plus_fade(case):
         core.on_estimate(k * DT, 100.0, True, k * DT)
     last = 99 * DT
     out, stamp = core.watchdog(last + 1.0)
-    assert stamp == pytest.approx(last)                # the newest estimate's stamp travels on
+    assert stamp == last + 1.0            # no sample behind it: stamped when it was computed
     assert out == 0.0
     assert core.state() == 'disengaged' and not core.ctl.active
     assert core.counts['watchdog_steps'] <= 3 + math.ceil(0.3 / DT) + 1
@@ -204,6 +204,31 @@ def test_hexapod_not_armed_refuses_engage_and_fades_an_engaged_controller(case):
     core.hexapod(True, 'armed')
     assert core.request(True, MODE_IMMEDIATE)[0]
     assert disengage_cause('hexapod emergency_stop: estop topic') == 'emergency_stop'
+
+
+def test_watchdog_commands_brake_with_the_newest_platform_velocity(case):
+    """No estimates, no slosh force (the law's own output is 0): the watchdog's fade-out is the
+    exit brake alone, -v / exit_brake_s at the end of the fade with the velocity the setpoints
+    last gave, then tapered to 0; every command stamped at its computation time, none twice."""
+    v, tau = 0.05, 0.3
+    for velocity, expected in ((v, -v / tau), (None, 0.0)):
+        core = core_with(case, estimate_timeout_s=0.05, fade_s=0.3, max_invalid=3,
+                         exit_brake_s=tau)
+        engage_now(core)
+        for k in range(1, 100):
+            if velocity is not None:
+                core.on_setpoint(0.0, 0.0, k * DT, velocity=velocity)
+            core.on_estimate(k * DT, 0.0, True, k * DT)
+        outs, now = [], 99 * DT + 0.06
+        while (result := core.watchdog(now)) is not None:
+            out, stamp = result
+            assert stamp == now
+            assert core.watchdog(now) is None           # no time passed: nothing new
+            outs.append(out)
+            now += DT
+        assert min(outs) == pytest.approx(expected, rel=0.01, abs=1e-12)
+        assert max(outs) <= 1e-12 and abs(outs[-1]) < 0.01 * v / tau
+        assert core.state() == 'disengaged'
 
 
 def test_a_fault_stays_the_cause_when_the_bridge_stops_during_the_fade(case):

@@ -11,3 +11,9 @@ uint8 SOURCE_EXCITATION = 2
 uint8 source
 
 float64 acceleration   # m/s^2, along +x
+
+# true on a controller command computed without a new force sample (the controller's estimate
+# watchdog: holding, then fading out over lost estimates). Its header.stamp is then the time of
+# computation; the bridge uses the command from its next step and does not pass the stamp on as
+# a sample time (no sample behind it: no loop latency to measure, no lockstep block answered).
+bool no_new_sample
