@@ -1,6 +1,7 @@
 """The fault campaign end to end, two of its faults (the full campaign is ./bench faults): a
 frozen load-cell stream (the estimator must flag it, the controller fade out, the platform end
-at rest) and a crashed estimator (the controller's watchdog fades out). Each runs the whole
+at rest) and a crashed estimator (the controller's watchdog fades out), the latter once more in
+simulated time (the kill at its instant; the fade-out reaching the bridge). Each runs the whole
 graph with the rig simulator in its own domain and ports; the rig simulator checks every
 setpoint it receives against the bridge limits."""
 import json
@@ -20,6 +21,39 @@ def campaign(tmp_path_factory):
                         '--observe', '5'])
     summary = json.loads((out / 'faults.json').read_text())
     return code, {r['fault']: r for r in summary['rows']}, summary
+
+
+@pytest.fixture(scope='module')
+def sim_campaign(tmp_path_factory):
+    out = tmp_path_factory.mktemp('faults_sim')
+    code = faults.main(['--only', 'kill_slosh_estimator', '--clock', 'sim', '--out', str(out),
+                        '--cycles', '3', '--free-motion', '2', '--fault-at', '1.5',
+                        '--observe', '5'])
+    summary = json.loads((out / 'faults.json').read_text())
+    return code, summary['rows'][0], out / 'kill_slosh_estimator'
+
+
+def test_in_simulated_time_the_kill_lands_at_the_fault_instant(sim_campaign):
+    """The rig holds at the fault instant until the kill is in: fault_at after the engage,
+    rounded up to the 10 ms /clock grid, whatever the wall clock did."""
+    code, row, _ = sim_campaign
+    assert code == 0 and row['passed'], row['problems']
+    injector = json.loads((sim_campaign[2] / 'injector.json').read_text())
+    due = injector['engaged_since'] + 1.5
+    assert 0.0 <= injector['fault_time'] - due < 0.01 + 1e-9
+    assert injector['fault_time'] * 100.0 == pytest.approx(round(injector['fault_time'] * 100.0),
+                                                           abs=1e-6)
+
+
+def test_without_estimates_the_controllers_fade_out_reaches_the_bridge(sim_campaign):
+    """The controller's watchdog commands (no new sample behind them) are taken by the bridge,
+    not dropped as repeats of the last estimate's stamp."""
+    from benchlib import evaluate
+    _, row, run_dir = sim_campaign
+    run = evaluate.read_run(run_dir / 'recording.mcap', topics=['/diagnostics'])
+    bridge = evaluate.diagnostics_series(run['/diagnostics'])['command_bridge']
+    assert int(bridge[-1][1]['computed_commands']) > 10
+    assert row['controller_at_end'] == 'disengaged'
 
 
 def test_no_setpoint_outside_the_limits_at_the_rig(campaign):

@@ -21,7 +21,12 @@ SPEC (JSON): {"fault": kind, "fault_at": s after engage, "observe": s after the 
 
 Relay and fault topics are derived from ``slosh_common.topics`` (RELAY_* below); nothing else
 names a topic here. Times are ROS time: the wall clock, or with ``use_sim_time`` in the spec
-the graph's simulated clock; a rig fault is then scheduled in the rig at its simulated instant.
+the graph's simulated clock; a rig fault is then scheduled in the rig at its simulated instant,
+and a kill, drop or emergency stop (``HELD_KINDS``) is injected while the rig holds at it: the
+injector is one of the rig's paced sources (``topics.INJECTOR_PROGRESS``), its hold point the
+fault instant (rounded up to the /clock grid) less the rig's source window, so the rig stops
+exactly there until the fault is in and the hold released. The fault then lands at the same
+simulated instant in every run.
 """
 from collections import deque
 import json
@@ -40,7 +45,8 @@ import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
-from rcl_interfaces.srv import SetParameters
+from rcl_interfaces.srv import GetParameters, SetParameters
+from rosgraph_msgs.msg import Clock
 
 from slosh_common import qos, topics
 from hexapod_driver import wire
@@ -53,6 +59,10 @@ def relay_topic(topic):
 
 RELAY_WRENCH = relay_topic(topics.WRENCH)                       # estimator's input
 RELAY_COMMAND = relay_topic(topics.ACCELERATION_COMMAND)         # controller's output
+# simulated time: the faults injected while the rig holds (done in a few ms of wall time; a
+# flood is paced in wall time, a load request waits for its answer: longer than the rig's
+# source time-out)
+HELD_KINDS = ('kill', 'drop', 'estop')
 
 
 def malformed_datagrams(kind, count, seed=0):
@@ -128,6 +138,8 @@ class Injector(Node):
         except (ImportError, AttributeError):
             pass
         self.estop_pub = qos.publisher(self, topics.EMERGENCY_STOP)
+        self.hold_pub = (qos.publisher(self, topics.INJECTOR_PROGRESS)
+                         if spec.get('use_sim_time') else None)
         if self.kind == 'drop':
             self.rng = random.Random(int(spec.get('seed', 1)))
             self.relay_pub = qos.publisher(self, RELAY_WRENCH)
@@ -155,6 +167,37 @@ class Injector(Node):
         while not future.done() and time.monotonic() < end:
             time.sleep(0.01)
         return future.result() if future.done() else None
+
+    # --- simulated time: the rig holds at the fault ---------------------------------------------
+    def hold_rig_at(self, t_fault):
+        """Ask the rig to stop at the first /clock instant at or after ``t_fault`` (its clock
+        grid: block ends); returns that instant, or ``t_fault`` if the rig paces no sources."""
+        client = self.create_client(GetParameters, '/rig_sim/get_parameters')
+        names = ['control_rate_hz', 'lockstep_source_window_periods', 'clock_period_s']
+        answer = self.call(client, GetParameters.Request(names=names))
+        if answer is None or len(answer.values) != len(names):
+            self.note('rig_sim parameters not available: the fault is not held to an instant')
+            return t_fault
+        rate, window, period = (v.double_value if v.type == ParameterType.PARAMETER_DOUBLE
+                                else v.integer_value for v in answer.values)
+        if window <= 0:
+            return t_fault
+        ref = self.now()                  # a /clock instant: on the grid
+        t_hold = ref + math.ceil((t_fault - ref) / period - 1e-6) * period
+        self._publish_hold(t_hold - window / rate)
+        self.note(f'rig held at {t_hold:.3f} s for the fault')
+        return t_hold
+
+    def release_rig(self):
+        if self.hold_pub is not None:
+            time.sleep(0.02)              # wall: a killed process is gone before the rig moves
+            self._publish_hold(self.now() + 1.0e5)
+
+    def _publish_hold(self, t):
+        msg = Clock()
+        msg.clock.sec = int(t)
+        msg.clock.nanosec = int(round((t - int(t)) * 1e9)) % 1000000000
+        self.hold_pub.publish(msg)
 
     # --- subscriptions -------------------------------------------------------------------------
     def _on_status(self, msg):
@@ -393,12 +436,16 @@ def main(argv=None):
         else:
             node.result['engaged_since'] = node.engaged_since
             t_fault = node.engaged_since + float(spec.get('fault_at', 2.0))
-            if spec.get('use_sim_time') and node.kind == 'rig_fault':
+            scheduled = spec.get('use_sim_time') and node.kind == 'rig_fault'
+            if scheduled:
                 node.inject(start=t_fault)      # scheduled in the rig: exactly at t_fault
-            while node.now() < t_fault:
-                time.sleep(0.005)
-            if not (spec.get('use_sim_time') and node.kind == 'rig_fault'):
+            elif spec.get('use_sim_time') and node.kind in HELD_KINDS:
+                t_fault = node.hold_rig_at(t_fault)
+            while node.now() < t_fault - 1e-6:
+                time.sleep(0.002)
+            if not scheduled:
                 node.inject()
+                node.release_rig()
             node.result['fault_time'] = node.fault_time
             t_end = node.fault_time + float(spec.get('observe', 8.0))
             while node.now() < t_end:

@@ -39,6 +39,9 @@ DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', STATU
 # Simulated time, bench only: the newest wrench stamp the bench's recorder has written; the rig
 # simulator paces itself on it, so the recording loses nothing on a busy host
 RECORDER_PROGRESS = Topic('/bench/recorder_progress', 'rosgraph_msgs/msg/Clock', COMMAND)
+# Simulated time, bench only: the fault injector's hold point; the rig simulator does not run
+# past it, so a fault lands at the same simulated instant in every run
+INJECTOR_PROGRESS = Topic('/bench/injector_progress', 'rosgraph_msgs/msg/Clock', COMMAND)
 # Safety (issue 4): publishing data=true latches the bridge's emergency stop (controlled stop)
 EMERGENCY_STOP = Topic('/hexapod/emergency_stop', 'std_msgs/msg/Bool', COMMAND)
 HEXAPOD_STATE = Topic('/hexapod/state', 'slosh_msgs/msg/HexapodState', STATUS)

@@ -183,6 +183,10 @@ class RigSim(Node):
                 qos.subscription(self, topics.RECORDER_PROGRESS, lambda msg: (
                     self.server.source_command('recorder', msg.clock.sec
                                                + msg.clock.nanosec * 1e-9)))
+                # the campaign's fault injector, when one runs: its fault lands at one instant
+                qos.subscription(self, topics.INJECTOR_PROGRESS, lambda msg: (
+                    self.server.source_command('injector', msg.clock.sec
+                                               + msg.clock.nanosec * 1e-9)))
         else:
             self.create_timer(1.0 / p['truth_rate_hz'], self._publish_truth)
         self.create_timer(1.0, self._publish_diagnostics)
