@@ -63,6 +63,7 @@ RELAY_COMMAND = relay_topic(topics.ACCELERATION_COMMAND)         # controller's 
 # flood is paced in wall time, a load request waits for its answer: longer than the rig's
 # source time-out)
 HELD_KINDS = ('kill', 'drop', 'estop')
+SETTLE_S = 0.05       # wall s between the rig reaching the hold and the fault (rig time-out 0.25 s)
 
 
 def malformed_datagrams(kind, count, seed=0):
@@ -439,10 +440,16 @@ def main(argv=None):
             scheduled = spec.get('use_sim_time') and node.kind == 'rig_fault'
             if scheduled:
                 node.inject(start=t_fault)      # scheduled in the rig: exactly at t_fault
-            elif spec.get('use_sim_time') and node.kind in HELD_KINDS:
+            held = spec.get('use_sim_time') and node.kind in HELD_KINDS
+            if held:
                 t_fault = node.hold_rig_at(t_fault)
             while node.now() < t_fault - 1e-6:
                 time.sleep(0.002)
+            if held:
+                # the rig is held, the graph is not: the bridge runs a step ahead and the
+                # stroke loop answers it; a kill racing that last command decided whether the
+                # platform kept ~1 mm/s more (kill_stroke_loop 23.5 or 33.4 mm). Let it settle.
+                time.sleep(SETTLE_S)
             if not scheduled:
                 node.inject()
                 node.release_rig()

@@ -418,6 +418,7 @@ class BridgeCore:
         s = self.safety
         if source not in SOURCES:
             return self._drop('source', f'command of unknown source {source!r}')
+        new_sample = new_sample or source != SOURCE_CONTROLLER   # the flag is the controller's
         if self.frame_id is not None and frame_id is not None and frame_id != self.frame_id:
             return self._drop('frame', f'command in frame {frame_id!r}, not {self.frame_id!r}')
         try:

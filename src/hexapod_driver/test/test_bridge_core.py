@@ -206,6 +206,9 @@ def test_a_command_without_a_new_sample_acts_but_is_no_sample_time():
     back = core.command(cs.SOURCE_CONTROLLER, 0.05, core.deadline(), stamp=10.299)
     assert back[0].fresh and back[0].source_sample_time == 10.299
     assert back[0].requested_acceleration == pytest.approx(0.05)
+    # the flag is the controller's: another source's command keeps its stamp's lag and order
+    core.command(cs.SOURCE_STROKE_LOOP, 0.01, 10.32, stamp=10.32, new_sample=False)
+    assert core.computed_commands == 1
 
 
 def test_after_a_stall_the_newest_setpoint_continues_the_trajectory():
