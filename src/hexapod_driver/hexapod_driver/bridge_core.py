@@ -155,7 +155,7 @@ class BridgeCore:
         self.sequence = 0
         self.source_sample_time = 0.0
         self._pending_stamp = None     # controller stamp not yet consumed by a step
-        self._last_stamp = {}          # source -> newest accepted stamp
+        self._last_stamp = {}          # source (or (source, "computed")) -> newest accepted stamp
         self.history = deque(maxlen=max(16, math.ceil(2.0 / params.dt)))   # recent Setpoints
         # safety state
         self.configured = False

@@ -541,6 +541,8 @@ event = st.one_of(
     st.tuples(st.just('rig_off'), st.integers(1, 40)),        # no feedback, commands flow
     st.tuples(st.just("stall"), st.floats(0.0, 0.3)),
     st.tuples(st.just('badfb'), st.floats(-0.05, 0.05)),
+    # the controller's estimate watchdog: commands without a new sample, every few steps
+    st.tuples(st.just('computed'), weird, st.integers(1, 30), st.integers(1, 6)),
     st.sampled_from([('arm',), ('arm',), ('disarm',), ('estop',), ('reset',), ('centre',),
                      ('fault',)]),
 )
@@ -570,6 +572,16 @@ def test_any_interleaving_stays_in_the_limits(p, start, prefix, events):
                 if source != cs.SOURCE_CONTROLLER:
                     b.out += core.command(cs.SOURCE_CONTROLLER, 0.0, b.t, stamp=b.t - 0.0005,
                                           frame_id='hexapod_base')
+                b.feedback()
+                core.check_watchdogs(b.t)
+                b.out += core.watchdog(b.t)
+        elif kind == 'computed':
+            _, value, n, every = ev
+            for j in range(n):
+                b.t += dt
+                if j % every == 0:
+                    b.out += core.command(cs.SOURCE_CONTROLLER, value, b.t, stamp=b.t,
+                                          frame_id='hexapod_base', new_sample=False)
                 b.feedback()
                 core.check_watchdogs(b.t)
                 b.out += core.watchdog(b.t)
