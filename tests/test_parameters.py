@@ -104,13 +104,21 @@ def test_one_stroke_envelope(tables):
 
 
 def test_sim_tuning_is_only_in_the_simulation_file(tables):
-    """The controller's estimate watchdog defaults to the rig's value; sim.yaml loosens it;
-    rig_hardware.yaml does not inherit it."""
+    """The controller's estimate watchdog defaults to the rig's value; sim_wall_clock.yaml
+    loosens it for the wall clock only (a run in simulated time keeps the rig's, as the rig
+    does: rig_hardware.yaml does not inherit it)."""
+    wall = yaml.safe_load((ROOT / 'src/slosh_bringup/config/sim_wall_clock.yaml').read_text())
     sim = yaml.safe_load((ROOT / 'src/slosh_bringup/config/sim.yaml').read_text())
     rig = yaml.safe_load((ROOT / 'src/slosh_bringup/config/rig_hardware.yaml').read_text())
     assert defaults(tables['slosh_controller'][2])['estimate_timeout_s'] == 0.05
-    assert sim['slosh_controller']['ros__parameters']['estimate_timeout_s'] == 0.25
-    assert 'slosh_controller' not in rig
+    assert wall['slosh_controller']['ros__parameters']['estimate_timeout_s'] == 0.25
+    assert 'slosh_controller' not in sim and 'slosh_controller' not in rig
+    from benchlib.graph import node_specs
+    files = {clock: [Path(f).name for f in {s.name: s for s in node_specs(
+        use_sim=True, sim_clock=clock == 'sim')}['slosh_controller'].param_files]
+        for clock in ('wall', 'sim')}
+    assert files['wall'][-2:] == ['sim.yaml', 'sim_wall_clock.yaml']
+    assert files['sim'][-1] == 'sim.yaml' and 'sim_wall_clock.yaml' not in files['sim']
 
 
 def test_param_spec_checks_type_and_range():

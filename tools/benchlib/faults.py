@@ -150,7 +150,8 @@ def fault_list():
               # stale and the rig times out each period (758 time-outs in 8 s, 2026-12-18)
               wall_clock_only='the rig waits for every answer in lockstep: a transport delay '
                               'is no simulated delay there'),
-        # longer than the controller's estimate watchdog (estimate_timeout_s, sim.yaml): shorter
+        # longer than the controller's estimate watchdog (estimate_timeout_s: 0.05 s, on the
+        # wall clock 0.25 s, sim_wall_clock.yaml): shorter
         # bursts are ridden through (one invalid estimate for the gap)
         Fault('nan_burst', 'rig_fault', 'rest', {'parameter': 'fault.nan_burst', 'value': 0.5},
               reported=(any_of(Expect('force_sensor', 'dropped_malformed', '>', 0),
@@ -253,7 +254,8 @@ def run_fault(fault, run_dir, opts, say):
         wire_overrides(ports), sim_time_overrides(run_dir) if sim else None,
         # a killed or starved node answers no more: do not wait long for it each period
         {'rig_sim': {'lockstep_timeout_s': 0.25}} if sim else None, fault.overrides)
-    specs = node_specs(use_sim=True, experiment=True, overrides=overrides, remaps=fault.remaps)
+    specs = node_specs(use_sim=True, experiment=True, overrides=overrides, remaps=fault.remaps,
+                       sim_clock=sim)
     spec = dict(fault.spec, fault=fault.kind, name=fault.name, fault_at=opts.fault_at,
                 observe=opts.observe, seed=opts.seed, ready_file=str(run_dir / 'injector.ready'),
                 result_file=str(run_dir / 'injector.json'), use_sim_time=sim)

@@ -85,7 +85,7 @@ class ContainerSpec:
 
     def command(self, override_dir=None):
         """The container's command line. The members' files keep each node's order: the shared
-        file, the nodes' own files (keyed by node name), the simulation or rig file, overrides."""
+        file, the nodes' own files (keyed by node name), the simulation or rig files, overrides."""
         remapped = [m.name for m in self.members if m.remaps]
         if remapped:
             raise ValueError(f'process group {self.name}: {", ".join(remapped)} remap topics, '
@@ -94,11 +94,11 @@ class ContainerSpec:
         cmd = [str(exe)] + [f'{m.package}/{m.executable}:{m.name}' for m in self.members]
         cmd += [f'{x.entry}:{x.name}' for x in self.extras]
         files = []
-        for stage in range(3):      # shared | own | simulation or rig, as NodeSpec loads them
+        # shared | own | simulation or rig file(s), stage by stage, as NodeSpec loads them
+        for stage in range(max(len(m.param_files) for m in self.members)):
             for m in self.members:
-                path = m.param_files[min(stage, len(m.param_files) - 1)]
-                if path not in files:
-                    files.append(path)
+                if stage < len(m.param_files) and m.param_files[stage] not in files:
+                    files.append(m.param_files[stage])
         cmd.append('--ros-args')
         for path in files:
             cmd += ['--params-file', str(path)]
@@ -160,15 +160,19 @@ def merge_overrides(*dicts):
 
 
 def node_specs(use_sim=True, experiment=True, overrides=None, only=None, remaps=None,
-               composed=False):
+               composed=False, sim_clock=False):
     """The graph's nodes with their parameter files; overrides: {node name or '*': {param: value}},
     remaps: {node name: {topic: new topic}}. ``composed``: the nodes of each of graph.yaml's
-    ``process_groups`` as one ContainerSpec (one process) instead of one process each."""
+    ``process_groups`` as one ContainerSpec (one process) instead of one process each.
+    ``sim_clock``: the simulation runs in simulated time (lockstep), so without the wall-clock
+    file's looser time-outs: the nodes keep the rig's."""
     remaps = remaps or {}
     graph = load_graph()
     overrides = overrides or {}
     shared = config_path(**graph['shared_params'])
-    mode_file = config_path(**graph['sim_params' if use_sim else 'hardware_params'])
+    mode_files = ([config_path(**graph['sim_params'])]
+                  + ([] if sim_clock else [config_path(**graph['sim_wall_clock_params'])])
+                  if use_sim else [config_path(**graph['hardware_params'])])
     specs = []
     for spec in graph['nodes']:
         if spec.get('sim_only') and not use_sim:
@@ -178,7 +182,7 @@ def node_specs(use_sim=True, experiment=True, overrides=None, only=None, remaps=
         if only is not None and spec['name'] not in only:
             continue
         # shared, the node's own file, the simulation or rig file; overrides come last
-        files = [shared, config_path(spec['package'], spec['name'] + '.yaml'), mode_file]
+        files = [shared, config_path(spec['package'], spec['name'] + '.yaml'), *mode_files]
         params = dict(overrides.get('*', {}))
         params.update(overrides.get(spec['name'], {}))
         specs.append(NodeSpec(spec['name'], spec['package'], spec['executable'], files, params,

@@ -64,7 +64,8 @@ def render():
              'fails when this file is out of date).', '',
              'Parameter files hold only deviations from these defaults, loaded in this order: '
              '`slosh_bringup/config/bench.yaml` (shared, `/**`), the node\'s own '
-             '`<package>/config/<node>.yaml`, then `slosh_bringup/config/sim.yaml` (simulation) '
+             '`<package>/config/<node>.yaml`, then `slosh_bringup/config/sim.yaml` (simulation; '
+             'on the wall clock also `sim_wall_clock.yaml`, looser time-outs) '
              'or `slosh_bringup/config/rig_hardware.yaml` (the rig), then overrides. '
              '"run time": may be set while the node runs (`ros2 param set`); the others are read '
              'at start.', '',

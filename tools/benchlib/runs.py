@@ -120,7 +120,8 @@ def run_experiment(run_dir, case='600L', scenario='standard', controller=None, s
                                                 run_dir.name), wire_overrides(),
                                 sim_time_overrides(run_dir) if clock == 'sim' else None,
                                 extra_overrides)
-    specs = node_specs(use_sim=True, experiment=True, overrides=overrides, composed=composed)
+    specs = node_specs(use_sim=True, experiment=True, overrides=overrides, composed=composed,
+                       sim_clock=clock == 'sim')
     say = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     logs = run_dir / 'logs'
     with CpuSteal() as steal, ProcessGroup(domain, logs, cfd_environment(

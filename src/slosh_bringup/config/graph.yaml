@@ -3,12 +3,13 @@
 # node as its own process from install/<package>/lib/<package>/<executable>.
 #
 # Every node loads, in this order: the shared parameters (slosh_bringup/config/bench.yaml:
-# control rate, case), its own file <package>/config/<name>.yaml, then the simulation file
-# (sim_params: the simulator's looser time-outs) or, on the rig, the hardware file
-# (hardware_params: the rig's addresses), then the caller's overrides. Parameter files hold only
-# deviations from the nodes' defaults (docs/parameters.md). `sim_only` nodes are left out on the
-# rig; going to hardware means not starting them and loading rig_hardware.yaml instead of
-# sim.yaml - nothing else changes.
+# control rate, case), its own file <package>/config/<name>.yaml, then the simulation files
+# (sim_params; on the wall clock also sim_wall_clock_params, the looser time-outs a loaded host
+# needs, which simulated time does not) or, on the rig, the hardware file (hardware_params: the
+# rig's addresses), then the caller's overrides. Parameter files hold only deviations from the
+# nodes' defaults (docs/parameters.md). `sim_only` nodes are left out on the rig; going to
+# hardware means not starting them and loading rig_hardware.yaml instead of the simulation
+# files - nothing else changes.
 # Process environment of every node (launch file and runner; a value already set in the caller's
 # environment wins). UDPv4 only: with Fast DDS's default shared-memory transport (Jazzy, Fast DDS
 # 2.14) a SIGKILLed node stalled its peers' delivery for seconds - in the fault campaign the
@@ -16,6 +17,7 @@
 environment: {FASTDDS_BUILTIN_TRANSPORTS: UDPv4}
 shared_params: {package: slosh_bringup, file: bench.yaml}
 sim_params: {package: slosh_bringup, file: sim.yaml}
+sim_wall_clock_params: {package: slosh_bringup, file: sim_wall_clock.yaml}
 hardware_params: {package: slosh_bringup, file: rig_hardware.yaml}
 nodes:
   - {name: rig_sim, package: slosh_sim, executable: rig_sim, sim_only: true}

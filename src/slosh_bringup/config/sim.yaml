@@ -1,15 +1,5 @@
-# Simulation only (loaded after the nodes' own files when the graph runs with rig_sim): time-outs
-# for the simulated bench on a shared, loaded 2-core machine, where the whole graph runs in real
-# time in Python and streams arrive with gaps of up to 0.5 s. The rig runs on the defaults
-# (docs/parameters.md) and rig_hardware.yaml.
-command_bridge:
-  ros__parameters:
-    command_timeout_periods: 200.0  # periods (1 s at 200 Hz) without a controller command -> controlled stop
-    feedback_timeout: 0.5       # s without rig feedback while armed -> controlled stop
+# Simulation (loaded after the nodes' own files when the graph runs with rig_sim, on either
+# clock). The rig runs on the defaults (docs/parameters.md) and rig_hardware.yaml.
 slosh_estimator:
   ros__parameters:
-    setpoint_timeout_s: 0.25    # s without a setpoint -> estimate invalid
     answer_order: true          # lockstep: a wrench waits for the setpoint that precedes it
-slosh_controller:
-  ros__parameters:
-    estimate_timeout_s: 0.25    # s, watchdog on the estimate stream while active

@@ -2,8 +2,9 @@
                                            [compose:=false]
 
 Starts the graph described in config/graph.yaml, one process per node, each loading the shared
-file, its own file, then slosh_bringup/config/sim.yaml (use_sim:=true) or rig_hardware.yaml
-(use_sim:=false: the rig's addresses, no rig simulator), then the launch arguments. slosh_sim is
+file, its own file, then slosh_bringup/config/sim.yaml and sim_wall_clock.yaml (use_sim:=true;
+the launch runs the simulation on the wall clock) or rig_hardware.yaml (use_sim:=false: the
+rig's addresses, no rig simulator), then the launch arguments. slosh_sim is
 only needed with use_sim:=true. The graph's ``environment``
 (DDS transport) is set for every node unless the caller's environment sets it already.
 compose:=true runs each of the graph's ``process_groups`` as one slosh_common node_container
@@ -31,7 +32,8 @@ def _nodes(context):
     with open(_config('slosh_bringup', 'graph.yaml')) as f:
         graph = yaml.safe_load(f)
     shared = _config(**graph['shared_params'])
-    mode_file = _config(**graph['sim_params' if use_sim else 'hardware_params'])
+    mode_files = ([_config(**graph['sim_params']), _config(**graph['sim_wall_clock_params'])]
+                  if use_sim else [_config(**graph['hardware_params'])])
     composed = LaunchConfiguration('compose').perform(context).lower() in ('1', 'true', 'yes')
     actions = [SetEnvironmentVariable(k, os.environ.get(k, str(v)))
                for k, v in (graph.get('environment') or {}).items()]
@@ -51,14 +53,14 @@ def _nodes(context):
             continue
         actions.append(Node(package=spec['package'], executable=spec['executable'],
                             name=spec['name'], output='screen',
-                            parameters=[shared, own, mode_file, overrides] + extra))
+                            parameters=[shared, own, *mode_files, overrides] + extra))
     for members in groups.values():
         # no name: it would rename every node of the container; each member is named by its entry
         # (a /** override such as controller reaches only the node that declares it)
         actions.append(Node(
             package='slosh_common', executable='node_container', output='screen',
             arguments=[f'{s["package"]}/{s["executable"]}:{s["name"]}' for s, _, _ in members],
-            parameters=[shared] + [own for _, own, _ in members] + [mode_file, overrides]
+            parameters=[shared] + [own for _, own, _ in members] + [*mode_files, overrides]
             + [e for _, _, extra in members for e in extra]))
     return actions
 
