@@ -69,6 +69,10 @@ class ControllerNode(Node):
         self.create_timer(1.0 / p['status_rate_hz'], self._publish_status)
         self.create_timer(p['diagnostics_period'], self._publish_diagnostics)
         self.create_timer(min(p['estimate_timeout_s'] / 2.0, 0.02), self._watchdog)
+        # while the watchdog holds and fades out: one command per control period, as the
+        # estimates gave (the bridge would decay a command it gets less often); idle otherwise
+        self.fast_watchdog = self.create_timer(self.dt, self._watchdog)
+        self.fast_watchdog.cancel()
         self._publish_status()
 
     # --- helpers -------------------------------------------------------------------------------
@@ -123,6 +127,9 @@ class ControllerNode(Node):
     def _watchdog(self):
         result = self.core.watchdog(self._now())
         self._flush_log()
+        stepping = self.core.watchdog_active and self.core.ctl is not None and self.core.ctl.active
+        if stepping == self.fast_watchdog.is_canceled():
+            (self.fast_watchdog.reset if stepping else self.fast_watchdog.cancel)()
         if result is None:
             return
         out, computed = result
