@@ -47,12 +47,14 @@ def test_in_simulated_time_the_kill_lands_at_the_fault_instant(sim_campaign):
 
 def test_without_estimates_the_controllers_fade_out_reaches_the_bridge(sim_campaign):
     """The controller's watchdog commands (no new sample behind them) are taken by the bridge,
-    not dropped as repeats of the last estimate's stamp."""
+    not dropped as repeats of the last estimate's stamp, one per control period while the
+    watchdog fades out (its 50 Hz timer alone would give at most a quarter of them)."""
     from benchlib import evaluate
     _, row, run_dir = sim_campaign
     run = evaluate.read_run(run_dir / 'recording.mcap', topics=['/diagnostics'])
     bridge = evaluate.diagnostics_series(run['/diagnostics'])['command_bridge']
-    assert int(bridge[-1][1]['computed_commands']) > 10
+    computed = int(bridge[-1][1]['computed_commands'])
+    assert computed > 0.3 * 200 + 1           # fade_s of them at 200 Hz, at least
     assert row['controller_at_end'] == 'disengaged'
 
 
