@@ -49,6 +49,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rosgraph_msgs.msg import Clock
 
 from slosh_common import qos, topics
+from slosh_common.stamps import to_time
 from hexapod_driver import wire
 
 
@@ -195,10 +196,7 @@ class Injector(Node):
             self._publish_hold(self.now() + 1.0e5)
 
     def _publish_hold(self, t):
-        msg = Clock()
-        msg.clock.sec = int(t)
-        msg.clock.nanosec = int(round((t - int(t)) * 1e9)) % 1000000000
-        self.hold_pub.publish(msg)
+        self.hold_pub.publish(Clock(clock=to_time(t)))
 
     # --- subscriptions -------------------------------------------------------------------------
     def _on_status(self, msg):

@@ -444,14 +444,13 @@ class BridgeCore:
             self.shaper.set_command(source, value, now)     # refused and counted by the shaper
             self.last_problem = f'non-finite command {acceleration!r} (source {source})'
             return []
-        if stamp is None or not new_sample:
-            self.shaper.set_command(source, value, now)     # acts from the next step
-            if stamp is not None:
-                self._last_stamp[key] = stamp
-                self.computed_commands += 1
-        else:
+        if stamp is not None:
             self._last_stamp[key] = stamp
+        if stamp is not None and new_sample:
             self._queue_command(source, value, stamp)
+        else:
+            self.shaper.set_command(source, value, now)     # acts from the next step
+            self.computed_commands += not new_sample
         self.last_source_rx[source] = now
         if not self.armed:
             self.ignored_commands += 1

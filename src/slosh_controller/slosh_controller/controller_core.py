@@ -117,7 +117,6 @@ class ControllerCore:
         self.scheduled = None     # (mode, not_before): an engage armed from a sample time on
         self.last_estimate_rx = None
         self.last_estimate_stamp = None    # sample time of the newest estimate
-        self.last_watchdog_stamp = None    # computation time of the newest watchdog command
         self.last_input = None             # newest good input (for filling lost estimates)
         self.last_step_time = None         # caller time of the newest controller step
         self.watchdog_active = False       # the watchdog stepped since the newest estimate
@@ -307,7 +306,7 @@ class ControllerCore:
         if (self.last_estimate_rx is not None
                 and now - self.last_estimate_rx <= self.estimate_timeout):
             return None
-        if self.last_watchdog_stamp is not None and now <= self.last_watchdog_stamp:
+        if self.last_step_time is not None and now <= self.last_step_time:
             return None                               # no time has passed: nothing new to say
         if not self.watchdog_active:
             self.counts['watchdog_events'] += 1
@@ -329,9 +328,12 @@ class ControllerCore:
             self._note_disengage(f'no estimate for {now - (self.last_estimate_rx or now):.3f} s '
                                  '(estimator or force data lost)')
         self.last_step_time = now
-        self.last_watchdog_stamp = now
         self.counts['commands'] += 1
         return _finite_or_zero(out), now
+
+    def watchdog_stepping(self):
+        """The watchdog is holding or fading out the controller (no estimates)."""
+        return self.watchdog_active and self.ctl is not None and self.ctl.active
 
     # --- requests and safety -------------------------------------------------------------------
     def emergency_stop(self):

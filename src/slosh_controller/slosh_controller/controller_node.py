@@ -127,7 +127,7 @@ class ControllerNode(Node):
     def _watchdog(self):
         result = self.core.watchdog(self._now())
         self._flush_log()
-        stepping = self.core.watchdog_active and self.core.ctl is not None and self.core.ctl.active
+        stepping = self.core.watchdog_stepping()
         if stepping == self.fast_watchdog.is_canceled():
             (self.fast_watchdog.reset if stepping else self.fast_watchdog.cancel)()
         if result is None:

@@ -22,6 +22,7 @@ from slosh_msgs.msg import AccelerationCommand, SimTruth
 from slosh_common import qos, topics
 from slosh_common.node_main import Hosted, run_nodes
 from slosh_common.params import CASE, CONTROL_RATE, ParamSpec, declare_all, table
+from slosh_common.stamps import to_seconds
 from hexapod_driver.bridge_params import LIMITS as BRIDGE_LIMITS, SOURCE_LAG_PERIODS
 from slosh_model.plant_case import load_case
 from slosh_sim.drive import DriveLimits
@@ -179,14 +180,12 @@ class RigSim(Node):
             self._clock_republished = 0.0
             if p['lockstep_source_window_periods'] > 0:
                 qos.subscription(self, topics.ACCELERATION_COMMAND, self._on_source_command)
-                # the bench's recorder, when one runs: the recording then loses nothing
-                qos.subscription(self, topics.RECORDER_PROGRESS, lambda msg: (
-                    self.server.source_command('recorder', msg.clock.sec
-                                               + msg.clock.nanosec * 1e-9)))
-                # the campaign's fault injector, when one runs: its fault lands at one instant
-                qos.subscription(self, topics.INJECTOR_PROGRESS, lambda msg: (
-                    self.server.source_command('injector', msg.clock.sec
-                                               + msg.clock.nanosec * 1e-9)))
+                # the bench's recorder (the recording then loses nothing) and the campaign's
+                # fault injector (its fault lands at one instant), when they run
+                for topic, name in ((topics.RECORDER_PROGRESS, 'recorder'),
+                                    (topics.INJECTOR_PROGRESS, 'injector')):
+                    qos.subscription(self, topic, lambda msg, name=name: (
+                        self.server.source_command(name, to_seconds(msg.clock))))
         else:
             self.create_timer(1.0 / p['truth_rate_hz'], self._publish_truth)
         self.create_timer(1.0, self._publish_diagnostics)
