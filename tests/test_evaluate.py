@@ -49,3 +49,24 @@ def test_the_result_line_names_the_metric_where_the_two_amplitudes_differ():
     assert 'metric=x_coupled cycles_to_10pct_energy=2.100' in bench.result_line(m, True, [])
     m.update(amplitude_metric='energy', cycles_to_10pct_energy=1.4)
     assert 'metric=energy' in bench.result_line(m, True, [])
+
+
+def _reports(*counts):
+    """A node's /diagnostics series: (stamp, {'fault_disengages': n}), one report per second."""
+    return {'slosh_controller': [(float(t), {'fault_disengages': str(n)})
+                                 for t, n in enumerate(counts)]}
+
+
+def test_a_counter_counts_from_the_report_before_the_start_to_the_first_after_the_end():
+    """Reports come once per second: what grew between the last report before the start and
+    the first report after the end may belong to the run, so it counts; what a later report
+    shows (the bench tearing the graph down) does not."""
+    run = {'events': [(1.5, 'excitation', {}), (3.5, 'done', {})], 'truth_t': [],
+           'diagnostics': _reports(0, 0, 0, 0, 1, 2)}
+    # growth 0 -> 1 first seen in the report at 4 s, the first at or after the end (3.5 s)
+    assert evaluate.counter_during(run, 'slosh_controller', 'fault_disengages', 1.5, 3.5) \
+        == (1, 4.0)
+    assert evaluate.validity({}, run) == (False, ['controller_faded_out=1 (report at t=4.00 s)'])
+    run['diagnostics'] = _reports(0, 0, 0, 0, 0, 2)     # only after the end: not the run's
+    assert evaluate.validity({}, run) == (True, [])
+    assert evaluate.counter_during(run, 'slosh_controller', 'fault_disengages', 1.5) == (2, 5.0)

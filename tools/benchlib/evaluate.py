@@ -76,15 +76,23 @@ def diagnostics_series(messages):
     return out
 
 
-def counter_since(s, node, key, t):
-    """How much the diagnostics counter ``key`` of ``node`` grew after time ``t`` (from its last
-    report at or before ``t``, conservatively, to its last report)."""
+def counter_during(s, node, key, t0, t1=math.inf):
+    """(growth, stamp) of the diagnostics counter ``key`` of ``node`` over [t0, t1], bounded
+    conservatively by the reports: from its last report at or before ``t0`` to its first report
+    at or after ``t1`` (else its last); ``stamp``: the first report that shows the growth (where
+    to look), None without growth. The sequencer's end hold makes a report after ``t1``."""
     series = s.get('diagnostics', {}).get(node, [])
     if not series:
-        return 0
-    before = [v for stamp, v in series if stamp <= t]
+        return 0, None
+    before = [v for stamp, v in series if stamp <= t0]
     start = _number(before[-1].get(key)) if before else 0.0
-    return int(_number(series[-1][1].get(key)) - start)
+    after = [(stamp, v) for stamp, v in series if stamp >= t1]
+    window = [(stamp, v) for stamp, v in series if t0 < stamp < t1] + after[:1]
+    if not window:
+        return 0, None
+    growth = int(_number(window[-1][1].get(key)) - start)
+    first = next((stamp for stamp, v in window if _number(v.get(key)) > start), None)
+    return growth, (first if growth else None)
 
 
 def experiment_start(s):
@@ -137,10 +145,11 @@ def validity(m, s, rig=None):
                             ('command_bridge', 'stalls', 'bridge_stalls'),
                             ('slosh_estimator', 'late_setpoints', 'late_setpoints'),
                             ('slosh_controller', 'fault_disengages', 'controller_faded_out')):
-        n = counter_since(s, node, key, t0)
+        n, seen = counter_during(s, node, key, t0, t_end)
         if n:
-            reasons.append(f'{name}={n}' + (_late_sources(s, t0) if key == 'late_commands'
-                                             else ''))
+            reasons.append(f'{name}={n}' + (_late_sources(s, t0, t_end)
+                                             if key == 'late_commands' else '')
+                           + f' (report at t={seen:.2f} s)')
     # in simulated time the rig waits for a paced source that trails by less than its window,
     # and the excitation's commands carry the stamps of the schedule from start_time, so a
     # sequencer that started within the window sent every command in time (late_commands says
@@ -152,11 +161,11 @@ def validity(m, s, rig=None):
     return not reasons, reasons
 
 
-def _late_sources(s, t0):
-    """`` (excitation=1)``: which command sources were late after ``t0`` (where to look)."""
+def _late_sources(s, t0, t1):
+    """`` (excitation=1)``: which command sources were late in [t0, t1] (where to look)."""
     late = []
     for source in ('controller', 'stroke_loop', 'excitation'):
-        n = counter_since(s, 'command_bridge', f'late_commands_{source}', t0)
+        n, _ = counter_during(s, 'command_bridge', f'late_commands_{source}', t0, t1)
         if n:
             late.append(f'{source}={n}')
     return f' ({", ".join(late)})' if late else ''

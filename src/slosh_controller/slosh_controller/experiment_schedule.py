@@ -15,7 +15,11 @@ sees do not depend on the host.
   it, so the engage instant does not depend on how long the request took;
 - ``done`` at the first slot at or after ``engaged_since + control`` (``engaged(since)``, from
   the controller's status), or a failure when the controller has not engaged
-  ``engage_timeout_s`` after the engage instant.
+  ``engage_timeout_s`` after the engage instant;
+- after ``done``, zero commands for ``end_hold_s`` more, then ``end``: the graph (in simulated
+  time, the rig's clock with it) runs on past the end of the run, so that every node's periodic
+  counters report once after it; without the hold the clock stops at ``done`` and the counters
+  of the run's last report period are never seen.
 """
 from dataclasses import dataclass, field
 import math
@@ -29,7 +33,7 @@ class ScheduleError(ValueError):
 
 @dataclass
 class Action:
-    kind: str                 # 'event', 'command', 'engage', 'disengage', 'fail'
+    kind: str                 # 'event', 'command', 'engage', 'disengage', 'fail', 'end'
     t: float                  # s, the slot's time (the stamp of what goes out)
     phase: str = ''           # event: the phase entered
     detail: dict = field(default_factory=dict)
@@ -39,9 +43,10 @@ class Action:
 
 
 class ExperimentSchedule:
-    def __init__(self, scenario, rate_hz, t0, engage_lead_s=0.5, engage_timeout_s=5.0):
+    def __init__(self, scenario, rate_hz, t0, engage_lead_s=0.5, engage_timeout_s=5.0,
+                 end_hold_s=0.0):
         for name, v in (('rate_hz', rate_hz), ('t0', t0), ('engage_lead_s', engage_lead_s),
-                        ('engage_timeout_s', engage_timeout_s)):
+                        ('engage_timeout_s', engage_timeout_s), ('end_hold_s', end_hold_s)):
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ScheduleError(f'{name} must be a finite number >= 0, got {v!r}')
         if rate_hz <= 0:
@@ -57,6 +62,7 @@ class ExperimentSchedule:
         self.j_engage_deadline = self._slot_at_or_after(
             self.t_engage - self.t0 + engage_timeout_s)
         self.engage_timeout_s = engage_timeout_s
+        self.hold_slots = self._slot_at_or_after(end_hold_s)
         self.j_done = None        # known once the controller reports its engage instant
         self.engaged_since = None
         self.next_slot = 0
@@ -109,9 +115,12 @@ class ExperimentSchedule:
                                   dict(mode=mode, not_before=self.t_engage)))
         if self.j_done is not None and j >= self.j_done:
             actions.append(Action('command', t, acceleration=0.0))
-            actions.append(Action('disengage', t))
-            actions.append(Action('event', t, 'done'))
-            self.finished = True
+            if j == self.j_done:
+                actions.append(Action('disengage', t))
+                actions.append(Action('event', t, 'done'))
+            if j >= self.j_done + self.hold_slots:
+                actions.append(Action('end', t))
+                self.finished = True
             return actions
         actions.append(Action('command', t, acceleration=0.0))
         if self.engaged_since is None and j >= self.j_engage_deadline:

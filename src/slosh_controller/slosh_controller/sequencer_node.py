@@ -1,7 +1,8 @@
 """Experiment sequencer: arming, tare, then the scenario's timeline (excitation, free motion,
 engage, control; ``experiment_schedule``, on a fixed slot grid so that its commands and events
 carry the same stamps however late its timer fires); publishes the phases as events and exits
-when the scenario is done (exit code 0), or with 1 when the graph does not answer."""
+when the scenario is done and its end hold is over, with the disengage answered (exit code 0), or
+with 1 when the graph does not answer."""
 import json
 import sys
 import time
@@ -42,6 +43,9 @@ PARAMETERS = table(
     ParamSpec('start_time', 0.0, 'ROS time (s) at which the excitation starts, once the graph is '
               'armed and tared (0: as soon as it is); a later start is logged as such (event '
               'detail "late_start")', 0.0, 2.0 ** 31),
+    ParamSpec('end_hold_s', 2.0, 's the sequencer stays after done (zero commands; in simulated '
+              'time the clock runs on with it), so that every node reports its counters once '
+              'after the end of the run (diagnostics_period 1 s)', 0.0, 60.0),
     ParamSpec('tare', True, 'zero the load cells before the excitation (the liquid is at rest '
               'then)'),
     ParamSpec('arm', True, 'arm the managed drivers (lifecycle configure + activate) before the '
@@ -76,6 +80,8 @@ class Sequencer(Node):
 
         self.schedule = None
         self.engage_future = None
+        self.disengage_future = None
+        self.end_since = None        # monotonic s at the schedule's end (waiting for the answer)
         self.start_detail = {}
         self.phase = 'arming' if p['arm'] else 'waiting'
         self.phase_start = self._now()
@@ -105,10 +111,11 @@ class Sequencer(Node):
         self._event(phase, **detail)
 
     def _hold_source(self):
-        """Before the excitation: a zero command, so the excitation source is alive (and, in
-        simulated time, paced by the rig) before its first real command; a sequencer on a busy
-        host would otherwise send that one unpaced, and it could reach the bridge after its step.
-        Never at or after the excitation's first stamp (a source's stamps must increase)."""
+        """Before the excitation, from the first tick on (while arming, before the bridge runs
+        any step): a zero command, so the excitation source is alive (and, in simulated time,
+        paced by the rig) before its first real command; a sequencer on a busy host would
+        otherwise send that one unpaced, and it could reach the bridge after its step. Never at
+        or after the excitation's first stamp (a source's stamps must increase)."""
         now = self._now()
         start = self.get_parameter('start_time').value
         if start > 0.0 and now >= start - 0.5 / self.rate:
@@ -143,7 +150,8 @@ class Sequencer(Node):
         self.schedule = ExperimentSchedule(
             self.scenario, self.rate, start if start > 0.0 else self._now(),
             engage_lead_s=self.get_parameter('engage_lead_s').value,
-            engage_timeout_s=self.get_parameter('engage_timeout').value)
+            engage_timeout_s=self.get_parameter('engage_timeout').value,
+            end_hold_s=self.get_parameter('end_hold_s').value)
         self.phase = 'running'
         self._run_schedule()
 
@@ -169,13 +177,26 @@ class Sequencer(Node):
                         Engage.Request.MODE_AT_FORCE_MAXIMUM if a.mode == 'at_force_maximum'
                         else Engage.Request.MODE_IMMEDIATE)))
             elif a.kind == 'disengage':
-                self.engage_client.call_async(Engage.Request(engage=False))
-                self.exit_code = 0
+                self.disengage_future = self.engage_client.call_async(
+                    Engage.Request(engage=False))
+            elif a.kind == 'end':
+                self.end_since = time.monotonic()
             elif a.kind == 'fail':
                 answer = (self.engage_future.result() if self.engage_future is not None
                           and self.engage_future.done() else None)
                 self._fail(f'{a.detail["reason"]} (answer: '
                            f'{answer.message if answer else "none"})')
+
+    def _finish(self):
+        """After the end hold: exit once the disengage is answered (a lost answer is given up
+        after ANSWER_TIMEOUT_S: the run is over either way)."""
+        future = self.disengage_future
+        if future is not None and future.done():
+            self.exit_code = 0
+        elif time.monotonic() - self.end_since > ANSWER_TIMEOUT_S:
+            self.get_logger().warning(f'the disengage request had no answer in '
+                                      f'{ANSWER_TIMEOUT_S:g} s; ending anyway')
+            self.exit_code = 0
 
     def _arm_step(self):
         """Advance each managed driver one lifecycle transition towards ACTIVE; True when all
@@ -267,8 +288,11 @@ class Sequencer(Node):
         elif self.phase == 'ready':
             self._start_excitation()
         elif self.phase == 'running':
-            self._run_schedule()
-        if self.exit_code is None and self.phase in ('waiting', 'tare', 'ready'):
+            if self.end_since is None:
+                self._run_schedule()
+            if self.end_since is not None and self.exit_code is None:
+                self._finish()
+        if self.exit_code is None and self.phase in ('arming', 'waiting', 'tare', 'ready'):
             self._hold_source()
 
 

@@ -86,11 +86,29 @@ def test_done_follows_the_engage_instant_by_the_control_time(scenario):
     assert len(done) == 1
     assert done[0].t == pytest.approx(math.ceil((27.3456 + scenario.control) * RATE) / RATE,
                                       abs=1e-9)
-    assert [a.kind for a in actions if a.t == done[0].t] == ['command', 'disengage', 'event']
+    assert [a.kind for a in actions if a.t == done[0].t] == ['command', 'disengage', 'event',
+                                                             'end']
     assert sched.finished and sched.due(1e6) == []
 
 
-@pytest.mark.parametrize('bad', [dict(rate_hz=0.0), dict(t0=math.nan), dict(engage_lead_s=-1.0)])
+def test_the_end_hold_sends_zero_commands_for_its_time_after_done(scenario):
+    """end_hold_s = 2 s at 100 Hz: 200 more slots of zero commands after done's own, then
+    'end' on the last; no second disengage."""
+    sched = ExperimentSchedule(scenario, RATE, T0, end_hold_s=2.0)
+    sched.due(27.0)
+    sched.engaged(27.3456)
+    actions = sched.due(1e6)
+    t_done = next(a.t for a in actions if a.kind == 'event' and a.phase == 'done')
+    after = [a for a in actions if a.t > t_done + 1e-9]
+    assert [a.kind for a in after].count('command') == 200
+    assert all(a.acceleration == 0.0 for a in after if a.kind == 'command')
+    assert [a.kind for a in actions].count('disengage') == 1
+    assert after[-1].kind == 'end' and after[-1].t == pytest.approx(t_done + 2.0, abs=1e-9)
+    assert sched.finished
+
+
+@pytest.mark.parametrize('bad', [dict(rate_hz=0.0), dict(t0=math.nan), dict(engage_lead_s=-1.0),
+                                 dict(end_hold_s=-0.5)])
 def test_bad_arguments_are_refused_by_name(scenario, bad):
     args = dict(dict(rate_hz=RATE, t0=T0), **bad)
     with pytest.raises(ScheduleError, match=next(iter(bad))):
