@@ -61,3 +61,28 @@ def test_a_lost_answer_is_given_up_and_the_state_asked_again(monkeypatch):
     step()                                                  # asks again: answered
     assert get.asked == 2
     assert step() is True and lc['state'] == State.PRIMARY_STATE_ACTIVE
+
+
+def test_the_run_ends_when_the_disengage_is_answered_or_its_answer_is_given_up(monkeypatch):
+    """After the end hold the sequencer exits once the controller answered the disengage (it
+    used to exit 0.2 s after sending it, answered or not); a lost answer holds it up for
+    ANSWER_TIMEOUT_S at most."""
+    clock = [50.0]
+    monkeypatch.setattr(sequencer_node.time, 'monotonic', lambda: clock[0])
+    warnings = []
+    node = types.SimpleNamespace(disengage_future=Future(), end_since=clock[0], exit_code=None,
+                                 get_logger=lambda: types.SimpleNamespace(
+                                     warning=warnings.append))
+    finish = lambda: sequencer_node.Sequencer._finish(node)   # noqa: E731
+    finish()
+    assert node.exit_code is None                         # not answered yet
+    node.disengage_future = Future(result=object())
+    finish()
+    assert node.exit_code == 0 and not warnings
+    node.exit_code, node.disengage_future = None, Future()     # the answer is lost
+    clock[0] += 0.9 * sequencer_node.ANSWER_TIMEOUT_S
+    finish()
+    assert node.exit_code is None
+    clock[0] += 0.2 * sequencer_node.ANSWER_TIMEOUT_S
+    finish()
+    assert node.exit_code == 0 and 'no answer' in warnings[0]
