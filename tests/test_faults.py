@@ -135,3 +135,32 @@ def test_the_large_scenario_excites_to_the_issue_amplitudes(tmp_path):
     assert (sc['free_motion'], sc['control'], sc['name']) == (3.0, 11.0, 'faults')
     standard = yaml.safe_load(faults.scenario_file(tmp_path / 's.yaml', 3.0, 11.0).read_text())
     assert standard['excitation']['target_slosh_amplitude'] == 0.066
+
+
+def test_a_run_that_left_the_timeline_before_its_fault_is_void(tmp_path):
+    """Simulated time: a late start beyond the paced window, or a lockstep time-out between
+    the excitation and the fault, makes the run's fault meet another state; a time-out at or
+    after the fault (the kill's own) does not, nor anything on the wall clock."""
+    import types
+    from slosh_common import topics
+
+    def event(t, phase, **detail):
+        stamp = types.SimpleNamespace(sec=int(t), nanosec=int(round((t % 1) * 1e9)))
+        return (t, types.SimpleNamespace(header=types.SimpleNamespace(stamp=stamp),
+                                         phase=phase, detail=json.dumps(detail)))
+
+    def rig(**counters):
+        (tmp_path / 'rig_summary.json').write_text(json.dumps(dict(
+            lockstep_answers=5000, lockstep_source_window_s=0.03, **counters)))
+
+    run = {topics.EXPERIMENT_EVENTS.name: [event(21.0, 'excitation', late_start=0.87)]}
+    rig(lockstep_timeout_times_s=[], lockstep_source_timeouts_at=[[21.02, 'excitation']])
+    assert faults._off_the_timeline(run, tmp_path, 35.0) == \
+        'late_start=0.870s, lockstep_source_timeouts=excitation'
+    run = {topics.EXPERIMENT_EVENTS.name: [event(21.0, 'excitation', late_start=0.01)]}
+    rig(lockstep_timeout_times_s=[12.0, 35.005], lockstep_source_timeouts_at=[])
+    assert faults._off_the_timeline(run, tmp_path, 35.0) == ''
+    rig(lockstep_timeout_times_s=[30.0], lockstep_source_timeouts_at=[])
+    assert faults._off_the_timeline(run, tmp_path, 35.0) == 'lockstep_timeouts=1'
+    (tmp_path / 'rig_summary.json').write_text(json.dumps({}))       # the wall clock
+    assert faults._off_the_timeline(run, tmp_path, 35.0) == ''

@@ -364,6 +364,12 @@ def evaluate_run(fault, run_dir, mcap, info):
     t_end = float(t[-1])
     if t_fault is None:
         t_fault = result.get('engaged_since') or float(t[0])
+    else:
+        off_timeline = _off_the_timeline(run, run_dir, t_fault)
+        if off_timeline:      # void, like a run that never got to its fault: run it again
+            row['setup_failed'] = True
+            problems.append(f'before the fault the run left the scenario\'s timeline '
+                            f'({off_timeline})')
     status = [m for _, m in run[topics.CONTROLLER_STATUS.name]]
     end_state = status[-1].state if status else None
     # judged just before the sequencer's own disengage at 'done' (or the end of the recording):
@@ -456,6 +462,34 @@ def evaluate_run(fault, run_dir, mcap, info):
                        f'(a watchdog had stopped it)')
     row['passed'] = not problems
     return row
+
+
+def _off_the_timeline(run, run_dir, t_fault):
+    """Simulated time: what made the run before its fault differ from the scenario's fixed
+    timeline ('' if nothing): a late excitation start (beyond the paced source window) or a
+    lockstep time-out between the excitation and the fault. Such a run's fault meets another
+    state (seen: a sequencer that reached its tare 0.4 s after the start engaged 15 ms early),
+    so its figures are not comparable with the other runs'."""
+    from benchlib.runs import rig_summary
+    rig = rig_summary(run_dir)
+    if not rig.get('lockstep_answers'):
+        return ''                                     # wall clock: no fixed timeline
+    found = []
+    starts = [(_stamp(m), json.loads(m.detail or '{}'))
+              for _, m in run[topics.EXPERIMENT_EVENTS.name] if m.phase == 'excitation']
+    if not starts:
+        return ''
+    t0, detail = starts[0]
+    if detail.get('late_start', 0.0) > rig.get('lockstep_source_window_s', 0.0):
+        found.append(f'late_start={detail["late_start"]:.3f}s')
+    timeouts = [t for t in rig.get('lockstep_timeout_times_s', []) if t0 <= t < t_fault]
+    sources = [name for t, name in rig.get('lockstep_source_timeouts_at', [])
+               if t0 <= t < t_fault]
+    if timeouts:
+        found.append(f'lockstep_timeouts={len(timeouts)}')
+    if sources:
+        found.append(f'lockstep_source_timeouts={",".join(sources)}')
+    return ', '.join(found)
 
 
 def opts_observe(run_dir):

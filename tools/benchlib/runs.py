@@ -55,8 +55,10 @@ def graph_overrides(case='600L', controller=None, seed=1, fluid=None, rate=None,
 # depend on how long the start-up (arming, tare: service calls, wall-clock time) took; the load
 # cells are quiet before NOISE_START_S (a tare at any instant before it sees the same samples)
 SIM_EPOCH_S = 1.0          # s, simulated time of the rig's tick 0
-SIM_START_S = 15.0         # s of rig time: the excitation starts
-SIM_NOISE_START_S = 14.0    # s of rig time: the cell noise starts
+# (the fault campaign starts its sequencer once the injector has armed the graph: at 15 s a
+# slow start-up reached the tare 1.4 s after the noise and 0.4 s after the start)
+SIM_START_S = 20.0         # s of rig time: the excitation starts
+SIM_NOISE_START_S = 19.0    # s of rig time: the cell noise starts
 LOCKSTEP_TIMEOUT_S = 2.0   # s (wall) the rig waits for the loop's answer before it moves on
 CLOCKS = ('sim', 'wall')
 
