@@ -26,17 +26,18 @@ def campaign(tmp_path_factory):
 @pytest.fixture(scope='module')
 def sim_campaign(tmp_path_factory):
     out = tmp_path_factory.mktemp('faults_sim')
-    code = faults.main(['--only', 'kill_slosh_estimator', '--clock', 'sim', '--out', str(out),
-                        '--cycles', '3', '--free-motion', '2', '--fault-at', '1.5',
-                        '--observe', '5'])
+    code = faults.main(['--only', 'kill_slosh_estimator,drop_20pct_force', '--clock', 'sim',
+                        '--out', str(out), '--cycles', '3', '--free-motion', '2',
+                        '--fault-at', '1.5', '--observe', '5'])
     summary = json.loads((out / 'faults.json').read_text())
-    return code, summary['rows'][0], out / 'kill_slosh_estimator'
+    rows = {r['fault']: r for r in summary['rows']}
+    return code, rows['kill_slosh_estimator'], out / 'kill_slosh_estimator', rows, out
 
 
 def test_in_simulated_time_the_kill_lands_at_the_fault_instant(sim_campaign):
     """The rig holds at the fault instant until the kill is in: fault_at after the engage,
     rounded up to the 10 ms /clock grid, whatever the wall clock did."""
-    code, row, _ = sim_campaign
+    code, row = sim_campaign[:2]
     assert code == 0 and row['passed'], row['problems']
     injector = json.loads((sim_campaign[2] / 'injector.json').read_text())
     due = injector['engaged_since'] + 1.5
@@ -50,7 +51,7 @@ def test_without_estimates_the_controllers_fade_out_reaches_the_bridge(sim_campa
     not dropped as repeats of the last estimate's stamp, one per control period while the
     watchdog fades out (its 50 Hz timer alone would give at most a quarter of them)."""
     from benchlib import evaluate
-    _, row, run_dir = sim_campaign
+    _, row, run_dir = sim_campaign[:3]
     run = evaluate.read_run(run_dir / 'recording.mcap', topics=['/diagnostics'])
     bridge = evaluate.diagnostics_series(run['/diagnostics'])['command_bridge']
     computed = int(bridge[-1][1]['computed_commands'])
@@ -164,3 +165,20 @@ def test_a_run_that_left_the_timeline_before_its_fault_is_void(tmp_path):
     assert faults._off_the_timeline(run, tmp_path, 35.0) == 'lockstep_timeouts=1'
     (tmp_path / 'rig_summary.json').write_text(json.dumps({}))       # the wall clock
     assert faults._off_the_timeline(run, tmp_path, 35.0) == ''
+
+
+def test_in_simulated_time_a_dropped_wrench_is_waived_not_waited_for(sim_campaign):
+    """The injector tells the rig which blocks' wrenches it dropped: each is taken as answered
+    (none will be), so no lockstep time-out falls between the fault and the end of the
+    observation, and the run is not paced by the wall clock there (254 time-outs before)."""
+    row = sim_campaign[3]['drop_20pct_force']
+    assert row['passed'], row['problems']
+    run_dir = sim_campaign[4] / 'drop_20pct_force'
+    injector = json.loads((run_dir / 'injector.json').read_text())
+    rig = json.loads((run_dir / 'rig_summary.json').read_text())
+    assert injector['dropped'] > 50
+    # (the last few may reach a rig that has stopped waiting once the injector ended)
+    assert injector['dropped'] - 3 <= rig['lockstep_waived'] <= injector['dropped']
+    window = [t for t in rig['lockstep_timeout_times_s']
+              if injector['fault_time'] <= t < injector['observed_until'] - 0.05]
+    assert window == []

@@ -49,7 +49,7 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rosgraph_msgs.msg import Clock
 
 from slosh_common import qos, topics
-from slosh_common.stamps import to_time
+from slosh_common.stamps import to_seconds, to_time
 from hexapod_driver import wire
 
 
@@ -143,8 +143,12 @@ class Injector(Node):
         self.hold_pub = (qos.publisher(self, topics.INJECTOR_PROGRESS)
                          if spec.get('use_sim_time') else None)
         if self.kind == 'drop':
-            self.rng = random.Random(int(spec.get('seed', 1)))
+            self.seed = int(spec.get('seed', 1))
             self.relay_pub = qos.publisher(self, RELAY_WRENCH)
+            # simulated time: the rig learns which blocks will not be answered, so that it
+            # does not wait its time-out for each (and stay paced by the wall clock after it)
+            self.dropped_pub = (qos.publisher(self, topics.INJECTOR_DROPPED)
+                                if spec.get('use_sim_time') else None)
             qos.subscription(self, topics.WRENCH, self._on_wrench)
         if self.kind == 'delay':
             self.relay_pub = qos.publisher(self, topics.ACCELERATION_COMMAND)
@@ -231,9 +235,20 @@ class Injector(Node):
         elif msg.phase == 'failed':
             self.failed_event = msg.detail
 
+    def _dropped(self, stamp):
+        """Is the wrench sampled at ``stamp`` (s) dropped? A function of its sample time and
+        the seed alone, for the wrenches sampled after the fault instant: which wrenches the
+        relay had received when the fault began (a race with the wire) does not matter."""
+        if not self.fault_active or stamp <= self.fault_time:
+            return False
+        draw = random.Random(f'{self.seed}:{round(stamp * 1e6)}').random()
+        return draw < float(self.spec.get('fraction', 0.2))
+
     def _on_wrench(self, msg):
-        if self.fault_active and self.rng.random() < float(self.spec.get('fraction', 0.2)):
+        if self._dropped(to_seconds(msg.header.stamp)):
             self.dropped += 1
+            if self.dropped_pub is not None:
+                self.dropped_pub.publish(Clock(clock=msg.header.stamp))
             return
         self.relay_pub.publish(msg)
         self.relayed += 1

@@ -10,7 +10,10 @@ armed bridge makes a controlled stop (the rig has braked by itself by then).
 - ``command(source, a, now, stamp, frame_id)``: validates and stores the latest command of its
   source; a *controller* command also runs every step due at ``now`` (at most one step ahead) and
   its ``stamp`` (sample time of the force data behind it) becomes the ``source_sample_time`` of
-  the next step run (only that one advances it: ``fresh``). A controller command without a new
+  the newest of them (only that one advances it: ``fresh``; the older ones catch up with steps
+  the command came too late for, and an answer on the first of two setpoints would let a
+  consumer that waits for the answer, the estimator in lockstep, go on before the second one
+  came). A controller command without a new
   sample behind it (``new_sample`` False: the controller's estimate watchdog holding or fading
   out) acts from the next step, runs no step and leaves ``source_sample_time`` alone;
 - ``watchdog(now)``: the steps whose deadline passed without a controller command; they repeat
@@ -471,7 +474,7 @@ class BridgeCore:
         if self.idle:
             self.clock.rephase(due)
         anchors = self.clock.re_anchors
-        return self._run_all(self.clock.on_command(due), now, anchors)
+        return self._run_all(self.clock.on_command(due), now, anchors, answer_last=True)
 
     def _queue_command(self, source, value, stamp):
         """A stamped command acts from the first step stamped at or after ``stamp + lag`` of
@@ -590,10 +593,13 @@ class BridgeCore:
             return None
         return self.clock.deadline()
 
-    def _run_all(self, steps, now, anchors):
+    def _run_all(self, steps, now, anchors, answer_last=False):
         """Run the steps; return those to send (after a stall only the newest is sent).
-        ``anchors``: the clock's re-anchor count before it planned them."""
-        out = [sp for sp in (self._run(step, now) for step in steps) if sp is not None]
+        ``anchors``: the clock's re-anchor count before it planned them. ``answer_last``: only
+        the newest step may consume the pending controller stamp (a command's steps)."""
+        steps = list(steps)
+        out = [sp for sp in (self._run(step, now, consume=not answer_last or i == len(steps) - 1)
+                             for i, step in enumerate(steps)) if sp is not None]
         if self.clock.re_anchors != anchors:
             stall_s = (self.clock.max_catch_up + self.clock.max_silent) * self.params.dt
             self._fault(now, f'stall: the bridge did not run for more than '
@@ -601,9 +607,10 @@ class BridgeCore:
                              f'(the rig has braked by itself); time grid re-anchored', 'stall')
         return out
 
-    def _run(self, step, now):
+    def _run(self, step, now, consume=True):
         self._apply_queued(step.stamp)
-        fresh = step.send and self._pending_stamp is not None   # a silent step leaves it pending
+        # a silent step (after a stall), or one before the newest a command runs, leaves it
+        fresh = consume and step.send and self._pending_stamp is not None
         if fresh:
             self.source_sample_time = self._pending_stamp
             self._pending_stamp = None

@@ -184,6 +184,21 @@ def test_source_sample_time_advances_only_on_fresh_steps():
     assert core.command(7, 0.1, 11.0) == [] and core.drops['source'] == 1
 
 
+def test_a_command_that_runs_two_steps_answers_with_the_newer():
+    """A command late by a period (its block's wrench was dropped; no watchdog ran the step in
+    between) runs two steps; its stamp goes on the newer one, the older repeats the previous
+    stamp: a consumer that waits for the answer then has both setpoints when it goes on."""
+    core = BridgeCoreArmed(now=10.0)
+    first = core.command(cs.SOURCE_CONTROLLER, 0.1, 10.000, stamp=9.997)
+    assert len(first) == 1 and first[0].fresh
+    late = core.command(cs.SOURCE_CONTROLLER, 0.1, first[0].stamp + 2 * DT - 1e-4,
+                        stamp=9.997 + 2 * DT)
+    assert len(late) == 2
+    assert [sp.fresh for sp in late] == [False, True]
+    assert late[0].source_sample_time == 9.997
+    assert late[1].source_sample_time == pytest.approx(9.997 + 2 * DT)
+
+
 def test_a_command_without_a_new_sample_acts_but_is_no_sample_time():
     """The controller's estimate watchdog (no estimates: holding, fading out) stamps its
     commands with their computation time: they act from the next step and keep the command
@@ -204,8 +219,8 @@ def test_a_command_without_a_new_sample_acts_but_is_no_sample_time():
     assert core.drops['sequence'] == 1                  # the same computation time twice
     # the estimates are back: a sample a little older than the last computed command acts
     back = core.command(cs.SOURCE_CONTROLLER, 0.05, core.deadline(), stamp=10.299)
-    assert back[0].fresh and back[0].source_sample_time == 10.299
-    assert back[0].requested_acceleration == pytest.approx(0.05)
+    assert back[-1].fresh and back[-1].source_sample_time == 10.299
+    assert all(sp.requested_acceleration == pytest.approx(0.05) for sp in back)
     # the flag is the controller's: another source's command keeps its stamp's lag and order
     core.command(cs.SOURCE_STROKE_LOOP, 0.01, 10.32, stamp=10.32, new_sample=False)
     assert core.computed_commands == 1

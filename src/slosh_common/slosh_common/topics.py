@@ -42,6 +42,9 @@ RECORDER_PROGRESS = Topic('/bench/recorder_progress', 'rosgraph_msgs/msg/Clock',
 # Simulated time, bench only: the fault injector's hold point; the rig simulator does not run
 # past it, so a fault lands at the same simulated instant in every run
 INJECTOR_PROGRESS = Topic('/bench/injector_progress', 'rosgraph_msgs/msg/Clock', COMMAND)
+# Simulated time, bench only: the sample time of a wrench the fault injector dropped on its way
+# to the estimator; the rig simulator takes it as that block's answer (none will come)
+INJECTOR_DROPPED = Topic('/bench/injector_dropped', 'rosgraph_msgs/msg/Clock', COMMAND)
 # Safety (issue 4): publishing data=true latches the bridge's emergency stop (controlled stop)
 EMERGENCY_STOP = Topic('/hexapod/emergency_stop', 'std_msgs/msg/Bool', COMMAND)
 HEXAPOD_STATE = Topic('/hexapod/state', 'slosh_msgs/msg/HexapodState', STATUS)

@@ -31,6 +31,15 @@ lag, so a command the rig has seen reaches the bridge before the step that uses 
 source silent for the wall-clock time-out is dropped (counted, with its tick: ``source_timeouts``;
 a sequencer that ended its run goes this way) and re-admitted by its next command.
 
+Waived blocks (``waive(block_tick)``): the bench's fault injector, when it drops a block's
+wrench on its way to the estimator, says so; nothing will answer that block, so the notice
+stands in for its answer (counted, ``waived``) and the simulator goes on without a time-out.
+Until a setpoint answers a later block, ``clock_limit`` holds the /clock the node publishes at
+the newest answered block end plus one period: a later clock would reach the bridge's
+deadline for the waived block's step, and whether the bridge then ran that step on its own or
+with the next block's command would depend on which came first. Paced sources that stamp from
+that clock are expected only as far as it (``lagging``).
+
 The simulated clock is the tick count: it never runs backwards (``clock`` is monotonic by
 construction, ``tick`` only increases).
 """
@@ -55,6 +64,8 @@ class Lockstep:
         self.locked = False
         self.awaited = None          # rig tick of the block end whose answer is awaited
         self.last_answered = None    # rig tick of the newest answered block end
+        self.last_real = None        # ... answered by a setpoint, not waived
+        self.waived = 0
         self.tick = 0                # the newest tick run
         self._wait_since = None      # wall time the present wait began
         self.answers = 0
@@ -86,8 +97,20 @@ class Lockstep:
         """The paced sources behind the block that tick ``tick + 1`` belongs to."""
         if not self.window or not self.sources:
             return []
-        need = self.block_end_after(self.tick if tick is None else tick) - self.window
+        end = self.block_end_after(self.tick if tick is None else tick)
+        held = self.clock_limit()
+        if held is not None:           # the sources see the held clock, not the tick
+            end = min(end, held + self.period)
+        need = end - self.window
         return [name for name, newest in self.sources.items() if newest < need]
+
+    def clock_limit(self):
+        """The newest tick whose /clock may go out, None for any: while a waived block is
+        the newest answered one, the newest block end a setpoint answered plus one period."""
+        if (not self.locked or self.last_real is None or self.last_answered is None
+                or self.last_real >= self.last_answered):
+            return None
+        return self.last_real + self.period
 
     def source(self, name, stamp_tick):
         """A paced source's command stamped at rig tick ``stamp_tick`` (fractional allowed)."""
@@ -106,7 +129,15 @@ class Lockstep:
         if not self.locked and self.last_answered is not None:
             self.unlocked_ticks += 1
 
-    def answer(self, block_tick, wall=None):
+    def waive(self, block_tick, wall=None):
+        """Block ``block_tick`` will not be answered (its wrench was dropped): taken as its
+        answer, counted. Returns what ``answer`` returns, or 'unlocked' (ignored: unlocked,
+        the simulator does not wait for answers)."""
+        if not self.locked:
+            return 'unlocked'
+        return self.answer(block_tick, wall, waived=True)
+
+    def answer(self, block_tick, wall=None, waived=False):
         """A setpoint answering the block that ended at ``block_tick``. Returns 'accepted',
         'stale', 'duplicate', 'future' or 'off_grid'."""
         if block_tick % self.period:
@@ -115,7 +146,9 @@ class Lockstep:
         if block_tick > self.tick:
             self.future += 1
             return 'future'
-        if self.last_answered is not None and block_tick == self.last_answered:
+        if block_tick in (self.last_answered, self.last_real):
+            # (the newest block a setpoint answered, repeated after a waived one: the bridge's
+            # catch-up step before the one that answers the next block)
             self.duplicates += 1
             return 'duplicate'
         if self.last_answered is not None and block_tick < self.last_answered:
@@ -125,7 +158,11 @@ class Lockstep:
             self.stale += 1      # older than the awaited block (newer ones are 'future')
             return 'stale'
         self._end_wait(wall)
-        self.answers += 1
+        if waived:
+            self.waived += 1
+        else:
+            self.answers += 1
+            self.last_real = block_tick
         self.last_answered = block_tick
         # locked: the next block; unlocked (first answer, after a time-out): the next block end
         # the simulator has not answered yet, at or after the present tick
@@ -180,6 +217,7 @@ class Lockstep:
         return dict(lockstep_locked=self.locked, lockstep_answers=self.answers,
                     lockstep_timeouts=self.timeouts, lockstep_longest_wait_s=self.longest_wait_s,
                     lockstep_total_wait_s=self.total_wait_s, lockstep_waits=self.waits,
+                    lockstep_waived=self.waived,
                     lockstep_stale=self.stale, lockstep_duplicates=self.duplicates,
                     lockstep_future=self.future, lockstep_off_grid=self.off_grid,
                     lockstep_unlocked_ticks=self.unlocked_ticks,

@@ -69,6 +69,7 @@ _TIMESPEC = struct.Struct('@qq')
 # receive buffer) - a flood's losses are counted too, not only what reached the decoder
 _SO_RXQ_OVFL = getattr(socket, 'SO_RXQ_OVFL', 40)
 _U32 = struct.Struct('@I')
+_WAIVE = object()           # the source queue's marker of a waived block (``waive_block``)
 _ANCILLARY = socket.CMSG_SPACE(16) + socket.CMSG_SPACE(4)
 FAULTS = ('nan_burst', 'frozen_sensor', 'feedback_loss')
 MAX_FAULT_S = 1.0e6         # s, longest fault ("until further notice")
@@ -190,12 +191,25 @@ class RigServer:
         except (BlockingIOError, OSError):
             pass       # a full wake socket already wakes the loop
 
+    def waive_block(self, stamp_s):
+        """Simulated time, any thread: the block whose sample time is ``stamp_s`` will not be
+        answered (the fault injector dropped its wrench; ``Lockstep.waive``)."""
+        self.source_command(_WAIVE, stamp_s)
+
     def _drain_sources(self):
         while True:
             try:
                 name, stamp = self._source_queue.get_nowait()
             except queue.Empty:
                 break
+            if name is _WAIVE:
+                ticks = (stamp - self.epoch) / self.dt
+                block = int(round(ticks))
+                result = ('off_grid' if abs(ticks - block) > 1e-3
+                          else self.lockstep.waive(block, time.monotonic()))
+                key = f'waive_{result}'
+                self.answer_results[key] = self.answer_results.get(key, 0) + 1
+                continue
             self.lockstep.source(name, (stamp - self.epoch) / self.dt + 1e-6)
         try:
             while self._wake_r.recv(4096):

@@ -177,6 +177,7 @@ class RigSim(Node):
             self.server.on_tick = self._on_sim_tick
             self.server.on_wait = self._on_sim_wait
             self._clock_msg = None
+            self._clock_held = None       # (tick, time) of a /clock the lockstep holds back
             self._clock_republished = 0.0
             if p['lockstep_source_window_periods'] > 0:
                 qos.subscription(self, topics.ACCELERATION_COMMAND, self._on_source_command)
@@ -186,6 +187,9 @@ class RigSim(Node):
                                     (topics.INJECTOR_PROGRESS, 'injector')):
                     qos.subscription(self, topic, lambda msg, name=name: (
                         self.server.source_command(name, to_seconds(msg.clock))))
+            # the campaign's injector dropped a block's wrench: no answer will come for it
+            qos.subscription(self, topics.INJECTOR_DROPPED, lambda msg: (
+                self.server.waive_block(to_seconds(msg.clock))))
         else:
             self.create_timer(1.0 / p['truth_rate_hz'], self._publish_truth)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -259,13 +263,26 @@ class RigSim(Node):
         """Simulated time (the rig's loop thread): /clock and /sim/truth on the tick grid."""
         steps = self.rig.steps
         if steps % self._clock_every == 0:
-            msg = Clock()
-            msg.clock = _stamp(t)
-            self.clock_pub.publish(msg)
-            self._clock_msg = msg
-            self._clock_republished = 0.0
+            self._clock_held = (steps, t)
+        self._publish_clock()
         if steps % self._truth_every == 0:
             self._publish_truth((t, sample))
+
+    def _publish_clock(self):
+        """The newest /clock of the tick grid, unless the lockstep holds it (after a waived
+        block, ``Lockstep.clock_limit``); a held one goes out once the limit passes it."""
+        if self._clock_held is None:
+            return
+        tick, t = self._clock_held
+        limit = self.server.lockstep.clock_limit()
+        if limit is not None and tick > limit:
+            return
+        msg = Clock()
+        msg.clock = _stamp(t)
+        self.clock_pub.publish(msg)
+        self._clock_msg = msg
+        self._clock_held = None
+        self._clock_republished = 0.0
 
     def _publish_truth(self, snap=None):
         snap = snap or self.server.take_snapshot()     # None: no tick since the last one published

@@ -138,6 +138,53 @@ def test_without_a_window_sources_are_not_paced():
         Lockstep(PERIOD, window_ticks=-1)
 
 
+def test_a_waived_block_stands_in_for_its_answer_and_holds_the_clock_until_a_real_one():
+    """The injector dropped the wrench of the block ending at 110: its notice lets the
+    simulator on to 115 without a time-out, while /clock stays at 110 (the newest block a
+    setpoint answered, 105, plus a period) until a setpoint answers a later block."""
+    ls = Lockstep(PERIOD, timeout_s=1.0, window_ticks=30)
+    run_ticks(ls, 100)
+    ls.answer(100, wall=0.0)
+    assert run_ticks(ls, 100) == PERIOD
+    ls.answer(105, wall=0.0)
+    assert ls.clock_limit() is None                  # nothing waived: any clock
+    assert run_ticks(ls, 100) == PERIOD and ls.tick == 110
+    assert ls.waive(110, wall=0.1) == 'accepted'
+    assert ls.waived == 1 and ls.answers == 2 and ls.timeouts == 0
+    assert ls.clock_limit() == 110
+    assert ls.answer(105) == 'duplicate'             # the bridge's catch-up step repeats it
+    assert run_ticks(ls, 100) == PERIOD and ls.tick == 115     # the next block runs
+    assert ls.waive(115) == 'accepted' and ls.clock_limit() == 110
+    assert run_ticks(ls, 100) == PERIOD
+    assert ls.answer(120) == 'accepted' and ls.clock_limit() is None
+    assert ls.waive(120) == 'duplicate' and ls.waived == 2
+
+
+def test_while_the_clock_is_held_a_source_is_expected_only_as_far_as_it():
+    """A source that stamps from /clock cannot pass the held clock: after two waived blocks
+    (clock held at 110) the block ending at 120 needs the source at min(120, 110 + 5) - 30 =
+    85, not 90; once a setpoint answers (120), the next block needs 125 - 30 = 95 again."""
+    ls = Lockstep(PERIOD, timeout_s=1.0, window_ticks=30)
+    run_ticks(ls, 100)
+    ls.answer(100)
+    ls.source('excitation', 85)
+    run_ticks(ls, 100)
+    ls.answer(105)
+    run_ticks(ls, 100)
+    ls.waive(110)
+    assert run_ticks(ls, 100) == PERIOD                 # 115 needs 85
+    ls.waive(115)
+    assert ls.lagging() == [] and run_ticks(ls, 100) == PERIOD
+    ls.answer(120)
+    assert ls.lagging() == ['excitation'] and run_ticks(ls, 100) == 0     # 125 needs 95
+
+
+def test_a_waive_while_unlocked_is_ignored():
+    ls = Lockstep(PERIOD)
+    run_ticks(ls, 20)
+    assert ls.waive(20) == 'unlocked' and not ls.locked and ls.waived == 0
+
+
 def test_the_clock_never_runs_backwards():
     ls = Lockstep(PERIOD)
     ls.ticked(1)
@@ -246,6 +293,25 @@ def test_server_steps_one_period_per_answer_with_simulated_stamps(lockstep_rig):
     ticks = [(t - 1.0) / 0.001 for t in stamps]
     assert all(abs(k - round(k)) < 1e-6 for k in ticks)       # on the rig's tick grid
     assert stamps[-1] == pytest.approx(1.0 + server.rig.steps * 0.001, abs=1e-12)
+
+
+def test_server_takes_a_waived_block_as_its_answer_without_a_time_out(lockstep_rig):
+    """The injector's notice of a dropped wrench (``waive_block``, from any thread) lets the
+    loop on by one period, counted as waived; the next real answer goes on as before."""
+    server, bridge = lockstep_rig
+    assert _wait_for(lambda: server.rig.steps >= 20)
+    bridge.answer(1.0 + server.rig.steps // PERIOD * PERIOD * 0.001)
+    assert _wait_for(lambda: server.lockstep.locked)
+    awaited = server.lockstep.awaited
+    assert _wait_for(lambda: server.rig.steps == awaited)
+    server.waive_block(1.0 + awaited * 0.001)
+    assert _wait_for(lambda: server.rig.steps == awaited + PERIOD)
+    assert server.lockstep.clock_limit() == awaited               # /clock held at the block
+    bridge.answer(1.0 + (awaited + PERIOD) * 0.001)
+    assert _wait_for(lambda: server.rig.steps == awaited + 2 * PERIOD)
+    assert server.lockstep.clock_limit() is None
+    assert server.lockstep.waived == 1 and server.lockstep.timeouts == 0
+    assert server.answer_results.get('waive_accepted') == 1
 
 
 def test_server_times_out_a_missing_answer_and_reports_it(lockstep_rig):
