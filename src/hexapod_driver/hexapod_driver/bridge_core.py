@@ -141,11 +141,18 @@ class Change:
 
 class BridgeCore:
     def __init__(self, params, safety=None, watchdog_periods=1.5, max_catch_up=None, phase=0.5,
-                 frame_id=None, max_stall=1.0, source_lag=None):
+                 frame_id=None, max_stall=1.0, source_lag=None, simulated_time=False):
         """``max_catch_up``: most steps sent at once (default: 0.1 s worth); ``max_stall`` (s):
         after a longer stall the grid is re-anchored (and an armed bridge stops); ``frame_id``:
         the frame commands must carry (None: not checked); ``source_lag``: {source: s}, a
-        stamped command acts from the first step stamped ``lag`` after it (default 0)."""
+        stamped command acts from the first step stamped ``lag`` after it (default 0).
+
+        ``simulated_time`` (the rig simulator in lockstep, one clock for all): the command and
+        feedback watchdogs run at every step, at its stamp, and age the newest command and
+        feedback by their own stamps, so a watchdog trips at the same step in every run. On
+        the wall clock the caller checks them whenever it wakes (``check_watchdogs``), against
+        the arrival times: a rig's clock may be off, the arrival is not."""
+        self.simulated_time = bool(simulated_time)
         self.params = params
         self.safety = safety or SafetyParameters()
         self.frame_id = frame_id
@@ -461,7 +468,8 @@ class BridgeCore:
             return []
         if self.armed and self.last_controller_rx is not None:
             self.max_command_gap = max(self.max_command_gap, now - self.last_controller_rx)
-        self.last_controller_rx = now
+        self.last_controller_rx = (max(self.last_controller_rx or -math.inf, stamp)
+                                   if self.simulated_time and stamp is not None else now)
         if not new_sample:
             return []        # the step clock's deadlines run the steps, as without commands
         if stamp is not None:
@@ -510,7 +518,8 @@ class BridgeCore:
             return False
         self.feedback_accepted += 1
         self.last_feedback = fb
-        self.last_feedback_rx = now
+        self.last_feedback_rx = (fb.time if self.simulated_time and math.isfinite(fb.time)
+                                 else now)
         self.rig_fault = fb.status == wire.STATUS_FAULT
         if not self.configured or self.finalized:
             return True
@@ -608,6 +617,8 @@ class BridgeCore:
         return out
 
     def _run(self, step, now, consume=True):
+        if self.simulated_time:
+            self.check_watchdogs(step.stamp)
         self._apply_queued(step.stamp)
         # a silent step (after a stall), or one before the newest a command runs, leaves it
         fresh = consume and step.send and self._pending_stamp is not None

@@ -101,7 +101,8 @@ class CommandBridgeNode(LifecycleNode):
                                max(1, round(max_catch_up_s / self.dt)), frame_id=self.frame_id,
                                max_stall=max(max_stall_s, max_catch_up_s),
                                source_lag={SOURCE_STROKE_LOOP: source_lag * self.dt,
-                                           SOURCE_EXCITATION: source_lag * self.dt})
+                                           SOURCE_EXCITATION: source_lag * self.dt},
+                               simulated_time=self.get_parameter('use_sim_time').value)
         self._lock = threading.RLock()
         self._lifecycle = 'unconfigured'
         self.sent = 0
@@ -411,7 +412,8 @@ class CommandBridgeNode(LifecycleNode):
                     continue
             with self._lock:
                 now = self._now()
-                self.core.check_watchdogs(now)
+                if not self.core.simulated_time:     # simulated time: at each step (core)
+                    self.core.check_watchdogs(now)
                 self._send(self.core.watchdog(now))
             if self.core.changes or self.core._disarm_request is not None:
                 self._after()

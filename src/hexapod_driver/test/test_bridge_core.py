@@ -199,6 +199,38 @@ def test_a_command_that_runs_two_steps_answers_with_the_newer():
     assert late[1].source_sample_time == pytest.approx(9.997 + 2 * DT)
 
 
+def _feedback_lost_at(arrival_lag):
+    """Simulated time: feedback every period up to t = 10.05 s, then none; commands every
+    period stamped at their sample times, arriving ``arrival_lag`` (s, the receiver's clock,
+    which lags the rig's by a varying amount) later. Returns the stamp of the step at which
+    the bridge stopped."""
+    core = BridgeCore(P, simulated_time=True)
+    core.configure(10.0)
+    assert core.command(cs.SOURCE_CONTROLLER, 0.0, 10.0, stamp=9.99) == []
+    core.feedback(rig_at_rest(t=10.0), 10.0)
+    assert core.arm(10.0)[0]
+    for k in range(200):
+        t = 10.0 + k * DT
+        if t <= 10.05 + 1e-9:
+            core.feedback(rig_at_rest(t=t), t - arrival_lag(k))
+        for sp in core.command(cs.SOURCE_CONTROLLER, 0.0, t - arrival_lag(k), stamp=t):
+            if not core.armed:
+                return sp.stamp
+    return None
+
+
+def test_in_simulated_time_the_feedback_watchdog_trips_at_one_step_whatever_the_arrivals():
+    """The watchdogs run at each step, at its stamp, with the feedback's and the command's own
+    stamps: a stop on lost feedback comes at the first step more than feedback_timeout after
+    the last feedback, however late the receiver's clock saw things arrive (on the wall clock
+    the I/O loop's wake-ups decided it: 0.110 or 0.140 s in two simulated-time runs)."""
+    timeout = BridgeCore(P).safety.feedback_timeout
+    on_time = _feedback_lost_at(lambda k: 0.0)
+    jittered = _feedback_lost_at(lambda k: 0.003 * ((k * 7919) % 5) / 4)
+    assert on_time is not None and on_time == jittered
+    assert 10.05 + timeout < on_time <= 10.05 + timeout + DT
+
+
 def test_a_command_without_a_new_sample_acts_but_is_no_sample_time():
     """The controller's estimate watchdog (no estimates: holding, fading out) stamps its
     commands with their computation time: they act from the next step and keep the command
