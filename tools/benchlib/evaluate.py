@@ -54,8 +54,7 @@ def series(run):
     st = [(t, m) for t, m in run['/controller/status']]
     s['status_t'] = np.array([_stamp(m.header) for _, m in st])
     s['status_state'] = np.array([m.state for _, m in st])
-    s['events'] = [(_stamp(m.header), m.phase, json.loads(m.detail or '{}'))
-                   for _, m in run['/experiment/events']]
+    s['events'] = events(run['/experiment/events'])
     s['diagnostics'] = diagnostics_series(run.get('/diagnostics', []))
     truth_log = np.array([t for t, _ in run['/sim/truth']])
     s['truth_log_t'] = truth_log
@@ -74,6 +73,27 @@ def diagnostics_series(messages):
     for series in out.values():
         series.sort(key=lambda item: item[0])
     return out
+
+
+def events(messages):
+    """[(stamp, phase, detail dict)] of recorded /experiment/events messages."""
+    return [(_stamp(m.header), m.phase, json.loads(m.detail or '{}')) for _, m in messages]
+
+
+def timeline_breaks(events, rig, t0, t1):
+    """What took a run off the scenario's timeline within [t0, t1]: (the excitation's late
+    starts beyond what the rig tolerates, the lockstep time-outs' times, the names of the paced
+    sources that timed out). In simulated time the rig waits for a paced source that trails by
+    less than its window, and the excitation's commands carry the stamps of the schedule from
+    start_time, so a sequencer that started within the window sent every command in time
+    (late_commands says if not); beyond it, or on the wall clock, a late start is the run's
+    fault."""
+    tolerated = rig.get('lockstep_source_window_s', 0.0) if rig.get('lockstep_answers') else 0.0
+    late = [d['late_start'] for _, phase, d in events
+            if phase == 'excitation' and d.get('late_start', 0.0) > tolerated]
+    timeouts = [t for t in rig.get('lockstep_timeout_times_s', []) if t0 <= t <= t1]
+    sources = [name for t, name in rig.get('lockstep_source_timeouts_at', []) if t0 <= t <= t1]
+    return late, timeouts, sources
 
 
 def counter_during(s, node, key, t0, t1=math.inf):
@@ -132,11 +152,9 @@ def validity(m, s, rig=None):
     rig = rig or {}
     t0 = experiment_start(s)       # what happened before (arming, tare) leaves nothing behind
     t_end = max([t for t, phase, _ in s['events'] if phase == 'done'] or [math.inf])
-    timeouts = [t for t in rig.get('lockstep_timeout_times_s', []) if t0 <= t <= t_end]
+    late, timeouts, source_timeouts = timeline_breaks(s['events'], rig, t0, t_end)
     if timeouts:
         reasons.append(f'lockstep_timeouts={len(timeouts)}')
-    source_timeouts = [name for t, name in rig.get('lockstep_source_timeouts_at', [])
-                       if t0 <= t <= t_end]
     if source_timeouts:
         reasons.append(f'lockstep_source_timeouts={len(source_timeouts)}')
     if rig.get('overruns') and rig.get('lockstep_answers') is None:
@@ -150,14 +168,7 @@ def validity(m, s, rig=None):
             reasons.append(f'{name}={n}' + (_late_sources(s, t0, t_end)
                                              if key == 'late_commands' else '')
                            + f' (report at t={seen:.2f} s)')
-    # in simulated time the rig waits for a paced source that trails by less than its window,
-    # and the excitation's commands carry the stamps of the schedule from start_time, so a
-    # sequencer that started within the window sent every command in time (late_commands says
-    # if not); beyond it, or on the wall clock, a late start is the run's fault
-    tolerated = rig.get('lockstep_source_window_s', 0.0) if rig.get('lockstep_answers') else 0.0
-    for _, phase, detail in s['events']:
-        if phase == 'excitation' and detail.get('late_start', 0.0) > tolerated:
-            reasons.append(f'late_start={detail["late_start"]:.3f}s')
+    reasons += [f'late_start={x:.3f}s' for x in late]
     return not reasons, reasons
 
 

@@ -470,21 +470,18 @@ def _off_the_timeline(run, run_dir, t_fault):
     lockstep time-out between the excitation and the fault. Such a run's fault meets another
     state (seen: a sequencer that reached its tare 0.4 s after the start engaged 15 ms early),
     so its figures are not comparable with the other runs'."""
+    from benchlib import evaluate
     from benchlib.runs import rig_summary
     rig = rig_summary(run_dir)
     if not rig.get('lockstep_answers'):
         return ''                                     # wall clock: no fixed timeline
-    found = []
-    starts = [(_stamp(m), json.loads(m.detail or '{}'))
-              for _, m in run[topics.EXPERIMENT_EVENTS.name] if m.phase == 'excitation']
+    events = evaluate.events(run[topics.EXPERIMENT_EVENTS.name])
+    starts = [t for t, phase, _ in events if phase == 'excitation']
     if not starts:
         return ''
-    t0, detail = starts[0]
-    if detail.get('late_start', 0.0) > rig.get('lockstep_source_window_s', 0.0):
-        found.append(f'late_start={detail["late_start"]:.3f}s')
-    timeouts = [t for t in rig.get('lockstep_timeout_times_s', []) if t0 <= t < t_fault]
-    sources = [name for t, name in rig.get('lockstep_source_timeouts_at', [])
-               if t0 <= t < t_fault]
+    # up to the fault, not at it: the kill's own time-out comes at its instant
+    late, timeouts, sources = evaluate.timeline_breaks(events, rig, starts[0], t_fault - 1e-9)
+    found = [f'late_start={x:.3f}s' for x in late]
     if timeouts:
         found.append(f'lockstep_timeouts={len(timeouts)}')
     if sources:

@@ -468,8 +468,11 @@ class BridgeCore:
             return []
         if self.armed and self.last_controller_rx is not None:
             self.max_command_gap = max(self.max_command_gap, now - self.last_controller_rx)
-        self.last_controller_rx = (max(self.last_controller_rx or -math.inf, stamp)
-                                   if self.simulated_time and stamp is not None else now)
+        if self.simulated_time and stamp is not None:     # by its stamp, never backwards
+            self.last_controller_rx = (stamp if self.last_controller_rx is None
+                                       else max(self.last_controller_rx, stamp))
+        else:
+            self.last_controller_rx = now
         if not new_sample:
             return []        # the step clock's deadlines run the steps, as without commands
         if stamp is not None:

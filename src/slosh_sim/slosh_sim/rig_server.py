@@ -203,12 +203,7 @@ class RigServer:
             except queue.Empty:
                 break
             if name is _WAIVE:
-                ticks = (stamp - self.epoch) / self.dt
-                block = int(round(ticks))
-                result = ('off_grid' if abs(ticks - block) > 1e-3
-                          else self.lockstep.waive(block, time.monotonic()))
-                key = f'waive_{result}'
-                self.answer_results[key] = self.answer_results.get(key, 0) + 1
+                self._to_block(stamp, self.lockstep.waive, 'waive_')
                 continue
             self.lockstep.source(name, (stamp - self.epoch) / self.dt + 1e-6)
         try:
@@ -268,14 +263,21 @@ class RigServer:
         rig.setpoint(sp.position, sp.velocity, sp.acceleration, at=rig.time, stamp=stamp,
                      sequence=sp.sequence)
         if sp.source_sample_time > 0.0:
-            ticks = (sp.source_sample_time - self.epoch) / self.dt
-            block = int(round(ticks))
-            if abs(ticks - block) > 1e-3:
-                result = 'off_grid'
-                self.lockstep.off_grid += 1
-            else:
-                result = self.lockstep.answer(block, time.monotonic())
-            self.answer_results[result] = self.answer_results.get(result, 0) + 1
+            self._to_block(sp.source_sample_time, self.lockstep.answer)
+
+    def _to_block(self, sample_time, take, prefix=''):
+        """Hand the block ending at ``sample_time`` (s) to ``take`` (the lockstep's answer or
+        waive), counting the result under ``prefix``; a time off the tick grid is counted, not
+        taken."""
+        ticks = (sample_time - self.epoch) / self.dt
+        block = int(round(ticks))
+        if abs(ticks - block) > 1e-3:
+            result = 'off_grid'
+            self.lockstep.off_grid += 1
+        else:
+            result = take(block, time.monotonic())
+        key = prefix + result
+        self.answer_results[key] = self.answer_results.get(key, 0) + 1
 
     def _check_limits(self, sp):
         violated = False

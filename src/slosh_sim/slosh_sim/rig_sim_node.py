@@ -177,7 +177,7 @@ class RigSim(Node):
             self.server.on_tick = self._on_sim_tick
             self.server.on_wait = self._on_sim_wait
             self._clock_msg = None
-            self._clock_held = None       # (tick, time) of a /clock the lockstep holds back
+            self._clock_pending = None    # (tick, time): the newest grid /clock not yet out
             self._clock_republished = 0.0
             if p['lockstep_source_window_periods'] > 0:
                 qos.subscription(self, topics.ACCELERATION_COMMAND, self._on_source_command)
@@ -263,7 +263,7 @@ class RigSim(Node):
         """Simulated time (the rig's loop thread): /clock and /sim/truth on the tick grid."""
         steps = self.rig.steps
         if steps % self._clock_every == 0:
-            self._clock_held = (steps, t)
+            self._clock_pending = (steps, t)
         self._publish_clock()
         if steps % self._truth_every == 0:
             self._publish_truth((t, sample))
@@ -271,9 +271,9 @@ class RigSim(Node):
     def _publish_clock(self):
         """The newest /clock of the tick grid, unless the lockstep holds it (after a waived
         block, ``Lockstep.clock_limit``); a held one goes out once the limit passes it."""
-        if self._clock_held is None:
+        if self._clock_pending is None:
             return
-        tick, t = self._clock_held
+        tick, t = self._clock_pending
         limit = self.server.lockstep.clock_limit()
         if limit is not None and tick > limit:
             return
@@ -281,7 +281,7 @@ class RigSim(Node):
         msg.clock = _stamp(t)
         self.clock_pub.publish(msg)
         self._clock_msg = msg
-        self._clock_held = None
+        self._clock_pending = None
         self._clock_republished = 0.0
 
     def _publish_truth(self, snap=None):
